@@ -1,0 +1,134 @@
+//! The command line: `gearuq run`, `gearuq serve` (the default), `gearuq worker`, `gearuq bench`.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+
+use clap::{Parser, Subcommand};
+
+use crate::config::ServeConfig;
+use crate::jobs::{self, JobControl, Limits};
+
+/// Uncertainty propagation through spur gear dynamics.
+#[derive(Debug, Parser)]
+#[command(name = "gearuq", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run one job spec in-process (no server, no database) and write the result JSON.
+    Run {
+        /// The job spec (JSON).
+        spec: PathBuf,
+        /// Where to write the result JSON (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads for the numerics (default: all cores).
+        #[arg(long, env = "GEARUQ_THREADS")]
+        threads: Option<usize>,
+        /// Hide the progress bar even on a terminal.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Start the HTTP service (the default with no arguments).
+    Serve(ServeConfig),
+    /// Print the benchmark table of the numerics (Monte Carlo, PC, collocation on the paper case).
+    Bench(crate::bench::BenchArgs),
+}
+
+/// `gearuq` with no arguments: `serve` with every option from the environment or its default.
+#[derive(Debug, Parser)]
+struct DefaultServe {
+    #[command(flatten)]
+    config: ServeConfig,
+}
+
+/// Parses the command line and runs it.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Run { spec, out, threads, quiet }) => run(spec, out, threads, quiet),
+        Some(Command::Serve(config)) => crate::api::serve_blocking(config),
+        Some(Command::Bench(args)) => crate::bench::run(args),
+        None => crate::api::serve_blocking(DefaultServe::parse_from(["gearuq"]).config),
+    }
+}
+
+fn run(spec_path: PathBuf, out: Option<PathBuf>, threads: Option<usize>, quiet: bool) -> ExitCode {
+    let body = match std::fs::read(&spec_path) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("error: cannot read {}: {e}", spec_path.display());
+            return ExitCode::from(2);
+        }
+    };
+    let spec = match jobs::parse_spec(&body, &Limits::default()) {
+        Ok(s) => s,
+        Err(errors) => {
+            eprintln!(
+                "error: {} refused ({} problem{}):",
+                spec_path.display(),
+                errors.len(),
+                if errors.len() == 1 { "" } else { "s" }
+            );
+            for e in errors {
+                let path = if e.path.is_empty() { "(document)".to_string() } else { e.path };
+                eprintln!("  {path}: {}", e.message);
+            }
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(n) = threads {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global();
+    }
+    let bar = if !quiet && std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% eta {eta}")
+                .expect("a valid template"),
+        );
+        Some(bar)
+    } else {
+        None
+    };
+    let on_progress = |f: f64| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    };
+    let cancel = AtomicBool::new(false);
+    let control = JobControl { on_progress: &on_progress, cancel: &cancel };
+    let id = uuid::Uuid::now_v7().to_string();
+    let result = jobs::run_job(&spec, &id, &control);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let result = match result {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let json = serde_json::to_vec(&result).expect("a result serialises");
+    let written = match &out {
+        Some(path) => std::fs::write(path, &json).map_err(|e| format!("cannot write {}: {e}", path.display())),
+        None => {
+            use std::io::Write;
+            std::io::stdout().write_all(&json).map_err(|e| e.to_string())
+        }
+    };
+    if let Err(e) = written {
+        eprintln!("error: {e}");
+        return ExitCode::from(1);
+    }
+    for s in &result.solvers {
+        let est = s.error_estimate.map(|e| format!(", error estimate {e:.2e}")).unwrap_or_default();
+        eprintln!("{:<20} {:>9.3} s  {} runs{est}", s.label, s.elapsed_s, s.runs);
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,12 @@
+//! Jobs: the spec clients send (parsing and validation), and the runner that turns a valid spec into calls of
+//! the numerics and a [`JobResult`]. No HTTP or SQL here either: the CLI and the service both use this layer.
+
+pub mod result;
+pub mod runner;
+pub mod spec;
+mod validate;
+
+pub use result::{JobResult, SeriesResult, SolverResult};
+pub use runner::{run_job, JobControl, RunError};
+pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, TimeSpec, UncertainSpec};
+pub use validate::{parse_spec, validate_value, FieldError};

@@ -1,0 +1,158 @@
+//! Runs a validated job spec: builds the gear model, calls [`crate::uq::solve`] once per solver.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use indexmap::IndexMap;
+
+use super::result::{JobResult, SeriesResult, SolverResult};
+use super::spec::{DistributionSpec, JobSpec, SolverSpec};
+use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
+use crate::uq::{self, Control, Distribution, Method, Problem, SolveError};
+
+/// Why a job did not produce a result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunError {
+    /// A solver failed; the message names it.
+    #[error("solver {label}: {source}")]
+    Solver { label: String, source: SolveError },
+    /// The spec cannot be run (it should have been refused by validation).
+    #[error("invalid spec: {0}")]
+    Invalid(String),
+    /// The job was cancelled.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Progress and cancellation for a whole job: solvers report their own fraction, this scales it to the job.
+pub struct JobControl<'a> {
+    /// Called with the job's overall fraction done.
+    pub on_progress: &'a (dyn Fn(f64) + Sync),
+    /// Set to stop the job.
+    pub cancel: &'a AtomicBool,
+}
+
+struct SolverControl<'a> {
+    job: &'a JobControl<'a>,
+    start: f64,
+    share: f64,
+}
+
+impl Control for SolverControl<'_> {
+    fn report(&self, fraction: f64) {
+        (self.job.on_progress)(self.start + self.share * fraction.clamp(0.0, 1.0));
+    }
+    fn cancelled(&self) -> bool {
+        self.job.cancel.load(Ordering::Relaxed)
+    }
+}
+
+/// The numerics' view of a spec.
+pub struct Prepared {
+    /// The gear with its uncertain parameters.
+    pub model: GearModel,
+    /// One distribution per uncertain parameter.
+    pub inputs: Vec<Distribution>,
+    /// Time grid and stiffness schedule.
+    pub schedule: crate::dynamics::Schedule,
+    /// Coordinate indices to report.
+    pub outputs: Vec<usize>,
+}
+
+/// Builds the model, distributions, schedule and outputs of a validated spec.
+pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
+    let mut base = ParameterSet::guerine2015();
+    for (name, &value) in &spec.model {
+        let p = Parameter::from_name(name).ok_or_else(|| RunError::Invalid(format!("unknown parameter {name}")))?;
+        base.set(p, value);
+    }
+    let mut uncertain = Vec::new();
+    let mut inputs = Vec::new();
+    for u in &spec.uncertain {
+        let p = Parameter::from_name(&u.parameter)
+            .ok_or_else(|| RunError::Invalid(format!("unknown parameter {}", u.parameter)))?;
+        let d = match u.distribution {
+            DistributionSpec::Normal { mean, std } => Distribution::Normal { mean, std },
+            DistributionSpec::Uniform { low, high } => Distribution::Uniform { low, high },
+        };
+        base.set(p, d.mean());
+        uncertain.push(p);
+        inputs.push(d);
+    }
+    let grid = TimeGrid { mesh_periods: spec.time.mesh_periods, steps_per_period: spec.time.steps_per_period };
+    let schedule = schedule(&base, grid);
+    let outputs = spec
+        .outputs
+        .iter()
+        .map(|o| {
+            COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(Prepared { model: GearModel { base, uncertain }, inputs, schedule, outputs })
+}
+
+/// The numerics' method for a solver spec.
+pub fn method(solver: &SolverSpec) -> Method {
+    match *solver {
+        SolverSpec::Pc { order, .. } => Method::Pc { order: order as usize },
+        SolverSpec::Mc { samples, seed, .. } => Method::MonteCarlo { samples, seed },
+        SolverSpec::Collocation { nodes, .. } => Method::Collocation { nodes: nodes as usize },
+    }
+}
+
+/// A rough relative cost of each solver, to spread the job's progress bar over them.
+fn cost(solver: &SolverSpec, dimension: usize) -> f64 {
+    match *solver {
+        SolverSpec::Pc { order, .. } => {
+            (uq::basis::Basis::size(dimension, order as usize) as f64 * 8.0 / 8.0).powi(2) / 4.0 + 1.0
+        }
+        SolverSpec::Mc { samples, .. } => samples as f64 / 20.0,
+        SolverSpec::Collocation { nodes, .. } => 2.0 * (nodes as f64).powi(dimension as i32) / 20.0,
+    }
+}
+
+/// Runs every solver of a validated spec, in order.
+pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<JobResult, RunError> {
+    let prepared = prepare(spec)?;
+    let problem = Problem {
+        system: &prepared.model,
+        inputs: &prepared.inputs,
+        schedule: &prepared.schedule,
+        outputs: &prepared.outputs,
+    };
+    let costs: Vec<f64> = spec.solvers.iter().map(|s| cost(s, prepared.inputs.len())).collect();
+    let total: f64 = costs.iter().sum();
+    let mut start = 0.0;
+    let mut solvers = Vec::with_capacity(spec.solvers.len());
+    for (solver, c) in spec.solvers.iter().zip(&costs) {
+        let ctl = SolverControl { job: control, start, share: c / total };
+        let began = Instant::now();
+        let out = uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
+            SolveError::Cancelled => RunError::Cancelled,
+            source => RunError::Solver { label: solver.label().to_string(), source },
+        })?;
+        let elapsed_s = began.elapsed().as_secs_f64();
+        start += c / total;
+        let series: IndexMap<String, SeriesResult> = spec
+            .outputs
+            .iter()
+            .cloned()
+            .zip(out.series)
+            .map(|(name, s)| {
+                (name, SeriesResult { mean: s.mean, std: s.std, mean_stderr: s.mean_stderr, std_stderr: s.std_stderr })
+            })
+            .collect();
+        solvers.push(SolverResult {
+            label: solver.label().to_string(),
+            method: solver.method().to_string(),
+            elapsed_s,
+            series,
+            samples: out.samples,
+            error_estimate: out.error_estimate,
+            runs: out.runs,
+            system_size: out.system_size,
+        });
+    }
+    (control.on_progress)(1.0);
+    Ok(JobResult { job_id: job_id.to_string(), t: prepared.schedule.times(), solvers })
+}

@@ -1,0 +1,18 @@
+//! The one-stage spur gear of MODEL.md: named parameters to the matrices of `M Q'' + C Q' + K(t) Q = F`.
+
+mod gear;
+mod params;
+
+pub use gear::{gear_system, schedule, Coordinate, GearModel, TimeGrid, COORDINATES};
+pub use params::{Domain, Parameter, ParameterSet, Variability};
+
+/// Why a parameter set does not describe a gear the model can integrate.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// A parameter lies outside its domain.
+    #[error("{parameter} = {value}: {reason}")]
+    OutOfDomain { parameter: Parameter, value: f64, reason: String },
+    /// The static problem has no unique solution.
+    #[error("the static stiffness matrix is singular beyond its rigid-body mode")]
+    SingularStatics,
+}

@@ -1,0 +1,190 @@
+//! Uncertainty propagation through a parametric linear system: intrusive polynomial chaos (Galerkin),
+//! Monte Carlo and tensor collocation, on any [`ParametricSystem`].
+//!
+//! The one entry point the service uses is [`solve`]: a [`Problem`] and a [`Method`] in, a [`SolverOutput`]
+//! out. Nothing here does I/O; progress and cancellation go through the caller's [`Control`].
+
+pub mod basis;
+pub mod collocation;
+pub mod distributions;
+pub mod galerkin;
+pub mod monte_carlo;
+pub mod quadrature;
+pub mod statistics;
+
+pub use distributions::Distribution;
+
+use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
+
+/// How smoothly the system depends on one input: polynomial degrees, None where not polynomial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Smoothness {
+    /// Degree of M, C, K and F in the input.
+    pub matrices: Option<u32>,
+    /// Degree of the reference state (and initial state) in the input.
+    pub reference: Option<u32>,
+}
+
+/// A linear system that depends on some uncertain inputs: what every solver works on.
+///
+/// The gear implements it; so do the test oscillators, so the solvers are checked against closed forms.
+pub trait ParametricSystem: Sync {
+    /// Number of uncertain inputs.
+    fn dimension(&self) -> usize;
+    /// Degrees of freedom of the system at one input value.
+    fn dof(&self) -> usize;
+    /// The deterministic system at the given input values (in the inputs' own units).
+    fn system_at(&self, values: &[f64]) -> Result<LinearSystem, String>;
+    /// How smoothly the system depends on input `i` (sets the quadrature the Galerkin projection needs).
+    fn smoothness(&self, input: usize) -> Smoothness;
+    /// The name of input `i`, for messages.
+    fn input_name(&self, input: usize) -> String;
+}
+
+/// Progress reports and cancellation, polled by the solvers.
+pub trait Control: Sync {
+    /// The fraction of the solver's work done, 0 to 1.
+    fn report(&self, fraction: f64);
+    /// Whether the caller wants the solver to stop.
+    fn cancelled(&self) -> bool;
+}
+
+/// A [`Control`] that ignores progress and never cancels.
+pub struct Unattended;
+
+impl Control for Unattended {
+    fn report(&self, _: f64) {}
+    fn cancelled(&self) -> bool {
+        false
+    }
+}
+
+/// A solver and its settings.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Method {
+    /// Intrusive Galerkin polynomial chaos of total order `order`.
+    Pc { order: usize },
+    /// Monte Carlo with `samples` samples from the seeded generator.
+    MonteCarlo { samples: u64, seed: u64 },
+    /// Tensor Gauss collocation with `nodes` nodes per germ.
+    Collocation { nodes: usize },
+}
+
+/// What to solve: the system, its inputs' distributions, the time grid and the coordinates to report.
+pub struct Problem<'a> {
+    /// The parametric system.
+    pub system: &'a dyn ParametricSystem,
+    /// One distribution per input.
+    pub inputs: &'a [Distribution],
+    /// The time grid and stiffness schedule.
+    pub schedule: &'a Schedule,
+    /// Coordinates (indices into the system's dofs) to report.
+    pub outputs: &'a [usize],
+}
+
+impl Problem<'_> {
+    /// The input values at germ point `xi`.
+    pub fn values_at(&self, xi: &[f64]) -> Vec<f64> {
+        self.inputs.iter().zip(xi).map(|(d, &x)| d.from_germ(x)).collect()
+    }
+
+    /// Describes the inputs at a germ point, for messages: `wheel_radius = 1.46`.
+    pub fn describe(&self, values: &[f64]) -> String {
+        values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| format!("{} = {v:.6}", self.system.input_name(i)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// Mean and standard deviation series of one output coordinate (plus standard errors for Monte Carlo).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Series {
+    /// Mean at every grid point.
+    pub mean: Vec<f64>,
+    /// Standard deviation at every grid point.
+    pub std: Vec<f64>,
+    /// Standard error of the mean (Monte Carlo only).
+    pub mean_stderr: Option<Vec<f64>>,
+    /// Standard error of the std (Monte Carlo only).
+    pub std_stderr: Option<Vec<f64>>,
+}
+
+/// What a solver returns.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SolverOutput {
+    /// One series per requested output, in the order asked.
+    pub series: Vec<Series>,
+    /// Number of Monte Carlo samples.
+    pub samples: Option<u64>,
+    /// Number of deterministic runs (or, for PC, 1 coupled run).
+    pub runs: u64,
+    /// The solver's own estimate of its relative L2 error (the larger of mean and std).
+    pub error_estimate: Option<f64>,
+    /// Size of the integrated system (8 (N+1) for PC).
+    pub system_size: usize,
+}
+
+/// Why a solver failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// The system could not be built at some input value.
+    #[error("the model cannot be built at {at}: {reason}")]
+    Model { at: String, reason: String },
+    /// The response diverged.
+    #[error("{0}")]
+    Diverged(String),
+    /// The request makes no sense for this problem.
+    #[error("{0}")]
+    Invalid(String),
+    /// Integration failed for another reason.
+    #[error("integration failed: {0}")]
+    Dynamics(DynamicsError),
+    /// The caller cancelled.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Runs one solver on one problem: the narrow entry point the service calls.
+pub fn solve(problem: &Problem, method: &Method, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    if problem.inputs.len() != problem.system.dimension() {
+        return Err(SolveError::Invalid(format!(
+            "{} distributions for {} inputs",
+            problem.inputs.len(),
+            problem.system.dimension()
+        )));
+    }
+    if let Some(&bad) = problem.outputs.iter().find(|&&o| o >= problem.system.dof()) {
+        return Err(SolveError::Invalid(format!("output {bad} does not exist")));
+    }
+    match *method {
+        Method::Pc { order } => galerkin::solve(problem, order, control),
+        Method::MonteCarlo { samples, seed } => monte_carlo::solve(problem, samples, seed, control),
+        Method::Collocation { nodes } => collocation::solve(problem, nodes, control),
+    }
+}
+
+/// Relative L2 distance between two series sets, the larger over mean and std and over outputs.
+pub fn relative_l2(a: &[Series], b: &[Series]) -> f64 {
+    fn rel(x: &[f64], y: &[f64]) -> f64 {
+        let num: f64 = x.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum();
+        let den: f64 = y.iter().map(|b| b * b).sum();
+        if den == 0.0 {
+            if num == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            }
+        } else {
+            (num / den).sqrt()
+        }
+    }
+    a.iter().zip(b).map(|(s, t)| rel(&s.mean, &t.mean).max(rel(&s.std, &t.std))).fold(0.0, f64::max)
+}
+
+/// Builds the system at `values`, turning a model error into a [`SolveError`] that names the point.
+pub(crate) fn system_at(problem: &Problem, values: &[f64]) -> Result<LinearSystem, SolveError> {
+    problem.system.system_at(values).map_err(|reason| SolveError::Model { at: problem.describe(values), reason })
+}

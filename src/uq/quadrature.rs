@@ -1,0 +1,186 @@
+//! Gauss quadrature for the germs' measures, and tensor products of it.
+//!
+//! Nodes come from the Golub-Welsch eigenproblem of the Jacobi matrix (nalgebra's symmetric eigensolver), then
+//! are polished by Newton's method on the three-term recurrence, and the weights are taken from the
+//! Christoffel function `1 / sum_k psi_k(x)^2`: accurate to round-off even for the tiny weights of Hermite's
+//! outer nodes, which the eigenvector components alone would not give.
+
+use nalgebra::DMatrix;
+
+use super::basis::Family;
+
+/// A one-dimensional rule: nodes and weights summing to one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rule {
+    /// Nodes, ascending.
+    pub nodes: Vec<f64>,
+    /// Weights (a probability measure: they sum to one).
+    pub weights: Vec<f64>,
+}
+
+/// The n-point Gauss rule for the family's measure: exact for polynomials of degree `2n - 1`.
+pub fn gauss(family: Family, n: usize) -> Rule {
+    assert!(n >= 1, "a Gauss rule needs at least one node");
+    let mut jacobi = DMatrix::<f64>::zeros(n, n);
+    for i in 1..n {
+        let b = family.b(i);
+        jacobi[(i, i - 1)] = b;
+        jacobi[(i - 1, i)] = b;
+    }
+    let mut nodes: Vec<f64> = jacobi.symmetric_eigenvalues().iter().copied().collect();
+    nodes.sort_by(f64::total_cmp);
+    let mut psi = vec![0.0; n + 1];
+    let mut weights = Vec::with_capacity(n);
+    for x in nodes.iter_mut() {
+        for _ in 0..3 {
+            // psi_n(x) and its derivative by the recurrence differentiated.
+            let (mut p0, mut p1) = (0.0_f64, 1.0_f64);
+            let (mut d0, mut d1) = (0.0_f64, 0.0_f64);
+            for k in 0..n {
+                let bk1 = family.b(k + 1);
+                let bk = if k == 0 { 0.0 } else { family.b(k) };
+                let p2 = (*x * p1 - bk * p0) / bk1;
+                let d2 = (p1 + *x * d1 - bk * d0) / bk1;
+                p0 = p1;
+                p1 = p2;
+                d0 = d1;
+                d1 = d2;
+            }
+            if d1 != 0.0 {
+                let step = p1 / d1;
+                *x -= step;
+                if step.abs() <= 1e-16 * x.abs().max(1.0) {
+                    break;
+                }
+            }
+        }
+        family.eval_into(*x, &mut psi[..n]);
+        weights.push(1.0 / psi[..n].iter().map(|p| p * p).sum::<f64>());
+    }
+    if family == Family::Hermite || family == Family::Legendre {
+        // Both measures are symmetric: symmetrise to remove round-off asymmetry.
+        for i in 0..n / 2 {
+            let j = n - 1 - i;
+            let x = 0.5 * (nodes[j] - nodes[i]);
+            let w = 0.5 * (weights[i] + weights[j]);
+            nodes[i] = -x;
+            nodes[j] = x;
+            weights[i] = w;
+            weights[j] = w;
+        }
+        if n % 2 == 1 {
+            nodes[n / 2] = 0.0;
+        }
+    }
+    let total: f64 = weights.iter().sum();
+    for w in weights.iter_mut() {
+        *w /= total;
+    }
+    Rule { nodes, weights }
+}
+
+/// A tensor-product rule over several germs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TensorRule {
+    /// Every node, `dimension` coordinates each.
+    pub nodes: Vec<Vec<f64>>,
+    /// Product weights, summing to one.
+    pub weights: Vec<f64>,
+}
+
+impl TensorRule {
+    /// The tensor product of `rules` (the last germ varies fastest).
+    pub fn new(rules: &[Rule]) -> Self {
+        let mut nodes = vec![Vec::new()];
+        let mut weights = vec![1.0];
+        for rule in rules {
+            let mut n2 = Vec::with_capacity(nodes.len() * rule.nodes.len());
+            let mut w2 = Vec::with_capacity(nodes.len() * rule.nodes.len());
+            for (node, w) in nodes.iter().zip(&weights) {
+                for (x, wx) in rule.nodes.iter().zip(&rule.weights) {
+                    let mut p = node.clone();
+                    p.push(*x);
+                    n2.push(p);
+                    w2.push(w * wx);
+                }
+            }
+            nodes = n2;
+            weights = w2;
+        }
+        TensorRule { nodes, weights }
+    }
+
+    /// Gauss rules of the given sizes for the given families, tensorised.
+    pub fn gauss(families: &[Family], sizes: &[usize]) -> Self {
+        let rules: Vec<Rule> = families.iter().zip(sizes).map(|(&f, &n)| gauss(f, n)).collect();
+        TensorRule::new(&rules)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// Whether there are no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.weights.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gauss_hermite_integrates_gaussian_moments_exactly() {
+        // E[xi^(2k)] = (2k - 1)!! for a standard Gaussian.
+        let rule = gauss(Family::Hermite, 10);
+        let mut double_factorial = 1.0;
+        for k in 0..10 {
+            if k > 0 {
+                double_factorial *= (2 * k - 1) as f64;
+            }
+            let m: f64 = rule.nodes.iter().zip(&rule.weights).map(|(x, w)| w * x.powi(2 * k)).sum();
+            assert!((m - double_factorial).abs() <= 1e-12 * double_factorial, "k={k}: {m} vs {double_factorial}");
+        }
+    }
+
+    #[test]
+    fn gauss_legendre_integrates_uniform_moments_exactly() {
+        let rule = gauss(Family::Legendre, 6);
+        for k in 0..12 {
+            let m: f64 = rule.nodes.iter().zip(&rule.weights).map(|(x, w)| w * x.powi(k)).sum();
+            let exact = if k % 2 == 0 { 1.0 / (k as f64 + 1.0) } else { 0.0 };
+            assert!((m - exact).abs() < 1e-15, "k={k}");
+        }
+    }
+
+    #[test]
+    fn basis_is_orthonormal_under_its_rule() {
+        for family in [Family::Hermite, Family::Legendre] {
+            let rule = gauss(family, 40);
+            for m in 0..30 {
+                for n in 0..30 {
+                    let g: f64 = rule
+                        .nodes
+                        .iter()
+                        .zip(&rule.weights)
+                        .map(|(&x, w)| {
+                            let p = family.eval(x, 30);
+                            w * p[m] * p[n]
+                        })
+                        .sum();
+                    let exact = if m == n { 1.0 } else { 0.0 };
+                    assert!((g - exact).abs() < 1e-12, "{family:?} {m} {n}: {g}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn known_hermite_nodes() {
+        let rule = gauss(Family::Hermite, 3);
+        assert!((rule.nodes[2] - 3f64.sqrt()).abs() < 1e-15);
+        assert!((rule.weights[1] - 2.0 / 3.0).abs() < 1e-15);
+    }
+}
