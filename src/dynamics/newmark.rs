@@ -67,7 +67,7 @@ impl Integrator {
             initial_displacement: system.initial_displacement.clone(),
             initial_velocity: system.initial_velocity.clone(),
             half_a2: 0.5 * c.a2,
-            bound: DIVERGENCE_FACTOR * system.scale(),
+            bound: DIVERGENCE_FACTOR * system.scale(schedule.steps as f64 * schedule.dt),
         })
     }
 
@@ -222,10 +222,11 @@ mod tests {
         // Undamped oscillator x'' + w^2 x = 0, x(0) = 1: exact x = cos(w t).
         let omega = 2.0 * std::f64::consts::PI;
         let system = oscillator(omega, 0.0);
+        // End at t = 1.9, where the phase error shows at first order (not at an extremum of cos).
         let error = |steps: usize| {
-            let schedule = Schedule::constant(2.0 / steps as f64, steps);
+            let schedule = Schedule::constant(1.9 / steps as f64, steps);
             let q = integrate(&system, &schedule).unwrap();
-            (q[steps][0] - (omega * 2.0).cos()).abs()
+            (q[steps][0] - (omega * 1.9).cos()).abs()
         };
         let (e1, e2, e3) = (error(200), error(400), error(800));
         let (r1, r2) = ((e1 / e2).log2(), (e2 / e3).log2());

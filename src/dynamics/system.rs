@@ -35,10 +35,22 @@ impl LinearSystem {
         &self.load - &self.stiffness[level] * &self.reference
     }
 
-    /// The size against which divergence is judged: the largest entry of the reference or the initial state.
-    pub fn scale(&self) -> f64 {
+    /// The size against which divergence is judged over a run of length `duration`: the largest entry of the
+    /// reference, of the initial displacement, or of what the initial velocity covers in that time; for a
+    /// system forced from rest with no reference, the free-mass response `|M^-1 g| duration^2 / 2` to its loads.
+    pub fn scale(&self, duration: f64) -> f64 {
         let inf = |v: &DVector<f64>| v.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
-        inf(&self.reference).max(inf(&self.initial_displacement)).max(f64::MIN_POSITIVE)
+        let own = inf(&self.reference).max(inf(&self.initial_displacement)).max(inf(&self.initial_velocity) * duration);
+        if own > 0.0 {
+            return own;
+        }
+        let forced = match self.mass.clone().lu().try_inverse() {
+            Some(inverse) => (0..self.stiffness.len())
+                .map(|l| inf(&(&inverse * self.dynamic_load(l))) * duration * duration / 2.0)
+                .fold(0.0, f64::max),
+            None => 0.0,
+        };
+        forced.max(f64::MIN_POSITIVE)
     }
 
     /// Checks that every matrix and vector has the system's size.

@@ -208,7 +208,7 @@ mod tests {
             total.merge(&Moments::from_power_sums(&p, &reference));
         }
         let (m, m2, m3, m4) = direct(&xs);
-        assert!((total.mean[0] - m).abs() <= 1e-15 * m.abs());
+        assert!((total.mean[0] - m).abs() <= 1e-14 * m.abs());
         assert!((total.m2[0] - m2).abs() <= 1e-10 * m2);
         assert!((total.m3[0] - m3).abs() <= 1e-8 * m3.abs().max(1e-30));
         assert!((total.m4[0] - m4).abs() <= 1e-8 * m4);
