@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
-use crate::dynamics::batch::StepPlan;
+use crate::dynamics::batch::{accumulate_batch, StepPlan, Stepper};
 use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
 
 /// Samples per chunk: the unit of parallel work and of merging. Changing it changes results in the last bits.
@@ -37,6 +37,52 @@ impl<'a> Runner<'a> {
         Runner { schedule, plan: StepPlan::new(schedule, levels), dof }
     }
 
+    /// Integrates a batch of systems together (the fast path tiles time across them) and adds their weighted
+    /// power sums about `reference` into `sums`; one outcome per system, in order.
+    pub(crate) fn accumulate_batch(
+        &self,
+        systems: &[LinearSystem],
+        weights: &[f64],
+        reference: &[f64],
+        sums: &mut PowerSums,
+    ) -> Vec<Result<(), DynamicsError>> {
+        fn fixed<const N: usize>(
+            runner: &Runner,
+            systems: &[LinearSystem],
+            weights: &[f64],
+            reference: &[f64],
+            sums: &mut PowerSums,
+        ) -> Vec<Result<(), DynamicsError>> {
+            let built: Vec<Result<Stepper<N>, DynamicsError>> =
+                systems.iter().map(|s| Stepper::<N>::new(s, runner.schedule)).collect();
+            let (mut steppers, mut kept) = (Vec::new(), Vec::new());
+            for (b, &w) in built.iter().zip(weights) {
+                if let Ok(s) = b {
+                    steppers.push(s.clone());
+                    kept.push(w);
+                }
+            }
+            let mut outcomes = accumulate_batch(&steppers, &kept, &runner.plan, reference, &mut sums.sums).into_iter();
+            built
+                .into_iter()
+                .zip(weights)
+                .map(|(b, &w)| {
+                    let outcome = b.and_then(|_| outcomes.next().expect("one outcome per stepper"));
+                    if outcome.is_ok() {
+                        sums.finish_trajectory(w);
+                    }
+                    outcome
+                })
+                .collect()
+        }
+        match self.dof {
+            8 => fixed::<8>(self, systems, weights, reference, sums),
+            1 => fixed::<1>(self, systems, weights, reference, sums),
+            2 => fixed::<2>(self, systems, weights, reference, sums),
+            _ => systems.iter().zip(weights).map(|(s, &w)| self.accumulate(s, reference, w, sums)).collect(),
+        }
+    }
+
     /// Integrates `system` and adds its weighted power sums about `reference` into `sums`.
     pub(crate) fn accumulate(
         &self,
@@ -45,7 +91,6 @@ impl<'a> Runner<'a> {
         weight: f64,
         sums: &mut PowerSums,
     ) -> Result<(), DynamicsError> {
-        use crate::dynamics::batch::Stepper;
         match self.dof {
             8 => Stepper::<8>::new(system, self.schedule)?.accumulate(&self.plan, reference, weight, &mut sums.sums)?,
             1 => Stepper::<1>::new(system, self.schedule)?.accumulate(&self.plan, reference, weight, &mut sums.sums)?,
@@ -125,16 +170,26 @@ fn run_chunk(
     let n = problem.system.dof();
     let mut sums = PowerSums::new(problem.schedule.points(), n);
     let mut failures = Vec::new();
+    let mut systems = Vec::with_capacity((end - start) as usize);
+    let mut accepted = Vec::with_capacity(systems.capacity());
     for index in start..end {
         if control.cancelled() {
             return Err(SolveError::Cancelled);
         }
         let values = problem.values_at(&sample_germs(problem, seed, index));
-        let outcome = system_at(problem, &values)
-            .map_err(|e| e.to_string())
-            .and_then(|system| runner.accumulate(&system, reference, 1.0, &mut sums).map_err(classify));
-        if let Err(reason) = outcome {
-            failures.push(Failure { index, values, reason });
+        match system_at(problem, &values) {
+            Ok(system) => {
+                systems.push(system);
+                accepted.push((index, values));
+            }
+            Err(e) => failures.push(Failure { index, values, reason: e.to_string() }),
+        }
+    }
+    let weights = vec![1.0; systems.len()];
+    let outcomes = runner.accumulate_batch(&systems, &weights, reference, &mut sums);
+    for ((index, values), outcome) in accepted.into_iter().zip(outcomes) {
+        if let Err(e) = outcome {
+            failures.push(Failure { index, values, reason: classify(e) });
         }
     }
     Ok((Moments::from_power_sums(&sums, reference), failures))
