@@ -1,6 +1,19 @@
-//! `gearuq bench`: the numerics' benchmark table.
+//! `gearuq bench`: the numerics' benchmark table on the paper case (`examples/paper-sigma10.json`'s model and
+//! time grid: 10,001 points, 8 coordinates).
+//!
+//! Flop counts are per sample-step of the batch kernel: two 8x8 matrix-vector products (128 fused multiply-adds,
+//! 256 flops), the velocity update (24) and the four power sums (80): 360. For PC, one step of the coupled
+//! system of n unknowns is two n x n products: 4 n^2 flops.
+
+use std::time::Instant;
 
 use clap::Args;
+
+use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
+use crate::uq::{self, Problem, Unattended};
+
+/// Flops of one sample-step of the batch kernel (see the module doc).
+pub const FLOPS_PER_SAMPLE_STEP: f64 = 360.0;
 
 /// Options of `gearuq bench`.
 #[derive(Debug, Clone, Args)]
@@ -8,9 +21,93 @@ pub struct BenchArgs {
     /// Monte Carlo samples for the paper case.
     #[arg(long, default_value_t = 100_000)]
     pub samples: u64,
+    /// Also run every case on one thread.
+    #[arg(long)]
+    pub single_thread: bool,
+    /// Repetitions of each case (the best time is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+}
+
+struct Row {
+    method: String,
+    size: String,
+    seconds: f64,
+    sample_steps: f64,
+    flops: f64,
+    threads: usize,
 }
 
 /// Runs the benchmarks and prints the table.
-pub fn run(_args: BenchArgs) -> std::process::ExitCode {
+pub fn run(args: BenchArgs) -> std::process::ExitCode {
+    let spec_json = include_str!("../examples/paper-sigma10.json");
+    let mut spec = jobs::parse_spec(spec_json.as_bytes(), &Limits::default()).expect("the paper spec is valid");
+    spec.solvers = vec![
+        SolverSpec::Pc { order: 8, label: "pc-8".into() },
+        SolverSpec::Collocation { nodes: 64, label: "collocation-64".into() },
+        SolverSpec::Mc { samples: args.samples, seed: 2015, label: format!("mc-{}", args.samples) },
+    ];
+    let prepared = prepare(&spec).expect("the paper spec prepares");
+    let problem = Problem {
+        system: &prepared.model,
+        inputs: &prepared.inputs,
+        schedule: &prepared.schedule,
+        outputs: &prepared.outputs,
+    };
+    let steps = prepared.schedule.steps as f64;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut thread_counts = vec![cores];
+    if args.single_thread && cores > 1 {
+        thread_counts.push(1);
+    }
+    let mut rows = Vec::new();
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        for solver in &spec.solvers {
+            let method = jobs::runner::method(solver);
+            let mut best = f64::INFINITY;
+            let mut output = None;
+            for _ in 0..args.repeat.max(1) {
+                let began = Instant::now();
+                let out = pool.install(|| uq::solve(&problem, &method, &Unattended));
+                best = best.min(began.elapsed().as_secs_f64());
+                output = Some(out);
+            }
+            let out = match output.expect("at least one repetition") {
+                Ok(o) => o,
+                Err(e) => {
+                    eprintln!("{}: {e}", solver.label());
+                    return std::process::ExitCode::from(1);
+                }
+            };
+            let (size, sample_steps, flops) = match solver {
+                SolverSpec::Pc { order, .. } => {
+                    let n = out.system_size as f64;
+                    (format!("order {order}, {} unknowns", out.system_size), steps, 4.0 * n * n * steps)
+                }
+                _ => {
+                    let ss = out.runs as f64 * steps;
+                    (format!("{} runs x {} steps", out.runs, steps), ss, ss * FLOPS_PER_SAMPLE_STEP)
+                }
+            };
+            rows.push(Row { method: solver.label().to_string(), size, seconds: best, sample_steps, flops, threads });
+        }
+    }
+    println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
+    println!(
+        "{:<16} {:<32} {:>10} {:>16} {:>10} {:>8}",
+        "method", "size", "wall s", "sample-steps/s", "GFLOP/s", "threads"
+    );
+    for r in rows {
+        println!(
+            "{:<16} {:<32} {:>10.4} {:>16.3e} {:>10.2} {:>8}",
+            r.method,
+            r.size,
+            r.seconds,
+            r.sample_steps / r.seconds,
+            r.flops / r.seconds / 1e9,
+            r.threads
+        );
+    }
     std::process::ExitCode::SUCCESS
 }

@@ -5,7 +5,6 @@
 //! a column of a matrix is one 512-bit vector and `P u + R v` is sixteen fused multiply-adds. The hot loop is
 //! compiled for AVX-512 when the processor has it (checked at run time), so the binary runs on any x86-64.
 
-
 use super::{DynamicsError, Integrator, LinearSystem, Schedule};
 
 /// Step operators of one N-DOF system, column-major fixed-size arrays.
@@ -436,7 +435,13 @@ impl<const N: usize> Stepper<N> {
     }
 
     /// Integrates this one system and adds its power sums (see [`accumulate_batch`]).
-    pub fn accumulate(&self, plan: &StepPlan, reference: &[f64], weight: f64, sums: &mut [f64]) -> Result<(), DynamicsError> {
+    pub fn accumulate(
+        &self,
+        plan: &StepPlan,
+        reference: &[f64],
+        weight: f64,
+        sums: &mut [f64],
+    ) -> Result<(), DynamicsError> {
         accumulate_batch(std::slice::from_ref(self), &[weight], plan, reference, sums).pop().expect("one outcome")
     }
 }

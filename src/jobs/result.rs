@@ -36,6 +36,9 @@ pub struct SolverResult {
     pub runs: u64,
     /// Unknowns of each integrated system (8 (N + 1) for PC).
     pub system_size: usize,
+    /// Caveats about these numbers, if any (for example far-tail quadrature nodes that grew large).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Series of one coordinate.

@@ -151,6 +151,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             error_estimate: out.error_estimate,
             runs: out.runs,
             system_size: out.system_size,
+            warnings: out.warnings,
         });
     }
     (control.on_progress)(1.0);

@@ -185,5 +185,5 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
             .collect();
         Some(super::relative_l2(&truncated, &series))
     };
-    Ok(SolverOutput { series, samples: None, runs: 1, error_estimate, system_size: n * nb })
+    Ok(SolverOutput { series, samples: None, runs: 1, error_estimate, system_size: n * nb, warnings: Vec::new() })
 }

@@ -125,6 +125,8 @@ pub struct SolverOutput {
     pub error_estimate: Option<f64>,
     /// Size of the integrated system (8 (N+1) for PC).
     pub system_size: usize,
+    /// Things the user should know about these numbers (e.g. far-tail nodes that grew large).
+    pub warnings: Vec<String>,
 }
 
 /// Why a solver failed.
