@@ -31,9 +31,40 @@ pub struct ServeConfig {
     /// Largest coupled Galerkin system.
     #[arg(long, env = "GEARUQ_MAX_GALERKIN_SIZE", default_value_t = Limits::default().max_galerkin_size)]
     pub max_galerkin_size: u64,
+    /// Largest request body, bytes.
+    #[arg(long, env = "GEARUQ_BODY_LIMIT", default_value_t = 256 * 1024)]
+    pub body_limit: usize,
+    /// Most queued jobs; past it a submission gets 429 with Retry-After.
+    #[arg(long, env = "GEARUQ_MAX_QUEUE_DEPTH", default_value_t = 10_000)]
+    pub max_queue_depth: u64,
+    /// Seconds a worker's lease lasts without a heartbeat (heartbeats come every third of it).
+    #[arg(long, env = "GEARUQ_LEASE_SECS", default_value_t = 30)]
+    pub lease_secs: u64,
+    /// Claims of a job before it fails for good (a crash or lost lease uses one).
+    #[arg(long, env = "GEARUQ_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+    /// Seconds an Idempotency-Key keeps naming its job.
+    #[arg(long, env = "GEARUQ_IDEMPOTENCY_TTL_SECS", default_value_t = 86_400)]
+    pub idempotency_ttl_secs: u64,
+    /// Memory for decoded results kept to answer result requests fast, MiB.
+    #[arg(long, env = "GEARUQ_RESULT_CACHE_MB", default_value_t = 256)]
+    pub result_cache_mb: usize,
+    /// Seconds to wait for running jobs to stop (and be requeued) on shutdown.
+    #[arg(long, env = "GEARUQ_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    pub shutdown_grace_secs: u64,
 }
 
 impl ServeConfig {
+    /// The defaults, as `gearuq serve` with no flags (`GEARUQ_*` variables still apply).
+    pub fn defaults() -> Self {
+        #[derive(clap::Parser)]
+        struct Only {
+            #[command(flatten)]
+            config: ServeConfig,
+        }
+        <Only as clap::Parser>::try_parse_from(["gearuq"]).map(|o| o.config).expect("defaults parse")
+    }
+
     /// The job size limits these options set.
     pub fn limits(&self) -> Limits {
         Limits {

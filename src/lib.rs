@@ -13,4 +13,5 @@ pub mod config;
 pub mod dynamics;
 pub mod jobs;
 pub mod model;
+pub mod store;
 pub mod uq;

@@ -1,0 +1,461 @@
+//! The handlers of API.md, each documented for the OpenAPI document.
+
+use std::convert::Infallible;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use axum::body::Body;
+use axum::extract::State;
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode, Uri};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use futures::Stream;
+use serde::Serialize;
+use uuid::Uuid;
+
+use super::error::{ApiError, Problem};
+use super::extract::{JobId, JsonBody, QueryPairs};
+use super::results::{to_csv, CachedResult, ResultView};
+use super::AppState;
+use crate::jobs::{parse_spec, JobResult, JobSpec};
+use crate::model::{ParameterSet, TimeGrid};
+use crate::store::{Job, JobStatus, NewJob, StoreError};
+
+/// Jobs per page when the client does not say.
+const DEFAULT_PAGE: u32 = 50;
+/// Most jobs per page.
+const MAX_PAGE: u32 = 500;
+
+/// A page of jobs, newest first.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct JobList {
+    /// The jobs.
+    pub jobs: Vec<Job>,
+    /// Cursor of the next page (pass as `cursor=`), null on the last page.
+    pub next: Option<String>,
+    /// The next page's URL, null on the last page.
+    pub next_url: Option<String>,
+}
+
+/// One parameter of a preset.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct PresetParameter {
+    /// API name.
+    pub name: &'static str,
+    /// Value in the parameter's unit.
+    pub value: f64,
+    /// Unit.
+    pub unit: &'static str,
+    /// What it is.
+    pub description: &'static str,
+}
+
+/// A preset's full model and time values.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Preset {
+    /// The preset's name.
+    pub name: &'static str,
+    /// Every model value by API name (the shape of a spec's `model`).
+    #[schema(value_type = Object)]
+    pub model: indexmap::IndexMap<&'static str, f64>,
+    /// Every parameter with unit and description.
+    pub parameters: Vec<PresetParameter>,
+    /// The default time grid.
+    pub time: crate::jobs::TimeSpec,
+}
+
+/// What `/healthz` answers.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// `ok`.
+    pub status: &'static str,
+}
+
+/// A progress or status event of `/v1/jobs/{id}/events`.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct JobEvent {
+    /// The job's id.
+    pub id: Uuid,
+    /// Its status.
+    pub status: JobStatus,
+    /// Fraction done.
+    pub progress: f64,
+    /// Why it failed.
+    pub error: Option<String>,
+}
+
+/// Submit a job spec; it is validated and queued.
+#[utoipa::path(
+    post, path = "/v1/jobs", tag = "jobs",
+    request_body(content = JobSpec, content_type = "application/json", description = "A job spec (API.md); defaults are filled in"),
+    params(("Idempotency-Key" = Option<String>, Header, description = "Same key and body return the same job")),
+    responses(
+        (status = 202, description = "Accepted and queued", body = Job, headers(("Location" = String, description = "/v1/jobs/{id}"))),
+        (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Refused spec, with every problem in `errors`", body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "Queue full; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn submit_job(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    JsonBody(body): JsonBody,
+) -> Result<Response, ApiError> {
+    if state.stopping.load(Ordering::Relaxed) {
+        return Err(ApiError::Unavailable("the service is stopping".into()));
+    }
+    let key = idempotency_key(&headers)?;
+    let spec = parse_spec(&body, &state.settings.limits).map_err(|errors| {
+        state.metrics.refused.fetch_add(1, Ordering::Relaxed);
+        ApiError::InvalidSpec(errors)
+    })?;
+    let new = NewJob {
+        id: Uuid::now_v7(),
+        spec,
+        max_attempts: state.settings.max_attempts,
+        idempotency: key.map(|k| (k, state.settings.idempotency_ttl)),
+        max_queue_depth: state.settings.max_queue_depth,
+    };
+    let submitted = state.store.submit(new).await.map_err(|e| {
+        state.metrics.refused.fetch_add(1, Ordering::Relaxed);
+        match e {
+            StoreError::QueueFull(depth) => ApiError::QueueFull { depth, retry_after: 5 },
+            e => ApiError::Store(e),
+        }
+    })?;
+    if submitted.created {
+        state.metrics.submitted.fetch_add(1, Ordering::Relaxed);
+        state.wake.notify_one();
+    }
+    let location = format!("/v1/jobs/{}", submitted.job.id);
+    let mut response = (StatusCode::ACCEPTED, Json(submitted.job)).into_response();
+    response.headers_mut().insert(header::LOCATION, HeaderValue::from_str(&location).expect("ascii"));
+    if !submitted.created {
+        response.headers_mut().insert("idempotent-replayed", HeaderValue::from_static("true"));
+    }
+    Ok(response)
+}
+
+fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
+    let Some(v) = headers.get("idempotency-key") else { return Ok(None) };
+    let bad = || ApiError::bad_field("Idempotency-Key", "must be 1 to 255 visible ASCII characters");
+    let s = v.to_str().map_err(|_| bad())?.trim();
+    if s.is_empty() || s.len() > 255 || !s.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(bad());
+    }
+    Ok(Some(s.to_string()))
+}
+
+/// List jobs, newest first, with cursor pagination.
+#[utoipa::path(
+    get, path = "/v1/jobs", tag = "jobs",
+    params(
+        ("limit" = Option<u32>, Query, description = "Jobs per page, 1 to 500 (default 50)"),
+        ("cursor" = Option<String>, Query, description = "The `next` of the previous page"),
+        ("status" = Option<JobStatus>, Query, description = "Only jobs of this status"),
+    ),
+    responses(
+        (status = 200, description = "A page of jobs", body = JobList),
+        (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPairs) -> Result<Response, ApiError> {
+    let mut limit = DEFAULT_PAGE;
+    let mut cursor = None;
+    let mut status = None;
+    for (k, v) in &query {
+        match k.as_str() {
+            "limit" => {
+                limit =
+                    v.parse::<u32>().ok().filter(|n| (1..=MAX_PAGE).contains(n)).ok_or_else(|| {
+                        ApiError::bad_field("limit", format!("must be from 1 to {MAX_PAGE}, not {v:?}"))
+                    })?
+            }
+            "cursor" => {
+                cursor = Some(
+                    Uuid::parse_str(v).map_err(|_| ApiError::bad_field("cursor", "must be the `next` of a page"))?,
+                )
+            }
+            "status" => {
+                status = Some(JobStatus::parse(v).ok_or_else(|| {
+                    ApiError::bad_field(
+                        "status",
+                        format!("must be one of queued, running, succeeded, failed, cancelled, not {v:?}"),
+                    )
+                })?)
+            }
+            other => return Err(ApiError::bad_field(other, "unknown query parameter; expected limit, cursor, status")),
+        }
+    }
+    let page = state.store.list(cursor, limit, status).await?;
+    let next_url = page.next.map(|n| {
+        let mut url = format!("/v1/jobs?limit={limit}&cursor={n}");
+        if let Some(s) = status {
+            url.push_str(&format!("&status={}", s.as_str()));
+        }
+        url
+    });
+    let mut response =
+        Json(JobList { jobs: page.jobs, next: page.next.map(|n| n.to_string()), next_url: next_url.clone() })
+            .into_response();
+    if let Some(url) = next_url {
+        if let Ok(v) = HeaderValue::from_str(&format!("<{url}>; rel=\"next\"")) {
+            response.headers_mut().insert(header::LINK, v);
+        }
+    }
+    Ok(response)
+}
+
+/// One job: status, progress, timings, error, spec.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}", tag = "jobs",
+    params(("id" = Uuid, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "The job", body = Job),
+        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Json<Job>, ApiError> {
+    Ok(Json(find_job(&state, id).await?))
+}
+
+async fn find_job(state: &AppState, id: Uuid) -> Result<Job, ApiError> {
+    state.store.get(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))
+}
+
+/// The result of a succeeded job (from the cache, or decoded from the store and cached).
+async fn load_result(state: &AppState, id: Uuid) -> Result<std::sync::Arc<CachedResult>, ApiError> {
+    if let Some(hit) = state.cache.get(id) {
+        return Ok(hit);
+    }
+    let job = find_job(state, id).await?;
+    if job.status != JobStatus::Succeeded {
+        return Err(ApiError::NotReady(job.status));
+    }
+    let result: JobResult = state
+        .store
+        .result(id)
+        .await?
+        .ok_or_else(|| ApiError::Internal(format!("job {id} succeeded but has no stored result")))?;
+    Ok(state.cache.insert(id, result))
+}
+
+/// The result of a succeeded job, optionally some outputs and fewer points.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/result", tag = "jobs",
+    params(
+        ("id" = Uuid, Path, description = "The job's id"),
+        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep, e.g. x1,y1"),
+        ("max_points" = Option<usize>, Query, description = "At most this many time points (stride downsampling, first and last kept; t and every series the same points)"),
+    ),
+    responses(
+        (status = 200, description = "The result", body = JobResult),
+        (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The job has not succeeded", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_result(
+    State(state): State<AppState>,
+    JobId(id): JobId,
+    QueryPairs(query): QueryPairs,
+) -> Result<Response, ApiError> {
+    let view = ResultView::from_query(&query)?;
+    let cached = load_result(&state, id).await?;
+    let body = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, ApiError> {
+        if view.is_whole() {
+            return Ok(cached.json().to_vec());
+        }
+        let r = view.apply(&cached.result)?;
+        serde_json::to_vec(&r).map_err(|e| ApiError::Internal(e.to_string()))
+    });
+    let body = body.await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], Body::from(body)).into_response())
+}
+
+/// The result as CSV: `t`, then `<label>.<coord>.mean`, `.std` (and the Monte Carlo standard errors).
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/result.csv", tag = "jobs",
+    params(
+        ("id" = Uuid, Path, description = "The job's id"),
+        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep"),
+        ("max_points" = Option<usize>, Query, description = "At most this many rows (stride downsampling)"),
+    ),
+    responses(
+        (status = 200, description = "The result as CSV", body = String, content_type = "text/csv"),
+        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The job has not succeeded", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_result_csv(
+    State(state): State<AppState>,
+    JobId(id): JobId,
+    QueryPairs(query): QueryPairs,
+) -> Result<Response, ApiError> {
+    let view = ResultView::from_query(&query)?;
+    let cached = load_result(&state, id).await?;
+    let csv = tokio::task::spawn_blocking(move || -> Result<String, ApiError> {
+        Ok(if view.is_whole() { to_csv(&cached.result) } else { to_csv(&view.apply(&cached.result)?) })
+    });
+    let csv = csv.await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("text/csv; charset=utf-8"))], csv).into_response())
+}
+
+/// Cancel a job: a queued one at once, a running one at its next check.
+#[utoipa::path(
+    post, path = "/v1/jobs/{id}/cancel", tag = "jobs",
+    params(("id" = Uuid, Path, description = "The job's id")),
+    responses(
+        (status = 202, description = "Cancel accepted; the job as it is now", body = Job),
+        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn cancel_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Response, ApiError> {
+    let job = state.store.cancel(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))?;
+    if let Some(flag) = state.running.lock().expect("running lock").get(&id) {
+        flag.store(true, Ordering::Relaxed);
+    }
+    Ok((StatusCode::ACCEPTED, Json(job)).into_response())
+}
+
+/// Server-sent events: `status` and `progress` events (data: a [`JobEvent`]) until the job ends.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/events", tag = "jobs",
+    params(("id" = Uuid, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "An event stream of `status` and `progress` events; data is a JobEvent", body = JobEvent, content_type = "text/event-stream"),
+        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn job_events(
+    State(state): State<AppState>,
+    JobId(id): JobId,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let first = find_job(&state, id).await?;
+    struct Follow {
+        state: AppState,
+        id: Uuid,
+        last: Option<(JobStatus, f64)>,
+        pending: Option<Job>,
+        done: bool,
+    }
+    let start = Follow { state, id, last: None, pending: Some(first), done: false };
+    let stream = futures::stream::unfold(start, |mut f| async move {
+        loop {
+            if f.done {
+                return None;
+            }
+            let job = match f.pending.take() {
+                Some(j) => j,
+                None => {
+                    let mut stop = f.state.stop.clone();
+                    if *stop.borrow() {
+                        return None;
+                    }
+                    tokio::select! {
+                        _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+                        _ = stop.changed() => return None,
+                    }
+                    match f.state.store.get(f.id).await {
+                        Ok(Some(j)) => j,
+                        _ => return None,
+                    }
+                }
+            };
+            let kind = match f.last {
+                Some((s, _)) if s != job.status => "status",
+                None => "status",
+                Some((_, p)) if (p - job.progress).abs() > 1e-12 => "progress",
+                Some(_) => continue,
+            };
+            f.last = Some((job.status, job.progress));
+            f.done = job.status.is_terminal();
+            let data = JobEvent { id: job.id, status: job.status, progress: job.progress, error: job.error };
+            let event = Event::default().event(kind).json_data(&data).unwrap_or_default();
+            return Some((Ok(event), f));
+        }
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
+
+/// The preset `guerine2015`: every model value and the default time grid.
+#[utoipa::path(
+    get, path = "/v1/presets/guerine2015", tag = "service",
+    responses((status = 200, description = "The preset", body = Preset))
+)]
+pub async fn preset() -> Json<Preset> {
+    let set = ParameterSet::guerine2015();
+    let parameters: Vec<PresetParameter> = set
+        .iter()
+        .map(|(p, value)| PresetParameter { name: p.name(), value, unit: p.unit(), description: p.description() })
+        .collect();
+    let grid = TimeGrid::GUERINE2015;
+    Json(Preset {
+        name: "guerine2015",
+        model: parameters.iter().map(|p| (p.name, p.value)).collect(),
+        parameters,
+        time: crate::jobs::TimeSpec { mesh_periods: grid.mesh_periods, steps_per_period: grid.steps_per_period },
+    })
+}
+
+/// 200 when the service and its database answer.
+#[utoipa::path(
+    get, path = "/healthz", tag = "service",
+    responses(
+        (status = 200, description = "Healthy", body = Health),
+        (status = 503, description = "The database does not answer", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn healthz(State(state): State<AppState>) -> Result<Json<Health>, ApiError> {
+    match tokio::time::timeout(Duration::from_secs(5), state.store.ping()).await {
+        Ok(Ok(())) => Ok(Json(Health { status: "ok" })),
+        Ok(Err(e)) => {
+            tracing::error!(error = %e, "health check failed");
+            Err(ApiError::Unavailable("the database does not answer".into()))
+        }
+        Err(_) => Err(ApiError::Unavailable("the database did not answer within 5 s".into())),
+    }
+}
+
+/// Prometheus metrics: jobs by status, queue depth, solver durations.
+#[utoipa::path(
+    get, path = "/metrics", tag = "service",
+    responses((status = 200, description = "Prometheus text exposition", body = String, content_type = "text/plain"))
+)]
+pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError> {
+    let counts = state.store.counts().await?;
+    let text = state.metrics.render(&counts);
+    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4"))], text).into_response())
+}
+
+/// This document (OpenAPI 3.1).
+#[utoipa::path(
+    get, path = "/openapi.json", tag = "service",
+    responses((status = 200, description = "The OpenAPI 3.1 document", body = Object))
+)]
+pub async fn openapi_json(State(state): State<AppState>) -> Response {
+    let doc = state.openapi_json.get().cloned().unwrap_or_default();
+    ([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], doc).into_response()
+}
+
+/// Any path no route matches.
+pub async fn no_route(method: Method, uri: Uri) -> ApiError {
+    ApiError::NotFound(format!("no route for {method} {}", uri.path()))
+}
+
+/// A route that exists, with another method.
+pub async fn method_not_allowed() -> ApiError {
+    ApiError::MethodNotAllowed
+}
+
+/// A handler that panicked: a 500 problem, the panic logged.
+pub fn panic_response(err: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let what = err
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| err.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_default();
+    ApiError::Internal(format!("handler panicked: {what}")).into_response()
+}

@@ -1,0 +1,274 @@
+//! Result views: output selection, downsampling, CSV, and the in-memory cache of decoded results.
+
+use std::collections::{HashMap, VecDeque};
+use std::fmt::Write;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use axum::body::Bytes;
+use uuid::Uuid;
+
+use super::error::ApiError;
+use crate::jobs::{JobResult, SeriesResult};
+use crate::model::COORDINATES;
+
+/// How a client wants a result: some outputs, at most some points.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResultView {
+    /// Coordinates to keep (all when `None`).
+    pub outputs: Option<Vec<String>>,
+    /// Most time points to return (stride downsampling; all when `None`).
+    pub max_points: Option<usize>,
+}
+
+impl ResultView {
+    /// Reads `outputs=x1,y1` and `max_points=N` from query pairs; unknown parameters are refused.
+    pub fn from_query(pairs: &[(String, String)]) -> Result<ResultView, ApiError> {
+        let mut view = ResultView::default();
+        for (key, value) in pairs {
+            match key.as_str() {
+                "outputs" => {
+                    let names: Vec<String> =
+                        value.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::to_owned).collect();
+                    if names.is_empty() {
+                        return Err(ApiError::bad_field("outputs", "must list at least one coordinate"));
+                    }
+                    if let Some(bad) = names.iter().find(|n| !COORDINATES.contains(&n.as_str())) {
+                        return Err(ApiError::bad_field(
+                            "outputs",
+                            format!("unknown coordinate {bad:?}; expected some of {}", COORDINATES.join(",")),
+                        ));
+                    }
+                    view.outputs = Some(names);
+                }
+                "max_points" => match value.parse::<usize>() {
+                    Ok(n) if n >= 2 => view.max_points = Some(n),
+                    _ => {
+                        return Err(ApiError::bad_field(
+                            "max_points",
+                            format!("must be a whole number of at least 2, not {value:?}"),
+                        ))
+                    }
+                },
+                other => {
+                    return Err(ApiError::bad_field(other, "unknown query parameter; expected outputs, max_points"))
+                }
+            }
+        }
+        Ok(view)
+    }
+
+    /// Whether the view is the whole result.
+    pub fn is_whole(&self) -> bool {
+        self.outputs.is_none() && self.max_points.is_none()
+    }
+
+    /// The result as this view shows it.
+    pub fn apply(&self, result: &JobResult) -> Result<JobResult, ApiError> {
+        if let Some(outputs) = &self.outputs {
+            let computed: Vec<&String> = result.solvers.first().map(|s| s.series.keys().collect()).unwrap_or_default();
+            if let Some(missing) = outputs.iter().find(|o| !computed.contains(o)) {
+                let list: Vec<&str> = computed.iter().map(|s| s.as_str()).collect();
+                return Err(ApiError::bad_field(
+                    "outputs",
+                    format!("{missing} was not computed by this job; it has {}", list.join(",")),
+                ));
+            }
+        }
+        let idx = self.max_points.map(|m| stride_indices(result.t.len(), m));
+        let pick = |v: &Vec<f64>| match &idx {
+            Some(idx) => idx.iter().filter_map(|&i| v.get(i).copied()).collect(),
+            None => v.clone(),
+        };
+        let solvers = result
+            .solvers
+            .iter()
+            .map(|s| {
+                let series = s
+                    .series
+                    .iter()
+                    .filter(|(name, _)| self.outputs.as_ref().is_none_or(|o| o.contains(name)))
+                    .map(|(name, r)| {
+                        (
+                            name.clone(),
+                            SeriesResult {
+                                mean: pick(&r.mean),
+                                std: pick(&r.std),
+                                mean_stderr: r.mean_stderr.as_ref().map(pick),
+                                std_stderr: r.std_stderr.as_ref().map(pick),
+                            },
+                        )
+                    })
+                    .collect();
+                crate::jobs::SolverResult { series, ..s.clone_without_series() }
+            })
+            .collect();
+        Ok(JobResult { job_id: result.job_id.clone(), t: pick(&result.t), solvers })
+    }
+}
+
+trait CloneWithoutSeries {
+    fn clone_without_series(&self) -> Self;
+}
+
+impl CloneWithoutSeries for crate::jobs::SolverResult {
+    fn clone_without_series(&self) -> Self {
+        crate::jobs::SolverResult {
+            label: self.label.clone(),
+            method: self.method.clone(),
+            elapsed_s: self.elapsed_s,
+            series: Default::default(),
+            samples: self.samples,
+            error_estimate: self.error_estimate,
+            runs: self.runs,
+            system_size: self.system_size,
+        }
+    }
+}
+
+/// `m` indices spread evenly over `0..n`, first and last included (stride downsampling: every kept point is
+/// a real sample, and `t` and every series keep the same points).
+pub fn stride_indices(n: usize, m: usize) -> Vec<usize> {
+    if m >= n || n < 2 {
+        return (0..n).collect();
+    }
+    let m = m.max(2);
+    (0..m).map(|i| (i * (n - 1) * 2 + (m - 1)) / (2 * (m - 1))).collect()
+}
+
+/// The result as CSV: `t`, then `<label>.<coord>.mean`, `.std` (and `.mean_stderr`, `.std_stderr` for Monte
+/// Carlo) for every solver and coordinate.
+pub fn to_csv(result: &JobResult) -> String {
+    let mut columns: Vec<(String, &Vec<f64>)> = vec![("t".to_string(), &result.t)];
+    for s in &result.solvers {
+        for (name, r) in &s.series {
+            columns.push((format!("{}.{name}.mean", s.label), &r.mean));
+            columns.push((format!("{}.{name}.std", s.label), &r.std));
+            if let Some(v) = &r.mean_stderr {
+                columns.push((format!("{}.{name}.mean_stderr", s.label), v));
+            }
+            if let Some(v) = &r.std_stderr {
+                columns.push((format!("{}.{name}.std_stderr", s.label), v));
+            }
+        }
+    }
+    let mut out = String::with_capacity(result.t.len() * columns.len() * 22);
+    out.push_str(&columns.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(","));
+    out.push('\n');
+    for i in 0..result.t.len() {
+        for (j, (_, col)) in columns.iter().enumerate() {
+            if j > 0 {
+                out.push(',');
+            }
+            if let Some(x) = col.get(i) {
+                let _ = write!(out, "{x:e}");
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// A decoded result, with its whole JSON once someone asked for it.
+pub struct CachedResult {
+    /// The result.
+    pub result: JobResult,
+    json: OnceLock<Bytes>,
+}
+
+impl CachedResult {
+    /// The whole result as JSON, serialised once.
+    pub fn json(&self) -> Bytes {
+        self.json.get_or_init(|| Bytes::from(serde_json::to_vec(&self.result).expect("a result serialises"))).clone()
+    }
+}
+
+/// Decoded results kept in memory up to a byte budget, oldest evicted first.
+pub struct ResultCache {
+    budget: usize,
+    inner: Mutex<CacheInner>,
+}
+
+#[derive(Default)]
+struct CacheInner {
+    map: HashMap<Uuid, (Arc<CachedResult>, usize)>,
+    order: VecDeque<Uuid>,
+    used: usize,
+}
+
+impl ResultCache {
+    /// A cache of at most `budget` bytes (estimated).
+    pub fn new(budget: usize) -> ResultCache {
+        ResultCache { budget, inner: Mutex::default() }
+    }
+
+    /// The cached result of a job.
+    pub fn get(&self, id: Uuid) -> Option<Arc<CachedResult>> {
+        self.inner.lock().expect("cache lock").map.get(&id).map(|(r, _)| r.clone())
+    }
+
+    /// Caches a result and returns it.
+    pub fn insert(&self, id: Uuid, result: JobResult) -> Arc<CachedResult> {
+        let floats = result.t.len()
+            + result
+                .solvers
+                .iter()
+                .flat_map(|s| s.series.values())
+                .map(|r| {
+                    r.mean.len()
+                        + r.std.len()
+                        + r.mean_stderr.as_ref().map_or(0, Vec::len)
+                        + r.std_stderr.as_ref().map_or(0, Vec::len)
+                })
+                .sum::<usize>();
+        // 8 bytes decoded plus about 22 as JSON text.
+        let weight = floats * 30 + 1024;
+        let entry = Arc::new(CachedResult { result, json: OnceLock::new() });
+        if weight > self.budget {
+            return entry;
+        }
+        let mut inner = self.inner.lock().expect("cache lock");
+        if let Some((_, w)) = inner.map.insert(id, (entry.clone(), weight)) {
+            inner.used -= w;
+            inner.order.retain(|x| *x != id);
+        }
+        inner.used += weight;
+        inner.order.push_back(id);
+        while inner.used > self.budget {
+            let Some(old) = inner.order.pop_front() else { break };
+            if let Some((_, w)) = inner.map.remove(&old) {
+                inner.used -= w;
+            }
+        }
+        entry
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stride_keeps_first_and_last_and_spreads_evenly() {
+        assert_eq!(stride_indices(11, 3), vec![0, 5, 10]);
+        assert_eq!(stride_indices(10001, 1000).len(), 1000);
+        assert_eq!(*stride_indices(10001, 1000).last().unwrap(), 10000);
+        assert_eq!(stride_indices(5, 10), vec![0, 1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn view_refuses_bad_query_naming_the_field() {
+        let q = |k: &str, v: &str| vec![(k.to_string(), v.to_string())];
+        for (k, v) in
+            [("max_points", "0"), ("max_points", "abc"), ("max_points", "-3"), ("outputs", "zz"), ("outputs", "")]
+        {
+            match ResultView::from_query(&q(k, v)) {
+                Err(ApiError::BadRequest { errors, .. }) => assert_eq!(errors[0].path, k),
+                other => panic!("{k}={v}: {other:?}"),
+            }
+        }
+        assert_eq!(
+            ResultView::from_query(&q("outputs", "x1,y1")).unwrap().outputs,
+            Some(vec!["x1".to_string(), "y1".to_string()])
+        );
+    }
+}

@@ -1,0 +1,168 @@
+//! Compact result storage: small JSON metadata plus one deflated blob of little-endian f64 arrays.
+
+use std::io::{Read, Write};
+
+use indexmap::IndexMap;
+use serde::{Deserialize, Serialize};
+
+use super::StoreError;
+use crate::jobs::{JobResult, SeriesResult, SolverResult};
+
+#[derive(Serialize, Deserialize)]
+struct Meta {
+    job_id: String,
+    /// Length of every array in the blob, in blob order.
+    lengths: Vec<usize>,
+    solvers: Vec<SolverMeta>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SolverMeta {
+    label: String,
+    method: String,
+    elapsed_s: f64,
+    samples: Option<u64>,
+    error_estimate: Option<f64>,
+    runs: u64,
+    system_size: usize,
+    /// Output name and whether it carries the two standard-error arrays.
+    series: Vec<(String, bool)>,
+}
+
+/// Encodes a result as (metadata JSON, deflated arrays). Refuses non-finite numbers.
+pub fn encode(result: &JobResult) -> Result<(String, Vec<u8>), StoreError> {
+    if !result.is_finite() {
+        return Err(StoreError::NonFinite);
+    }
+    let mut arrays: Vec<&[f64]> = vec![&result.t];
+    let mut solvers = Vec::with_capacity(result.solvers.len());
+    for s in &result.solvers {
+        let mut series = Vec::with_capacity(s.series.len());
+        for (name, r) in &s.series {
+            arrays.push(&r.mean);
+            arrays.push(&r.std);
+            let stderr = match (&r.mean_stderr, &r.std_stderr) {
+                (Some(m), Some(d)) => {
+                    arrays.push(m);
+                    arrays.push(d);
+                    true
+                }
+                _ => false,
+            };
+            series.push((name.clone(), stderr));
+        }
+        solvers.push(SolverMeta {
+            label: s.label.clone(),
+            method: s.method.clone(),
+            elapsed_s: s.elapsed_s,
+            samples: s.samples,
+            error_estimate: s.error_estimate,
+            runs: s.runs,
+            system_size: s.system_size,
+            series,
+        });
+    }
+    let meta = Meta { job_id: result.job_id.clone(), lengths: arrays.iter().map(|a| a.len()).collect(), solvers };
+    // Fast compression: results are written once, read often, and f64 noise barely compresses anyway.
+    let mut enc = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
+    let mut buf = Vec::with_capacity(arrays.iter().map(|a| a.len() * 8).sum());
+    for a in &arrays {
+        for x in *a {
+            buf.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    enc.write_all(&buf).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    let data = enc.finish().map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    let meta = serde_json::to_string(&meta).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    Ok((meta, data))
+}
+
+/// Decodes what [`encode`] wrote.
+pub fn decode(meta: &str, data: &[u8]) -> Result<JobResult, StoreError> {
+    let corrupt = |e: &dyn std::fmt::Display| StoreError::Corrupt(e.to_string());
+    let meta: Meta = serde_json::from_str(meta).map_err(|e| corrupt(&e))?;
+    let total: usize = meta.lengths.iter().sum();
+    let mut raw = Vec::with_capacity(total * 8);
+    flate2::read::DeflateDecoder::new(data).read_to_end(&mut raw).map_err(|e| corrupt(&e))?;
+    if raw.len() != total * 8 {
+        return Err(StoreError::Corrupt(format!("blob holds {} bytes, metadata says {}", raw.len(), total * 8)));
+    }
+    let mut floats = raw.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
+    let mut lengths = meta.lengths.iter();
+    let mut next = || -> Result<Vec<f64>, StoreError> {
+        let n = *lengths.next().ok_or_else(|| StoreError::Corrupt("fewer arrays than metadata".into()))?;
+        Ok(floats.by_ref().take(n).collect())
+    };
+    let t = next()?;
+    let mut solvers = Vec::with_capacity(meta.solvers.len());
+    for s in meta.solvers {
+        let mut series = IndexMap::with_capacity(s.series.len());
+        for (name, stderr) in s.series {
+            let mean = next()?;
+            let std = next()?;
+            let (mean_stderr, std_stderr) = if stderr { (Some(next()?), Some(next()?)) } else { (None, None) };
+            series.insert(name, SeriesResult { mean, std, mean_stderr, std_stderr });
+        }
+        solvers.push(SolverResult {
+            label: s.label,
+            method: s.method,
+            elapsed_s: s.elapsed_s,
+            series,
+            samples: s.samples,
+            error_estimate: s.error_estimate,
+            runs: s.runs,
+            system_size: s.system_size,
+        });
+    }
+    Ok(JobResult { job_id: meta.job_id, t, solvers })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> JobResult {
+        let mut series = IndexMap::new();
+        series.insert(
+            "x1".to_string(),
+            SeriesResult {
+                mean: vec![1.0, -2.5e-9, 3.0],
+                std: vec![0.0, 1e-300, 2.0],
+                mean_stderr: Some(vec![0.1, 0.2, 0.3]),
+                std_stderr: Some(vec![0.4, 0.5, 0.6]),
+            },
+        );
+        series.insert(
+            "y1".to_string(),
+            SeriesResult { mean: vec![4.0; 3], std: vec![5.0; 3], mean_stderr: None, std_stderr: None },
+        );
+        JobResult {
+            job_id: "abc".into(),
+            t: vec![0.0, 1e-5, 2e-5],
+            solvers: vec![SolverResult {
+                label: "mc-10".into(),
+                method: "mc".into(),
+                elapsed_s: 0.5,
+                series,
+                samples: Some(10),
+                error_estimate: Some(0.01),
+                runs: 10,
+                system_size: 8,
+            }],
+        }
+    }
+
+    #[test]
+    fn codec_round_trips_bit_for_bit() {
+        let r = sample();
+        let (meta, data) = encode(&r).unwrap();
+        assert_eq!(decode(&meta, &data).unwrap(), r);
+    }
+
+    #[test]
+    fn codec_refuses_nan() {
+        let mut r = sample();
+        r.solvers[0].series[0].std[1] = f64::NAN;
+        assert!(matches!(encode(&r), Err(StoreError::NonFinite)));
+    }
+}

@@ -1,0 +1,232 @@
+//! The job store: a [`JobStore`] trait (what the service needs from a database) and its SQLite adapter.
+//!
+//! Every change a worker makes to a running job is fenced on the attempt number it claimed, so a worker whose
+//! lease was reclaimed can never overwrite the newer attempt.
+
+pub mod codec;
+pub mod sqlite;
+
+use chrono::{DateTime, Utc};
+use futures::future::BoxFuture;
+use serde::Serialize;
+use uuid::Uuid;
+
+use crate::jobs::{JobResult, JobSpec};
+
+pub use sqlite::SqliteStore;
+
+/// Errors of the store layer.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The database refused or failed an operation.
+    #[error("database error: {0}")]
+    Database(#[from] sqlx::Error),
+    /// Migrations could not be applied.
+    #[error("migration error: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The same idempotency key came with another body.
+    #[error("the idempotency key was already used with another body")]
+    IdempotencyMismatch,
+    /// The queue holds its maximum number of jobs.
+    #[error("the queue is full ({0} jobs)")]
+    QueueFull(u64),
+    /// A result with a NaN or an infinity; never stored.
+    #[error("the result holds a non-finite number")]
+    NonFinite,
+    /// Stored data that cannot be decoded.
+    #[error("corrupt stored data: {0}")]
+    Corrupt(String),
+    /// The database URL names no supported engine.
+    #[error("unsupported database URL (expected sqlite://PATH): {0}")]
+    UnsupportedUrl(String),
+}
+
+/// The life of a job: `queued` → `running` → `succeeded` | `failed` | `cancelled` (and back to `queued`
+/// when a lease is lost or the service stops).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    /// Waiting for a worker.
+    Queued,
+    /// Claimed by a worker holding a lease.
+    Running,
+    /// Finished with a stored result.
+    Succeeded,
+    /// Finished with an error.
+    Failed,
+    /// Stopped on request.
+    Cancelled,
+}
+
+impl JobStatus {
+    /// Every status, in life order.
+    pub const ALL: [JobStatus; 5] =
+        [JobStatus::Queued, JobStatus::Running, JobStatus::Succeeded, JobStatus::Failed, JobStatus::Cancelled];
+
+    /// The status's API name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// Parses an API name.
+    pub fn parse(s: &str) -> Option<JobStatus> {
+        JobStatus::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+
+    /// Whether the job will not change any more.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled)
+    }
+}
+
+/// A job as the API shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Job {
+    /// The job's id (UUID v7).
+    pub id: Uuid,
+    /// The spec's free-form name.
+    pub name: Option<String>,
+    /// Where the job is in its life.
+    pub status: JobStatus,
+    /// Fraction done, 0 to 1.
+    pub progress: f64,
+    /// Times a worker has claimed the job.
+    pub attempts: u32,
+    /// Claims allowed before the job fails.
+    pub max_attempts: u32,
+    /// Whether a cancel was asked for a running job.
+    pub cancel_requested: bool,
+    /// When the job was accepted.
+    pub created_at: DateTime<Utc>,
+    /// When the current (or last) attempt started.
+    pub started_at: Option<DateTime<Utc>>,
+    /// When the job ended.
+    pub finished_at: Option<DateTime<Utc>>,
+    /// Why the job failed.
+    pub error: Option<String>,
+    /// The spec, as normalised.
+    pub spec: JobSpec,
+}
+
+/// A job to insert.
+#[derive(Debug, Clone)]
+pub struct NewJob {
+    /// Its id.
+    pub id: Uuid,
+    /// The normalised spec.
+    pub spec: JobSpec,
+    /// Claims allowed.
+    pub max_attempts: u32,
+    /// The client's idempotency key, with how long it stays valid.
+    pub idempotency: Option<(String, std::time::Duration)>,
+    /// Most queued jobs; past it the job is refused.
+    pub max_queue_depth: u64,
+}
+
+/// What a submission did.
+#[derive(Debug, Clone)]
+pub struct Submitted {
+    /// The job (the earlier one for a replayed idempotency key).
+    pub job: Job,
+    /// False when an idempotency key matched an earlier job.
+    pub created: bool,
+}
+
+/// A job claimed by a worker: run it and report back fenced on `attempt`.
+#[derive(Debug, Clone)]
+pub struct Claim {
+    /// The job's id.
+    pub id: Uuid,
+    /// The attempt number this claim holds.
+    pub attempt: u32,
+    /// The spec to run.
+    pub spec: JobSpec,
+}
+
+/// The answer to a heartbeat.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lease {
+    /// Lease renewed; keep going.
+    Held,
+    /// Lease renewed, but a cancel was asked.
+    CancelRequested,
+    /// The attempt is no longer ours (reclaimed or finished): stop and write nothing.
+    Lost,
+}
+
+/// A page of jobs, newest first.
+#[derive(Debug, Clone)]
+pub struct JobPage {
+    /// The jobs.
+    pub jobs: Vec<Job>,
+    /// The cursor of the next page, if there is one.
+    pub next: Option<Uuid>,
+}
+
+/// Store-wide counts for `/metrics`.
+#[derive(Debug, Clone, Default)]
+pub struct Counts {
+    /// Jobs per status.
+    pub by_status: Vec<(JobStatus, u64)>,
+}
+
+/// Shorthand for the store's futures.
+pub type StoreFuture<'a, T> = BoxFuture<'a, Result<T, StoreError>>;
+
+/// What the service needs from a job database. One adapter per engine (SQLite now, PostgreSQL later).
+pub trait JobStore: Send + Sync + 'static {
+    /// Answers when the database does.
+    fn ping(&self) -> StoreFuture<'_, ()>;
+    /// Inserts a job (or returns the one its idempotency key names).
+    fn submit(&self, job: NewJob) -> StoreFuture<'_, Submitted>;
+    /// One job.
+    fn get(&self, id: Uuid) -> StoreFuture<'_, Option<Job>>;
+    /// Jobs newest first, after the cursor `before`, optionally of one status.
+    fn list(&self, before: Option<Uuid>, limit: u32, status: Option<JobStatus>) -> StoreFuture<'_, JobPage>;
+    /// Cancels a queued job at once, flags a running one; returns the job after the change.
+    fn cancel(&self, id: Uuid) -> StoreFuture<'_, Option<Job>>;
+    /// Claims the oldest queued job for `owner` with a lease of `lease`.
+    fn claim(&self, owner: &str, lease: std::time::Duration) -> StoreFuture<'_, Option<Claim>>;
+    /// Renews a lease and records progress.
+    fn heartbeat(&self, id: Uuid, attempt: u32, progress: f64, lease: std::time::Duration) -> StoreFuture<'_, Lease>;
+    /// Stores the result and marks the job succeeded; false when the attempt was fenced out.
+    fn complete(&self, id: Uuid, attempt: u32, result: &JobResult) -> StoreFuture<'_, bool>;
+    /// Marks the job failed with a reason; false when fenced out.
+    fn fail(&self, id: Uuid, attempt: u32, error: &str) -> StoreFuture<'_, bool>;
+    /// Marks the job cancelled; false when fenced out.
+    fn mark_cancelled(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool>;
+    /// Gives a job back to the queue without counting the attempt (the service is stopping).
+    fn requeue(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool>;
+    /// Returns running jobs whose lease expired (all running jobs with `all`) to the queue, or fails those
+    /// out of attempts; returns how many were touched.
+    fn reclaim(&self, all: bool) -> StoreFuture<'_, u64>;
+    /// The stored result of a succeeded job.
+    fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
+    /// Jobs per status.
+    fn counts(&self) -> StoreFuture<'_, Counts>;
+}
+
+/// Opens the store a database URL names.
+pub async fn open(url: &str) -> Result<std::sync::Arc<dyn JobStore>, StoreError> {
+    if url.starts_with("sqlite:") {
+        Ok(std::sync::Arc::new(SqliteStore::open(url).await?))
+    } else {
+        Err(StoreError::UnsupportedUrl(url.to_string()))
+    }
+}
+
+/// Milliseconds since the Unix epoch, now.
+pub(crate) fn now_ms() -> i64 {
+    Utc::now().timestamp_millis()
+}
+
+/// A stored millisecond time as a UTC time.
+pub(crate) fn from_ms(ms: i64) -> DateTime<Utc> {
+    DateTime::from_timestamp_millis(ms).unwrap_or_default()
+}

@@ -1,0 +1,426 @@
+//! The SQLite adapter: WAL, one writer connection (so writers queue in-process instead of meeting
+//! "database is locked"), a separate read pool, embedded migrations run at start-up.
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use sha2::{Digest, Sha256};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
+};
+use sqlx::Row;
+use uuid::Uuid;
+
+use super::{
+    codec, from_ms, now_ms, Claim, Counts, Job, JobPage, JobStatus, JobStore, Lease, NewJob, StoreError, StoreFuture,
+    Submitted,
+};
+use crate::jobs::{JobResult, JobSpec};
+
+/// Columns of a [`Job`], in the order [`job_from_row`] reads them.
+const JOB_COLUMNS: &str =
+    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
+
+/// A job store on one SQLite file.
+#[derive(Clone)]
+pub struct SqliteStore {
+    writer: SqlitePool,
+    reader: SqlitePool,
+}
+
+impl SqliteStore {
+    /// Opens (creating if missing) and migrates the database at `url` (`sqlite://PATH`).
+    pub async fn open(url: &str) -> Result<SqliteStore, StoreError> {
+        let options = SqliteConnectOptions::from_str(url)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(30))
+            .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .min_connections(1)
+            // Writers wait for the single connection; under a burst of submissions that is the queue.
+            .acquire_timeout(Duration::from_secs(120))
+            .connect_with(options.clone())
+            .await?;
+        sqlx::migrate!("./migrations").run(&writer).await?;
+        let reader = SqlitePoolOptions::new()
+            .max_connections(4)
+            .acquire_timeout(Duration::from_secs(60))
+            .connect_with(options)
+            .await?;
+        Ok(SqliteStore { writer, reader })
+    }
+
+    async fn get_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
+        let row = sqlx::query(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+            .bind(id.to_string())
+            .fetch_optional(&self.reader)
+            .await?;
+        row.map(|r| job_from_row(&r)).transpose()
+    }
+
+    async fn submit_job(&self, new: NewJob) -> Result<Submitted, StoreError> {
+        let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        let hash = hex(&Sha256::digest(spec_json.as_bytes()));
+        let now = now_ms();
+        let mut tx = self.writer.begin().await?;
+        if let Some((key, _)) = &new.idempotency {
+            let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?")
+                .bind(key)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if let Some(row) = earlier {
+                let id: String = row.try_get(0)?;
+                let earlier_hash: Option<String> = row.try_get(1)?;
+                let expires: Option<i64> = row.try_get(2)?;
+                if expires.is_some_and(|e| e > now) {
+                    tx.rollback().await?;
+                    if earlier_hash.as_deref() != Some(hash.as_str()) {
+                        return Err(StoreError::IdempotencyMismatch);
+                    }
+                    let id = Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+                    let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
+                    return Ok(Submitted { job, created: false });
+                }
+                // An expired key is free again.
+                sqlx::query("UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?")
+                    .bind(&id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+        }
+        let queued: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetch_one(&mut *tx).await?;
+        if queued as u64 >= new.max_queue_depth {
+            tx.rollback().await?;
+            return Err(StoreError::QueueFull(new.max_queue_depth));
+        }
+        let (key, key_hash, key_expires) = match &new.idempotency {
+            Some((key, ttl)) => (Some(key.clone()), Some(hash), Some(now + ttl.as_millis() as i64)),
+            None => (None, None, None),
+        };
+        sqlx::query(
+            "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
+             VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
+        )
+        .bind(new.id.to_string())
+        .bind(&new.spec.name)
+        .bind(&spec_json)
+        .bind(new.max_attempts as i64)
+        .bind(key)
+        .bind(key_hash)
+        .bind(key_expires)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        let job = Job {
+            id: new.id,
+            name: new.spec.name.clone(),
+            status: JobStatus::Queued,
+            progress: 0.0,
+            attempts: 0,
+            max_attempts: new.max_attempts,
+            cancel_requested: false,
+            created_at: from_ms(now),
+            started_at: None,
+            finished_at: None,
+            error: None,
+            spec: new.spec,
+        };
+        Ok(Submitted { job, created: true })
+    }
+
+    async fn list_jobs(
+        &self,
+        before: Option<Uuid>,
+        limit: u32,
+        status: Option<JobStatus>,
+    ) -> Result<JobPage, StoreError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR id < ?1) AND (?2 IS NULL OR status = ?2)
+             ORDER BY id DESC LIMIT ?3"
+        ))
+        .bind(before.map(|b| b.to_string()))
+        .bind(status.map(JobStatus::as_str))
+        .bind(limit as i64 + 1)
+        .fetch_all(&self.reader)
+        .await?;
+        let mut jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
+        let next = if jobs.len() > limit as usize {
+            jobs.truncate(limit as usize);
+            jobs.last().map(|j| j.id)
+        } else {
+            None
+        };
+        Ok(JobPage { jobs, next })
+    }
+
+    async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
+        let key = id.to_string();
+        let mut tx = self.writer.begin().await?;
+        sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'")
+            .bind(now_ms())
+            .bind(&key)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'")
+            .bind(&key)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        self.get_job(id).await
+    }
+
+    async fn claim_job(&self, owner: &str, lease: Duration) -> Result<Option<Claim>, StoreError> {
+        let now = now_ms();
+        let row = sqlx::query(
+            "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = ?1, lease_expires_at = ?2,
+                 started_at = ?3, progress = 0, error = NULL
+             WHERE id = (SELECT id FROM jobs WHERE status = 'queued' ORDER BY id LIMIT 1)
+             RETURNING id, attempts, spec",
+        )
+        .bind(owner)
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .fetch_optional(&self.writer)
+        .await?;
+        let Some(row) = row else { return Ok(None) };
+        let id: String = row.try_get(0)?;
+        let attempt: i64 = row.try_get(1)?;
+        let spec: String = row.try_get(2)?;
+        Ok(Some(Claim {
+            id: Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))?,
+            attempt: attempt as u32,
+            spec: parse_spec_column(&spec)?,
+        }))
+    }
+
+    async fn heartbeat_job(&self, id: Uuid, attempt: u32, progress: f64, lease: Duration) -> Result<Lease, StoreError> {
+        let row = sqlx::query(
+            "UPDATE jobs SET progress = ?1, lease_expires_at = ?2
+             WHERE id = ?3 AND attempts = ?4 AND status = 'running' RETURNING cancel_requested",
+        )
+        .bind(progress.clamp(0.0, 1.0))
+        .bind(now_ms() + lease.as_millis() as i64)
+        .bind(id.to_string())
+        .bind(attempt as i64)
+        .fetch_optional(&self.writer)
+        .await?;
+        Ok(match row {
+            None => Lease::Lost,
+            Some(r) if r.try_get::<i64, _>(0)? != 0 => Lease::CancelRequested,
+            Some(_) => Lease::Held,
+        })
+    }
+
+    async fn complete_job(&self, id: Uuid, attempt: u32, result: &JobResult) -> Result<bool, StoreError> {
+        // Encode outside the writer's transaction: the single writer is the service's bottleneck.
+        let (meta, data) = codec::encode(result)?;
+        let now = now_ms();
+        let key = id.to_string();
+        let mut tx = self.writer.begin().await?;
+        let done = sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', progress = 1, finished_at = ?1, lease_owner = NULL,
+                 lease_expires_at = NULL, error = NULL
+             WHERE id = ?2 AND attempts = ?3 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(&key)
+        .bind(attempt as i64)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 0 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query("INSERT OR REPLACE INTO results (job_id, meta, data, created_at) VALUES (?, ?, ?, ?)")
+            .bind(&key)
+            .bind(meta)
+            .bind(data)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn finish_job(
+        &self,
+        id: Uuid,
+        attempt: u32,
+        status: JobStatus,
+        error: Option<&str>,
+    ) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET status = ?1, error = ?2, finished_at = ?3, lease_owner = NULL, lease_expires_at = NULL
+             WHERE id = ?4 AND attempts = ?5 AND status = 'running'",
+        )
+        .bind(status.as_str())
+        .bind(error)
+        .bind(now_ms())
+        .bind(id.to_string())
+        .bind(attempt as i64)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn requeue_job(&self, id: Uuid, attempt: u32) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END,
+                 finished_at = CASE WHEN cancel_requested = 1 THEN ?3 ELSE NULL END,
+                 attempts = attempts - 1, progress = 0, started_at = NULL, lease_owner = NULL, lease_expires_at = NULL
+             WHERE id = ?1 AND attempts = ?2 AND status = 'running'",
+        )
+        .bind(id.to_string())
+        .bind(attempt as i64)
+        .bind(now_ms())
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn reclaim_jobs(&self, all: bool) -> Result<u64, StoreError> {
+        let now = now_ms();
+        let stale = "status = 'running' AND (?1 OR lease_expires_at IS NULL OR lease_expires_at < ?2)";
+        let mut tx = self.writer.begin().await?;
+        let cancelled = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = NULL, lease_expires_at = NULL
+             WHERE {stale} AND cancel_requested = 1"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let failed = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'failed', finished_at = ?2, lease_owner = NULL, lease_expires_at = NULL,
+                 error = 'gave up after ' || attempts || ' attempts: the worker stopped before finishing'
+             WHERE {stale} AND attempts >= max_attempts"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let requeued = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, lease_owner = NULL,
+                 lease_expires_at = NULL
+             WHERE {stale}"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(cancelled.rows_affected() + failed.rows_affected() + requeued.rows_affected())
+    }
+
+    async fn load_result(&self, id: Uuid) -> Result<Option<JobResult>, StoreError> {
+        let row = sqlx::query("SELECT meta, data FROM results WHERE job_id = ?")
+            .bind(id.to_string())
+            .fetch_optional(&self.reader)
+            .await?;
+        let Some(row) = row else { return Ok(None) };
+        let meta: String = row.try_get(0)?;
+        let data: Vec<u8> = row.try_get(1)?;
+        // Inflating a large result is CPU work; keep it off the async threads.
+        tokio::task::spawn_blocking(move || codec::decode(&meta, &data).map(Some))
+            .await
+            .map_err(|e| StoreError::Corrupt(e.to_string()))?
+    }
+
+    async fn count_jobs(&self) -> Result<Counts, StoreError> {
+        let rows = sqlx::query("SELECT status, COUNT(*) FROM jobs GROUP BY status").fetch_all(&self.reader).await?;
+        let mut by_status: Vec<(JobStatus, u64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
+        for r in rows {
+            let s: String = r.try_get(0)?;
+            let n: i64 = r.try_get(1)?;
+            if let Some(entry) = by_status.iter_mut().find(|(st, _)| st.as_str() == s) {
+                entry.1 = n as u64;
+            }
+        }
+        Ok(Counts { by_status })
+    }
+}
+
+impl JobStore for SqliteStore {
+    fn ping(&self) -> StoreFuture<'_, ()> {
+        Box::pin(async move {
+            sqlx::query("SELECT 1").execute(&self.reader).await?;
+            Ok(())
+        })
+    }
+    fn submit(&self, job: NewJob) -> StoreFuture<'_, Submitted> {
+        Box::pin(self.submit_job(job))
+    }
+    fn get(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
+        Box::pin(self.get_job(id))
+    }
+    fn list(&self, before: Option<Uuid>, limit: u32, status: Option<JobStatus>) -> StoreFuture<'_, JobPage> {
+        Box::pin(self.list_jobs(before, limit, status))
+    }
+    fn cancel(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
+        Box::pin(self.cancel_job(id))
+    }
+    fn claim(&self, owner: &str, lease: Duration) -> StoreFuture<'_, Option<Claim>> {
+        let owner = owner.to_string();
+        Box::pin(async move { self.claim_job(&owner, lease).await })
+    }
+    fn heartbeat(&self, id: Uuid, attempt: u32, progress: f64, lease: Duration) -> StoreFuture<'_, Lease> {
+        Box::pin(self.heartbeat_job(id, attempt, progress, lease))
+    }
+    fn complete(&self, id: Uuid, attempt: u32, result: &JobResult) -> StoreFuture<'_, bool> {
+        let result = result.clone();
+        Box::pin(async move { self.complete_job(id, attempt, &result).await })
+    }
+    fn fail(&self, id: Uuid, attempt: u32, error: &str) -> StoreFuture<'_, bool> {
+        let error = error.to_string();
+        Box::pin(async move { self.finish_job(id, attempt, JobStatus::Failed, Some(&error)).await })
+    }
+    fn mark_cancelled(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
+        Box::pin(self.finish_job(id, attempt, JobStatus::Cancelled, None))
+    }
+    fn requeue(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
+        Box::pin(self.requeue_job(id, attempt))
+    }
+    fn reclaim(&self, all: bool) -> StoreFuture<'_, u64> {
+        Box::pin(self.reclaim_jobs(all))
+    }
+    fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>> {
+        Box::pin(self.load_result(id))
+    }
+    fn counts(&self) -> StoreFuture<'_, Counts> {
+        Box::pin(self.count_jobs())
+    }
+}
+
+fn parse_spec_column(spec: &str) -> Result<JobSpec, StoreError> {
+    serde_json::from_str(spec).map_err(|e| StoreError::Corrupt(format!("stored spec: {e}")))
+}
+
+fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
+    let corrupt = |e: &dyn std::fmt::Display| StoreError::Corrupt(e.to_string());
+    let id: String = row.try_get(0)?;
+    let status: String = row.try_get(3)?;
+    let spec: String = row.try_get(2)?;
+    Ok(Job {
+        id: Uuid::parse_str(&id).map_err(|e| corrupt(&e))?,
+        name: row.try_get(1)?,
+        spec: parse_spec_column(&spec)?,
+        status: JobStatus::parse(&status).ok_or_else(|| corrupt(&format!("status {status}")))?,
+        progress: row.try_get(4)?,
+        attempts: row.try_get::<i64, _>(5)? as u32,
+        max_attempts: row.try_get::<i64, _>(6)? as u32,
+        cancel_requested: row.try_get::<i64, _>(7)? != 0,
+        created_at: from_ms(row.try_get(8)?),
+        started_at: row.try_get::<Option<i64>, _>(9)?.map(from_ms),
+        finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
+        error: row.try_get(11)?,
+    })
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
