@@ -13,7 +13,7 @@ pub struct ServeConfig {
     /// Database URL (`sqlite://PATH`, created if missing).
     #[arg(long, env = "GEARUQ_DATABASE_URL", default_value = "sqlite://gearuq.db")]
     pub database_url: String,
-    /// Jobs run at once (default: the number of cores).
+    /// Jobs run at once (default: the number of cores; 0 runs no workers, the API only).
     #[arg(long, env = "GEARUQ_WORKERS")]
     pub workers: Option<usize>,
     /// Log filter (tracing's EnvFilter syntax).

@@ -76,7 +76,7 @@ impl Settings {
             lease: Duration::from_secs(config.lease_secs.max(1)),
             max_attempts: config.max_attempts.max(1),
             idempotency_ttl: Duration::from_secs(config.idempotency_ttl_secs),
-            workers: config.worker_count().max(1),
+            workers: config.worker_count(),
             shutdown_grace: Duration::from_secs(config.shutdown_grace_secs),
         }
     }

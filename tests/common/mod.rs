@@ -1,0 +1,144 @@
+//! A real server on 127.0.0.1:0 with a temporary SQLite file, and small helpers to talk to it.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use gearuq::config::ServeConfig;
+use serde_json::Value;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+/// A running service.
+pub struct TestServer {
+    /// `http://127.0.0.1:PORT`.
+    pub base: String,
+    /// A client for it.
+    pub client: reqwest::Client,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<JoinHandle<()>>,
+}
+
+/// Defaults for tests: 2 workers, the given database file.
+pub fn config(db: &Path) -> ServeConfig {
+    let mut c = ServeConfig::defaults();
+    c.database_url = format!("sqlite://{}", db.display());
+    c.workers = Some(2);
+    c.shutdown_grace_secs = 20;
+    c
+}
+
+impl TestServer {
+    /// Starts the service with `config`.
+    pub async fn start(config: ServeConfig) -> TestServer {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let (tx, rx) = oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            gearuq::api::serve(config, listener, async {
+                let _ = rx.await;
+            })
+            .await
+            .expect("the server runs");
+        });
+        let client = reqwest::Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
+        let server = TestServer { base, client, stop: Some(tx), task: Some(task) };
+        server.wait_healthy().await;
+        server
+    }
+
+    async fn wait_healthy(&self) {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if let Ok(r) = self.client.get(self.url("/healthz")).send().await {
+                if r.status() == 200 {
+                    return;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        panic!("the server did not become healthy");
+    }
+
+    /// Stops the service gracefully and waits for it.
+    pub async fn stop(mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        if let Some(task) = self.task.take() {
+            tokio::time::timeout(Duration::from_secs(60), task).await.expect("the server stops").unwrap();
+        }
+    }
+
+    /// An absolute URL.
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// POSTs a spec as JSON.
+    pub async fn submit(&self, spec: &Value) -> reqwest::Response {
+        self.client.post(self.url("/v1/jobs")).json(spec).send().await.unwrap()
+    }
+
+    /// Submits a spec and returns the job id, asserting 202.
+    pub async fn submit_ok(&self, spec: &Value) -> String {
+        let r = self.submit(spec).await;
+        assert_eq!(r.status(), 202, "{:?}", r.text().await);
+        let job: Value = r.json().await.unwrap();
+        job["id"].as_str().unwrap().to_string()
+    }
+
+    /// GETs a path as JSON with its status.
+    pub async fn get_json(&self, path: &str) -> (u16, Value) {
+        let r = self.client.get(self.url(path)).send().await.unwrap();
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap_or(Value::Null))
+    }
+
+    /// Polls a job until its status is terminal (or `want`), returning the job.
+    pub async fn wait_for(&self, id: &str, want: &[&str], timeout: Duration) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let (status, job) = self.get_json(&format!("/v1/jobs/{id}")).await;
+            assert_eq!(status, 200, "{job}");
+            let s = job["status"].as_str().unwrap().to_string();
+            if want.contains(&s.as_str()) {
+                return job;
+            }
+            assert!(Instant::now() < deadline, "job {id} still {s} (wanted {want:?}): {job}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}
+
+/// A small, fast spec (a few mesh periods, small samples).
+pub fn small_spec(seed: u64) -> Value {
+    serde_json::json!({
+        "name": format!("small-{seed}"),
+        "time": { "mesh_periods": 4, "steps_per_period": 40 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "pc", "order": 2 }, { "method": "mc", "samples": 50, "seed": seed } ],
+        "outputs": ["x1", "y1"]
+    })
+}
+
+/// A spec that runs for many seconds unless cancelled.
+pub fn long_spec() -> Value {
+    serde_json::json!({
+        "name": "long",
+        "time": { "mesh_periods": 100, "steps_per_period": 100 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } } ],
+        "solvers": [ { "method": "mc", "samples": 1000000, "seed": 3 } ],
+        "outputs": ["x1"]
+    })
+}
+
+/// The repository's examples folder.
+pub fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(name)
+}
+
+/// Reads an example spec.
+pub fn example_json(name: &str) -> Value {
+    serde_json::from_slice(&std::fs::read(example(name)).unwrap()).unwrap()
+}
