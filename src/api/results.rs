@@ -99,29 +99,10 @@ impl ResultView {
                         )
                     })
                     .collect();
-                crate::jobs::SolverResult { series, ..s.clone_without_series() }
+                crate::jobs::SolverResult { series, ..s.without_series() }
             })
             .collect();
         Ok(JobResult { job_id: result.job_id.clone(), t: pick(&result.t), solvers })
-    }
-}
-
-trait CloneWithoutSeries {
-    fn clone_without_series(&self) -> Self;
-}
-
-impl CloneWithoutSeries for crate::jobs::SolverResult {
-    fn clone_without_series(&self) -> Self {
-        crate::jobs::SolverResult {
-            label: self.label.clone(),
-            method: self.method.clone(),
-            elapsed_s: self.elapsed_s,
-            series: Default::default(),
-            samples: self.samples,
-            error_estimate: self.error_estimate,
-            runs: self.runs,
-            system_size: self.system_size,
-        }
     }
 }
 

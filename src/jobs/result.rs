@@ -56,6 +56,23 @@ pub struct SeriesResult {
     pub std_stderr: Option<Vec<f64>>,
 }
 
+impl SolverResult {
+    /// The same solver entry with no series (for metadata, and for views that pick their own series).
+    pub fn without_series(&self) -> SolverResult {
+        SolverResult {
+            label: self.label.clone(),
+            method: self.method.clone(),
+            elapsed_s: self.elapsed_s,
+            series: IndexMap::new(),
+            samples: self.samples,
+            error_estimate: self.error_estimate,
+            runs: self.runs,
+            system_size: self.system_size,
+            warnings: self.warnings.clone(),
+        }
+    }
+}
+
 impl JobResult {
     /// Whether every number in the result is finite (the numerics guarantee it; the store checks it again).
     pub fn is_finite(&self) -> bool {

@@ -18,14 +18,9 @@ struct Meta {
 
 #[derive(Serialize, Deserialize)]
 struct SolverMeta {
-    label: String,
-    method: String,
-    elapsed_s: f64,
-    samples: Option<u64>,
-    error_estimate: Option<f64>,
-    runs: u64,
-    system_size: usize,
-    /// Output name and whether it carries the two standard-error arrays.
+    /// Everything about the solver but its series, so fields added to [`SolverResult`] round-trip untouched.
+    head: SolverResult,
+    /// Output name and whether it carries the two standard-error arrays, in blob order.
     series: Vec<(String, bool)>,
 }
 
@@ -51,16 +46,7 @@ pub fn encode(result: &JobResult) -> Result<(String, Vec<u8>), StoreError> {
             };
             series.push((name.clone(), stderr));
         }
-        solvers.push(SolverMeta {
-            label: s.label.clone(),
-            method: s.method.clone(),
-            elapsed_s: s.elapsed_s,
-            samples: s.samples,
-            error_estimate: s.error_estimate,
-            runs: s.runs,
-            system_size: s.system_size,
-            series,
-        });
+        solvers.push(SolverMeta { head: s.without_series(), series });
     }
     let meta = Meta { job_id: result.job_id.clone(), lengths: arrays.iter().map(|a| a.len()).collect(), solvers };
     // Fast compression: results are written once, read often, and f64 noise barely compresses anyway.
@@ -103,16 +89,7 @@ pub fn decode(meta: &str, data: &[u8]) -> Result<JobResult, StoreError> {
             let (mean_stderr, std_stderr) = if stderr { (Some(next()?), Some(next()?)) } else { (None, None) };
             series.insert(name, SeriesResult { mean, std, mean_stderr, std_stderr });
         }
-        solvers.push(SolverResult {
-            label: s.label,
-            method: s.method,
-            elapsed_s: s.elapsed_s,
-            series,
-            samples: s.samples,
-            error_estimate: s.error_estimate,
-            runs: s.runs,
-            system_size: s.system_size,
-        });
+        solvers.push(SolverResult { series, ..s.head });
     }
     Ok(JobResult { job_id: meta.job_id, t, solvers })
 }
@@ -148,6 +125,7 @@ mod tests {
                 error_estimate: Some(0.01),
                 runs: 10,
                 system_size: 8,
+                warnings: vec!["a caveat that must survive the round trip".into()],
             }],
         }
     }
