@@ -1,5 +1,7 @@
 //! The HTTP service (placeholder until the service lands).
 
+pub mod dashboard;
+
 use crate::config::ServeConfig;
 
 /// Starts the service and blocks until it stops.
