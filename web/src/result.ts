@@ -85,6 +85,9 @@ export class ResultView {
   private resize: ResizeObserver;
   private solvers: SolverResult[] = [];
   private destroyed = false;
+  private srcIsFull = false;
+  /** The coordinate the plots show now. */
+  private plotted = '';
 
   // Elements
   private coordBar = el('div', { class: 'segmented', role: 'tablist', 'aria-label': 'coordinate' });
@@ -120,8 +123,8 @@ export class ResultView {
   /** For the end-to-end test: what the plots hold. */
   inspect() {
     const series = (u: uPlot | null) =>
-      u ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, canvas: u.ctx.canvas } : null;
-    return { coord: this.coord, reference: this.ref, window: this.window, mean: series(this.meanPlot), std: series(this.stdPlot) };
+      u ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, axes: u.axes.map((a) => String(a.label ?? '')) } : null;
+    return { coord: this.plotted, reference: this.ref, window: this.window, mean: series(this.meanPlot), std: series(this.stdPlot) };
   }
 
   private layout() {
@@ -290,6 +293,7 @@ export class ResultView {
     this.meanPlot?.destroy();
     this.stdPlot?.destroy();
     this.built = this.build();
+    this.plotted = this.coord;
     const width = this.width();
     const colour = (k: number) => PALETTE[k % PALETTE.length];
     const sync = { key: `gearuq-${this.job.id}`, setSeries: false };
@@ -328,7 +332,7 @@ export class ResultView {
       const c = colour(k);
       const show = !this.hidden.has(s.label);
       meanSeries.push(
-        { label: `${s.label} mean`, stroke: c, width: 1.6, show, points: { show: false } },
+        { label: `${s.label} mean`, stroke: c, width: 1.3, show, points: { show: false } },
         { label: `${s.label} mean + std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
         { label: `${s.label} mean − std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
       );
@@ -428,8 +432,6 @@ export class ResultView {
     this.srcIsFull = src !== ov || this.full.get(this.coord) === ov;
     return { mean, std, points: t.length };
   }
-
-  private srcIsFull = false;
 
   private redraw() {
     if (!this.meanPlot || !this.stdPlot) return;

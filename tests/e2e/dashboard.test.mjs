@@ -1,0 +1,236 @@
+// End-to-end test of the dashboard in a real headless Chromium (Debian's /usr/bin/chromium) driven by
+// playwright-core. tests/e2e/run.sh starts `gearuq serve` and passes its URL in GEARUQ_E2E_URL.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { mkdtempSync, mkdirSync, readFileSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { dirname, join } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const root = join(here, '..', '..');
+const base = (process.env.GEARUQ_E2E_URL || 'http://127.0.0.1:8080').replace(/\/$/, '');
+const artifacts = process.env.GEARUQ_E2E_ARTIFACTS || join(root, 'test-artifacts');
+const quick = readFileSync(join(root, 'examples', 'quick.json'), 'utf8');
+const JOB_TIMEOUT = Number(process.env.GEARUQ_E2E_JOB_TIMEOUT_MS || 180_000);
+
+const CHROMIUM_ARGS = [
+  '--headless',
+  '--no-sandbox',
+  '--disable-gpu',
+  '--disable-background-networking',
+  '--disable-component-update',
+  '--no-first-run',
+  '--disable-sync',
+  '--disable-quic',
+];
+
+let context;
+let page;
+let userDataDir;
+const pageErrors = [];
+const failedRequests = [];
+
+before(async () => {
+  mkdirSync(artifacts, { recursive: true });
+  userDataDir = mkdtempSync(join(tmpdir(), 'gearuq-e2e-chromium-'));
+  context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+    headless: true,
+    args: CHROMIUM_ARGS,
+    viewport: { width: 1440, height: 1000 },
+    deviceScaleFactor: 1,
+    acceptDownloads: true,
+  });
+  page = context.pages()[0] ?? (await context.newPage());
+  page.on('pageerror', (e) => pageErrors.push(e.message));
+  page.on('console', (m) => {
+    // The browser logs every non-2xx answer; the 422 of the bad spec is expected.
+    if (m.type() === 'error' && !/Failed to load resource/.test(m.text())) pageErrors.push(`console: ${m.text()}`);
+  });
+  page.on('requestfailed', (r) => {
+    // An EventSource closed by the page on purpose is not a failure.
+    if (!r.url().endsWith('/events')) failedRequests.push(`${r.url()} ${r.failure()?.errorText}`);
+  });
+  // No network beyond the service: any other origin is a bug (an asset from a CDN).
+  await context.route(/^(?!http:\/\/127\.0\.0\.1|http:\/\/localhost)/, (route) => {
+    failedRequests.push(`outside request: ${route.request().url()}`);
+    return route.abort();
+  });
+});
+
+after(async () => {
+  await context?.close();
+  if (userDataDir) rmSync(userDataDir, { recursive: true, force: true });
+});
+
+/** Number of coloured (not grey, not blank) pixels on a canvas: drawn series, not axes or grid. */
+async function colouredPixels(testid) {
+  return page.evaluate((id) => {
+    const canvas = document.querySelector(`[data-testid=${id}] canvas`);
+    if (!canvas) return -1;
+    const ctx = canvas.getContext('2d');
+    const { data } = ctx.getImageData(0, 0, canvas.width, canvas.height);
+    let n = 0;
+    for (let i = 0; i < data.length; i += 4) {
+      const [r, g, b, a] = [data[i], data[i + 1], data[i + 2], data[i + 3]];
+      if (a > 0 && Math.max(r, g, b) - Math.min(r, g, b) > 40) n++;
+    }
+    return n;
+  }, testid);
+}
+
+const inspect = () => page.evaluate(() => window.__gearuq.inspect());
+
+test('the page loads with its embedded assets', async () => {
+  const res = await page.goto(`${base}/`, { waitUntil: 'load' });
+  assert.equal(res.status(), 200);
+  assert.match(res.headers()['content-type'], /text\/html/);
+  await page.waitForSelector('[data-testid=template] option[value="example:quick"]', { state: 'attached' });
+  const js = await page.request.get(`${base}/assets/app.js`);
+  assert.equal(js.status(), 200);
+  assert.match(js.headers()['content-type'], /javascript/);
+  const css = await page.request.get(`${base}/assets/app.css`);
+  assert.match(css.headers()['content-type'], /text\/css/);
+  assert.equal(await page.locator('#health.up').count(), 1, 'the page reached the service');
+});
+
+test('quick.json submitted through the form runs to success, followed live', async () => {
+  await page.selectOption('[data-testid=template]', 'example:quick');
+  await page.fill('[data-testid=spec-editor]', quick);
+  await page.click('[data-testid=submit]');
+  // The job shows up in the list and in the head of the result view, with a progress bar while it runs.
+  await page.waitForSelector('[data-testid=jobs] li.job.selected', { timeout: 15_000 });
+  await page.waitForSelector('[data-testid=job-head][data-status=succeeded]', { timeout: JOB_TIMEOUT });
+  const item = page.locator('[data-testid=jobs] li.job.selected');
+  await item.locator('.badge.succeeded').waitFor({ timeout: 15_000 });
+  assert.match(await item.innerText(), /quick look/);
+  assert.equal(await item.locator('[role=progressbar]').getAttribute('aria-valuenow'), '100');
+  assert.equal(await page.locator('[data-testid=spec-errors]').isVisible(), false);
+});
+
+test('the plots hold drawn data for every solver', async () => {
+  await page.waitForFunction(() => {
+    const v = window.__gearuq.inspect();
+    return v && v.mean && v.mean.points > 0 && v.std && v.std.points > 0;
+  });
+  const v = await inspect();
+  assert.equal(v.coord, 'x1');
+  // 3 solvers: mean, mean + std, mean - std each on the first plot.
+  assert.equal(v.mean.series, 9);
+  assert.ok(v.mean.points >= 100, `mean plot has ${v.mean.points} points`);
+  assert.ok(v.std.points >= 100);
+  // uPlot draws on the next animation frame.
+  await page.waitForFunction(() => true, null, { polling: 'raf' });
+  const meanPx = await colouredPixels('plot-mean');
+  const stdPx = await colouredPixels('plot-std');
+  assert.ok(meanPx > 2000, `mean plot canvas has ${meanPx} coloured pixels`);
+  assert.ok(stdPx > 1000, `std plot canvas has ${stdPx} coloured pixels`);
+  // Axes carry units and the coordinate's name.
+  const axes = [...v.mean.axes, ...v.std.axes];
+  assert.ok(axes.includes('t (s)'), `axis labels: ${axes}`);
+  assert.ok(axes.some((a) => /^x1 \((|m|µ|n|p)m\)$/.test(a)), `axis labels: ${axes}`);
+});
+
+test('the error table compares every solver with the reference', async () => {
+  const table = page.locator('[data-testid=error-table] table');
+  await table.waitFor();
+  await page.waitForFunction(() => /all [\d,]+ time points/.test(document.querySelector('[data-testid=error-table]').textContent));
+  const rows = table.locator('tbody tr');
+  assert.equal(await rows.count(), 3);
+  assert.equal(await table.locator('tr.ref').count(), 1);
+  const text = await table.innerText();
+  for (const label of ['pc-4', 'collocation-16', 'mc-2000']) assert.match(text, new RegExp(label));
+  assert.match(text, /\d+(\.\d+)? %/, 'relative errors in percent');
+  // Switching the reference recomputes the table.
+  await page.selectOption('[data-testid=reference]', 'mc-2000');
+  await page.locator('[data-testid=error-table] tr.ref[data-label="mc-2000"]').waitFor();
+  assert.match(await page.locator('[data-testid=error-table]').innerText(), /sampling noise/);
+});
+
+test('dragging across a plot zooms both plots into the full series', async () => {
+  const over = page.locator('[data-testid=plot-mean] .u-over');
+  const box = await over.boundingBox();
+  const y = box.y + box.height / 2;
+  await page.mouse.move(box.x + box.width * 0.3, y);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width * 0.38, y, { steps: 8 });
+  await page.mouse.up();
+  await page.waitForFunction(() => {
+    const v = window.__gearuq.inspect();
+    return v.window && /full resolution/.test(document.querySelector('[data-testid=zoom-note]').textContent);
+  });
+  const v = await inspect();
+  assert.ok(v.window[0] > 0 && v.window[1] > v.window[0]);
+  assert.ok(v.mean.points > 10 && v.mean.points === v.std.points, `zoomed: ${JSON.stringify(v)}`);
+  await page.waitForFunction(() => true, null, { polling: 'raf' });
+  assert.ok((await colouredPixels('plot-mean')) > 2000);
+  await page.screenshot({ path: join(artifacts, 'dashboard-zoom.png'), fullPage: true });
+  await page.dblclick('[data-testid=plot-mean] .u-over');
+  await page.waitForFunction(() => window.__gearuq.inspect().window === null);
+});
+
+test('another coordinate can be chosen', async () => {
+  await page.click('[data-coord=y1]');
+  await page.waitForFunction(() => {
+    const v = window.__gearuq.inspect();
+    return v.coord === 'y1' && v.mean.points > 0;
+  });
+  const axes = (await inspect()).mean.axes;
+  assert.ok(axes.some((a) => a.startsWith('y1 (')), `axis labels: ${axes}`);
+  await page.click('[data-coord=x1]');
+  await page.waitForFunction(() => window.__gearuq.inspect().coord === 'x1');
+});
+
+test('the download buttons give the result as JSON and CSV', async () => {
+  const json = await page.locator('[data-testid=download-json]').getAttribute('href');
+  const csv = await page.locator('[data-testid=download-csv]').getAttribute('href');
+  const rj = await page.request.get(`${base}${json}`);
+  assert.equal(rj.status(), 200);
+  const doc = await rj.json();
+  assert.equal(doc.solvers.length, 3);
+  const rc = await page.request.get(`${base}${csv}`);
+  assert.equal(rc.status(), 200);
+  assert.match(await rc.text(), /,/);
+});
+
+test('a bad spec shows the service\'s errors next to the editor', async () => {
+  const bad = {
+    name: 'bad spec',
+    uncertain: [{ parameter: 'wheel_radius', distribution: { kind: 'normal', mean: 1.0, std: -0.05 } }],
+    solvers: [{ method: 'pc', order: 4 }],
+    outputs: ['x1', 'z9'],
+    bogus: true,
+  };
+  await page.fill('[data-testid=spec-editor]', JSON.stringify(bad, null, 2));
+  await page.click('[data-testid=submit]');
+  const box = page.locator('[data-testid=spec-errors]');
+  await box.waitFor({ state: 'visible', timeout: 15_000 });
+  const text = await box.innerText();
+  assert.match(text, /refused/);
+  assert.match(text, /uncertain\[0\]\.distribution\.std/);
+  assert.match(text, /bogus/);
+  const paths = await box.locator('li code.path').allInnerTexts();
+  assert.ok(paths.length >= 2, `paths: ${paths}`);
+  // The list sits right under the editor.
+  const ed = await page.locator('#editor-wrap').boundingBox();
+  const eb = await box.boundingBox();
+  assert.ok(eb.y >= ed.y + ed.height - 1 && eb.y - (ed.y + ed.height) < 40, 'errors are next to the editor');
+  assert.ok(Math.abs(eb.x - ed.x) < 5);
+  // A click on an error selects the offending field in the editor.
+  await box.locator('li', { hasText: 'distribution.std' }).click();
+  const selected = await page.evaluate(() => {
+    const t = document.querySelector('[data-testid=spec-editor]');
+    return t.value.slice(t.selectionStart, t.selectionEnd);
+  });
+  assert.match(selected, /"std"\s*:\s*-0\.05/);
+  await page.locator('[data-testid=job-head][data-status=succeeded]').waitFor();
+  await page.screenshot({ path: join(artifacts, 'dashboard.png'), fullPage: true });
+});
+
+test('no script errors and no request left the service', () => {
+  assert.deepEqual(pageErrors, []);
+  assert.deepEqual(failedRequests, []);
+});
