@@ -28,8 +28,6 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use uuid::Uuid;
 
-pub mod dashboard;
-
 use crate::config::ServeConfig;
 use crate::jobs::Limits;
 use crate::store::{self, JobStore, StoreError};
