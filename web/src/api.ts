@@ -4,6 +4,7 @@ export type Status = 'queued' | 'running' | 'succeeded' | 'failed' | 'cancelled'
 
 export interface Job {
   id: string;
+  name?: string | null;
   status: Status;
   progress: number;
   created_at: string | null;

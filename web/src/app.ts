@@ -110,6 +110,7 @@ async function submit() {
     upsert(job, true);
     renderJobs();
     openJob(job.id);
+    schedulePoll();
     flash(`Queued job ${job.spec?.name ?? job.id}`);
   } catch (e) {
     if (e instanceof HttpError) {
@@ -205,7 +206,7 @@ function upsert(job: Job, front = false) {
 }
 
 function jobName(j: Job) {
-  return j.spec?.name || `job ${j.id.slice(0, 8)}`;
+  return j.name || j.spec?.name || `job ${j.id.slice(0, 8)}`;
 }
 
 function summary(j: Job) {

@@ -49,6 +49,23 @@ export function defaultReference(solvers: SolverResult[]): string {
   return solvers[solvers.length - 1]?.label ?? '';
 }
 
+/** Series index on the mean plot of solver k's mean + std (mean − std follows it), and of its mean. */
+const upIdx = (k: number) => 1 + 2 * k;
+const meanIdx = (n: number, k: number) => 1 + 2 * n + k;
+
+/** Decimals that tell ticks `incr` apart (uPlot's default stops at 3, too few for a zoomed time axis). */
+function decimals(incr: number): number {
+  const s = String(Number(incr.toPrecision(6)));
+  const e = /e-(\d+)$/.exec(s);
+  if (e) return Number(e[1]) + (s.split('e')[0].split('.')[1]?.length ?? 0);
+  return s.split('.')[1]?.length ?? 0;
+}
+
+function tickValues(_u: uPlot, splits: number[], _axis: number, _space: number, incr: number): string[] {
+  const d = Math.min(12, decimals(incr));
+  return splits.map((v) => (v === null || v === undefined ? '' : (Math.abs(v) < incr / 1e6 ? 0 : v).toFixed(d)));
+}
+
 /** Indices `[lo, hi)` of the sorted `t` inside `[a, b]`. */
 function windowIndices(t: number[], a: number, b: number): [number, number] {
   const lower = (x: number) => {
@@ -147,9 +164,8 @@ export class ResultView {
     const controls = el(
       'div',
       { class: 'controls' },
-      el('div', { class: 'control' }, el('span', { class: 'control-label' }, 'Coordinate'), this.coordBar),
-      el('div', { class: 'control grow' }, el('span', { class: 'control-label' }, 'Time window'), this.zoomNote, out, reset),
-      downloads,
+      el('div', { class: 'controls-row' }, el('div', { class: 'control' }, el('span', { class: 'control-label' }, 'Coordinate'), this.coordBar), downloads),
+      el('div', { class: 'controls-row' }, el('div', { class: 'control' }, el('span', { class: 'control-label' }, 'Time window'), this.zoomNote, out, reset)),
     );
     const plots = el(
       'div',
@@ -316,27 +332,38 @@ export class ResultView {
         setCursor: [(u: uPlot) => this.onCursor(u)],
       },
     });
-    const xAxis = (): uPlot.Axis => ({ label: 't (s)', labelSize: 22, stroke: '#445', grid: { stroke: '#eceff4' }, ticks: { stroke: '#d5dae3' } });
+    const xAxis = (): uPlot.Axis => ({
+      label: 't (s)',
+      labelSize: 22,
+      stroke: '#445',
+      grid: { stroke: '#eceff4' },
+      ticks: { stroke: '#d5dae3' },
+      values: tickValues,
+    });
     const yAxis = (label: string): uPlot.Axis => ({
       label,
       labelSize: 22,
       size: 64,
+      values: tickValues,
       stroke: '#445',
       grid: { stroke: '#eceff4' },
       ticks: { stroke: '#d5dae3' },
     });
 
+    // Every band first, then every mean on top of them (uPlot draws in series order).
     const meanSeries: uPlot.Series[] = [{ label: 't (s)' }];
     const meanBands: uPlot.Band[] = [];
     res.solvers.forEach((s, k) => {
       const c = colour(k);
       const show = !this.hidden.has(s.label);
       meanSeries.push(
-        { label: `${s.label} mean`, stroke: c, width: 1.3, show, points: { show: false } },
         { label: `${s.label} mean + std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
         { label: `${s.label} mean − std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
       );
-      meanBands.push({ series: [2 + 3 * k, 3 + 3 * k], fill: withAlpha(c, 0.1) });
+      meanBands.push({ series: [upIdx(k), upIdx(k) + 1], fill: withAlpha(c, 0.1) });
+    });
+    res.solvers.forEach((s, k) => {
+      meanSeries.push({ label: `${s.label} mean`, stroke: colour(k), width: 1.3, show: !this.hidden.has(s.label), points: { show: false } });
     });
     this.meanPlot = new uPlot(
       {
@@ -411,15 +438,16 @@ export class ResultView {
     const t = src.t.slice(lo, hi);
     const mean: Data = [t];
     const std: Data = [t];
+    const means: (number | null)[][] = [];
     for (const s of src.solvers) {
       const r = s.series[this.coord];
       const m = r ? r.mean.slice(lo, hi) : [];
       const sd = r ? r.std.slice(lo, hi) : [];
       mean.push(
-        m.map((v) => v * f),
         m.map((v, i) => (v + sd[i]) * f),
         m.map((v, i) => (v - sd[i]) * f),
       );
+      means.push(m.map((v) => v * f));
       std.push(sd.map((v) => v * f));
       if (r?.std_stderr) {
         const se = r.std_stderr.slice(lo, hi);
@@ -429,6 +457,7 @@ export class ResultView {
         );
       }
     }
+    mean.push(...means);
     this.srcIsFull = src !== ov || this.full.get(this.coord) === ov;
     return { mean, std, points: t.length };
   }
@@ -511,7 +540,8 @@ export class ResultView {
     const show = this.hidden.has(label);
     if (show) this.hidden.delete(label);
     else this.hidden.add(label);
-    for (let j = 1; j <= 3; j++) this.meanPlot?.setSeries(3 * k + j, { show });
+    const n = this.solvers.length;
+    for (const i of [upIdx(k), upIdx(k) + 1, meanIdx(n, k)]) this.meanPlot?.setSeries(i, { show });
     if (this.stdPlot) {
       this.stdPlot.series.forEach((se, i) => {
         if (i > 0 && typeof se.label === 'string' && se.label.startsWith(`${label} std`)) this.stdPlot!.setSeries(i, { show });
@@ -530,8 +560,8 @@ export class ResultView {
         v.textContent = '';
         return;
       }
-      const m = d[1 + 3 * k]?.[idx];
-      const up = d[2 + 3 * k]?.[idx];
+      const m = d[meanIdx(this.solvers.length, k)]?.[idx];
+      const up = d[upIdx(k)]?.[idx];
       if (m === null || m === undefined || up === null || up === undefined) {
         v.textContent = '';
         return;
