@@ -88,6 +88,9 @@ function showErrors(title: string, errors: FieldError[], detail?: string) {
     ].filter((x): x is NonNullable<typeof x> => x !== null),
   );
   errorsBox.hidden = false;
+  const hint = $('spec-hint');
+  hint.textContent = 'JSON job spec · Ctrl+Enter submits';
+  hint.classList.remove('ok');
   $('editor-wrap').classList.add('invalid');
   renderGutter();
 }
@@ -129,11 +132,13 @@ async function submit() {
   }
 }
 
+let flashTimer = 0;
 function flash(text: string) {
   const hint = $('spec-hint');
   hint.textContent = text;
   hint.classList.add('ok');
-  setTimeout(() => {
+  clearTimeout(flashTimer);
+  flashTimer = window.setTimeout(() => {
     hint.textContent = 'JSON job spec · Ctrl+Enter submits';
     hint.classList.remove('ok');
   }, 4000);

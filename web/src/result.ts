@@ -170,12 +170,12 @@ export class ResultView {
     const plots = el(
       'div',
       { class: 'plots' },
+      this.legend,
       this.meanTitle,
       this.meanEl,
       this.stdTitle,
       this.stdEl,
-      el('p', { class: 'hint' }, 'Drag across a plot to zoom into a time window (both plots follow, drawn from the full series); double-click to zoom back out. Click a solver below to hide or show it.'),
-      this.legend,
+      el('p', { class: 'hint' }, 'Drag across a plot to zoom into a time window (both plots follow, drawn from the full series); double-click to zoom back out. Click a solver in the legend to hide or show it; hover a plot to read the values.'),
     );
     const tableCard = el(
       'div',
