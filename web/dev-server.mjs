@@ -22,7 +22,7 @@ http
       if (path === '/assets/examples.json') {
         const list = readdirSync(examples)
           .filter((f) => f.endsWith('.json'))
-          .map((f) => ({ name: f.slice(0, -5), spec: JSON.parse(readFileSync(new URL(f, examples), 'utf8')) }));
+          .map((f) => ({ name: f.slice(0, -5), text: readFileSync(new URL(f, examples), 'utf8') }));
         res.writeHead(200, { 'Content-Type': 'application/json' });
         return res.end(JSON.stringify({ examples: list }));
       }

@@ -65,17 +65,13 @@ fn fnv1a(bytes: &[u8], mut hash: u64) -> u64 {
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
-/// `examples.json`: `{"examples": [{"name": ..., "spec": {...}}, ...]}`, built once from the embedded files.
+/// `examples.json`: `{"examples": [{"name": ..., "text": "<the file as written>"}, ...]}`, built once from the
+/// embedded files (the text is kept verbatim so the editor shows each example with its own layout).
 fn examples_json() -> &'static [u8] {
     static JSON: OnceLock<Vec<u8>> = OnceLock::new();
     JSON.get_or_init(|| {
-        let examples: Vec<serde_json::Value> = EXAMPLES
-            .iter()
-            .filter_map(|(name, text)| {
-                let spec: serde_json::Value = serde_json::from_str(text).ok()?;
-                Some(serde_json::json!({ "name": name, "spec": spec }))
-            })
-            .collect();
+        let examples: Vec<serde_json::Value> =
+            EXAMPLES.iter().map(|(name, text)| serde_json::json!({ "name": name, "text": text })).collect();
         serde_json::to_vec(&serde_json::json!({ "examples": examples })).unwrap_or_default()
     })
 }
@@ -221,6 +217,11 @@ mod tests {
     #[test]
     fn every_example_is_embedded_and_parses() {
         let doc: serde_json::Value = serde_json::from_slice(examples_json()).unwrap();
-        assert_eq!(doc["examples"].as_array().unwrap().len(), EXAMPLES.len());
+        let list = doc["examples"].as_array().unwrap();
+        assert_eq!(list.len(), EXAMPLES.len());
+        for ex in list {
+            let spec: serde_json::Value = serde_json::from_str(ex["text"].as_str().unwrap()).unwrap();
+            assert!(spec["solvers"].is_array(), "{}", ex["name"]);
+        }
     }
 }

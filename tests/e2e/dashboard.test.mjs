@@ -98,8 +98,10 @@ test('the page loads with its embedded assets', async () => {
 });
 
 test('quick.json submitted through the form runs to success, followed live', async () => {
+  // Pick the example in the form: the editor then holds examples/quick.json as written.
+  await page.selectOption('[data-testid=template]', 'example:two-parameters');
   await page.selectOption('[data-testid=template]', 'example:quick');
-  await page.fill('[data-testid=spec-editor]', quick);
+  await page.waitForFunction((text) => document.querySelector('[data-testid=spec-editor]').value === text, quick);
   await page.click('[data-testid=submit]');
   // The job shows up in the list and in the head of the result view, with a progress bar while it runs.
   await page.waitForSelector('[data-testid=jobs] li.job.selected', { timeout: 15_000 });

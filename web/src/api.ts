@@ -121,7 +121,7 @@ export const api = {
     return request<JobResult>('GET', `/v1/jobs/${encodeURIComponent(id)}/result?${q}`);
   },
   preset: (name: string) => request<Record<string, unknown>>('GET', `/v1/presets/${encodeURIComponent(name)}`),
-  examples: () => request<{ examples: { name: string; spec: Spec }[] }>('GET', '/assets/examples.json'),
+  examples: () => request<{ examples: { name: string; text: string }[] }>('GET', '/assets/examples.json'),
   health: () => fetch('/healthz').then((r) => r.ok),
 };
 

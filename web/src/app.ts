@@ -21,7 +21,7 @@ const state = {
   viewFor: null as { id: string; status: Status } | null,
   events: null as EventSource | null,
   eventsFor: null as string | null,
-  templates: new Map<string, () => Promise<Spec>>(),
+  templates: new Map<string, () => Promise<Spec | string>>(),
 };
 
 // ---------------------------------------------------------------- editor and submit
@@ -172,13 +172,19 @@ async function presetSpec(): Promise<Spec> {
 
 async function initTemplates() {
   const sel = $<HTMLSelectElement>('template');
-  let examples: { name: string; spec: Spec }[] = [];
+  let examples: { name: string; text: string; spec: Spec }[] = [];
   try {
-    examples = (await api.examples()).examples;
+    examples = (await api.examples()).examples.flatMap((ex) => {
+      try {
+        return [{ ...ex, spec: JSON.parse(ex.text) as Spec }];
+      } catch {
+        return [];
+      }
+    });
   } catch {
     /* only the preset then */
   }
-  for (const ex of examples) state.templates.set(`example:${ex.name}`, async () => ex.spec);
+  for (const ex of examples) state.templates.set(`example:${ex.name}`, async () => ex.text);
   state.templates.set('preset', presetSpec);
   sel.replaceChildren(
     el(
@@ -223,7 +229,7 @@ function summary(j: Job) {
 
 function progressBar(j: Job, big = false) {
   const pct = Math.round(Math.max(0, Math.min(1, j.progress ?? 0)) * 100);
-  const shown = j.status === 'succeeded' ? 100 : pct;
+  const shown = j.status === 'succeeded' || j.status === 'failed' ? 100 : pct;
   return el(
     'div',
     { class: `progress ${j.status}${big ? ' big' : ''}`, role: 'progressbar', 'aria-valuemin': 0, 'aria-valuemax': 100, 'aria-valuenow': shown },
