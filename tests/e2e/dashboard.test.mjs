@@ -198,6 +198,15 @@ test('the download buttons give the result as JSON and CSV', async () => {
   assert.match(await rc.text(), /,/);
 });
 
+test('the preset template spells out every preset value from the service', async () => {
+  await page.selectOption('[data-testid=template]', 'preset');
+  await page.waitForFunction(() => /"motor_torque"/.test(document.querySelector('[data-testid=spec-editor]').value));
+  const spec = JSON.parse(await page.inputValue('[data-testid=spec-editor]'));
+  assert.equal(spec.preset, 'guerine2015');
+  assert.ok(Object.keys(spec.model).length >= 10, `model: ${Object.keys(spec.model)}`);
+  assert.ok(spec.time.mesh_periods > 0);
+});
+
 test('a bad spec shows the service\'s errors next to the editor', async () => {
   const bad = {
     name: 'bad spec',

@@ -15,6 +15,8 @@ type Data = (number | null)[][];
 interface Built {
   mean: Data;
   std: Data;
+  /** Standard error of each solver's mean (Monte Carlo), scaled like the data; null for other methods. */
+  meanSe: (number[] | null)[];
   points: number;
 }
 
@@ -439,6 +441,7 @@ export class ResultView {
     const mean: Data = [t];
     const std: Data = [t];
     const means: (number | null)[][] = [];
+    const meanSe: (number[] | null)[] = [];
     for (const s of src.solvers) {
       const r = s.series[this.coord];
       const m = r ? r.mean.slice(lo, hi) : [];
@@ -448,6 +451,7 @@ export class ResultView {
         m.map((v, i) => (v - sd[i]) * f),
       );
       means.push(m.map((v) => v * f));
+      meanSe.push(r?.mean_stderr ? r.mean_stderr.slice(lo, hi).map((v) => v * f) : null);
       std.push(sd.map((v) => v * f));
       if (r?.std_stderr) {
         const se = r.std_stderr.slice(lo, hi);
@@ -459,7 +463,7 @@ export class ResultView {
     }
     mean.push(...means);
     this.srcIsFull = src !== ov || this.full.get(this.coord) === ov;
-    return { mean, std, points: t.length };
+    return { mean, std, meanSe, points: t.length };
   }
 
   private redraw() {
@@ -566,7 +570,9 @@ export class ResultView {
         v.textContent = '';
         return;
       }
-      v.textContent = `${fmtNum(m)} ± ${fmtNum(up - m)} ${this.unit}`;
+      const se = this.built?.meanSe[k]?.[idx];
+      v.textContent = `${fmtNum(m)} ± ${fmtNum(up - m)} ${this.unit}${se !== undefined ? ` (s.e. ${fmtNum(se, 2)})` : ''}`;
+      v.title = 'mean ± std at the cursor' + (se !== undefined ? '; s.e.: standard error of the Monte Carlo mean' : '');
     });
     const t = idx !== null && idx !== undefined && d ? (d[0][idx] as number) : null;
     this.legend.dataset.t = t === null ? '' : `t = ${fmtNum(t, 5)} s`;
