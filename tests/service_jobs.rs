@@ -318,7 +318,7 @@ async fn events_stream_status_until_the_job_ends() {
     assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/event-stream"));
     let text = tokio::time::timeout(Duration::from_secs(60), r.text()).await.unwrap().unwrap();
     assert!(text.contains("event: status"), "{text}");
-    let last = text.lines().filter(|l| l.starts_with("data:")).last().unwrap();
+    let last = text.lines().rfind(|l| l.starts_with("data:")).unwrap();
     let data: Value = serde_json::from_str(last.trim_start_matches("data:").trim()).unwrap();
     assert_eq!(data["status"], "succeeded");
     assert_eq!(data["id"], id.as_str());

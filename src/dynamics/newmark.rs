@@ -98,7 +98,7 @@ impl Integrator {
                 magnitude = magnitude.max(next[i].abs());
             }
             std::mem::swap(&mut u, &mut next);
-            if !(magnitude <= self.bound) {
+            if magnitude.is_nan() || magnitude > self.bound {
                 return Err(DynamicsError::Diverged { step: j + 1, magnitude, bound: self.bound });
             }
             if !observe(j + 1, &u) {

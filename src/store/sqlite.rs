@@ -424,3 +424,105 @@ fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> JobSpec {
+        crate::jobs::parse_spec(
+            br#"{"uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1, "std": 0.1}}],
+                 "solvers": [{"method": "pc", "order": 2}]}"#,
+            &crate::jobs::Limits::default(),
+        )
+        .unwrap()
+    }
+
+    async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, SqliteStore, Uuid) {
+        let dir = tempfile::tempdir().unwrap();
+        let store = SqliteStore::open(&format!("sqlite://{}", dir.path().join("t.db").display())).await.unwrap();
+        let id = Uuid::now_v7();
+        let new = NewJob { id, spec: spec(), max_attempts, idempotency: None, max_queue_depth: 100 };
+        store.submit_job(new).await.unwrap();
+        (dir, store, id)
+    }
+
+    fn tiny_result(id: Uuid) -> JobResult {
+        JobResult { job_id: id.to_string(), t: vec![0.0, 1.0], solvers: vec![] }
+    }
+
+    const SHORT: Duration = Duration::from_millis(1);
+    const LONG: Duration = Duration::from_secs(60);
+
+    #[tokio::test]
+    async fn stale_worker_cannot_overwrite_a_reclaimed_attempt() {
+        let (_dir, store, id) = store_with_job(3).await;
+        let first = store.claim_job("a", SHORT).await.unwrap().unwrap();
+        assert_eq!(first.attempt, 1);
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        assert_eq!(store.reclaim_jobs(false).await.unwrap(), 1);
+        let second = store.claim_job("b", LONG).await.unwrap().unwrap();
+        assert_eq!((second.id, second.attempt), (id, 2));
+        // The first worker wakes up: every write of its attempt is refused.
+        assert_eq!(store.heartbeat_job(id, 1, 0.5, LONG).await.unwrap(), Lease::Lost);
+        assert!(!store.complete_job(id, 1, &tiny_result(id)).await.unwrap());
+        assert!(!store.finish_job(id, 1, JobStatus::Failed, Some("stale")).await.unwrap());
+        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Running);
+        assert_eq!(store.heartbeat_job(id, 2, 0.5, LONG).await.unwrap(), Lease::Held);
+        assert!(store.complete_job(id, 2, &tiny_result(id)).await.unwrap());
+        let job = store.get_job(id).await.unwrap().unwrap();
+        assert_eq!((job.status, job.attempts), (JobStatus::Succeeded, 2));
+        assert_eq!(store.load_result(id).await.unwrap().unwrap(), tiny_result(id));
+    }
+
+    #[tokio::test]
+    async fn attempts_are_bounded_and_shown() {
+        let (_dir, store, id) = store_with_job(2).await;
+        for _ in 0..2 {
+            store.claim_job("a", SHORT).await.unwrap().unwrap();
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            store.reclaim_jobs(false).await.unwrap();
+        }
+        let job = store.get_job(id).await.unwrap().unwrap();
+        assert_eq!((job.status, job.attempts, job.max_attempts), (JobStatus::Failed, 2, 2));
+        assert!(job.error.unwrap().contains("gave up after 2 attempts"));
+        assert!(store.claim_job("a", LONG).await.unwrap().is_none());
+    }
+
+    #[tokio::test]
+    async fn a_live_lease_is_not_reclaimed_but_startup_reclaims_all() {
+        let (_dir, store, id) = store_with_job(3).await;
+        store.claim_job("a", LONG).await.unwrap().unwrap();
+        assert_eq!(store.reclaim_jobs(false).await.unwrap(), 0);
+        assert_eq!(store.reclaim_jobs(true).await.unwrap(), 1);
+        let job = store.get_job(id).await.unwrap().unwrap();
+        assert_eq!((job.status, job.progress), (JobStatus::Queued, 0.0));
+    }
+
+    #[tokio::test]
+    async fn shutdown_requeue_does_not_use_an_attempt_unless_cancel_was_asked() {
+        let (_dir, store, id) = store_with_job(3).await;
+        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
+        assert!(store.requeue_job(id, c.attempt).await.unwrap());
+        let job = store.get_job(id).await.unwrap().unwrap();
+        assert_eq!((job.status, job.attempts), (JobStatus::Queued, 0));
+        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
+        assert_eq!(c.attempt, 1);
+        let job = store.cancel_job(id).await.unwrap().unwrap();
+        assert_eq!((job.status, job.cancel_requested), (JobStatus::Running, true));
+        assert_eq!(store.heartbeat_job(id, 1, 0.1, LONG).await.unwrap(), Lease::CancelRequested);
+        assert!(store.requeue_job(id, 1).await.unwrap());
+        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Cancelled);
+    }
+
+    #[tokio::test]
+    async fn non_finite_results_are_never_stored() {
+        let (_dir, store, id) = store_with_job(3).await;
+        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
+        let mut r = tiny_result(id);
+        r.t[1] = f64::NAN;
+        assert!(matches!(store.complete_job(id, c.attempt, &r).await, Err(StoreError::NonFinite)));
+        assert!(store.load_result(id).await.unwrap().is_none());
+        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Running);
+    }
+}

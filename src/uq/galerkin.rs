@@ -44,6 +44,7 @@ pub struct Projection {
 }
 
 /// Projects the problem's system on the total-degree basis of `order`.
+#[allow(clippy::needless_range_loop)] // the loops mirror the symmetric (m, k) sums of the formula
 pub fn project(problem: &Problem, order: usize) -> Result<Projection, SolveError> {
     let d = problem.inputs.len();
     let families: Vec<_> = problem.inputs.iter().map(|i| i.family()).collect();
