@@ -1,0 +1,125 @@
+//! kill -9 the real binary while jobs are queued and running; the next start finishes every job once, with
+//! the same result as an uninterrupted run.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn start(db: &std::path::Path, port: u16) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "2"])
+        .arg("--database-url")
+        .arg(format!("sqlite://{}", db.display()))
+        .env("GEARUQ_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+async fn wait_healthy(client: &reqwest::Client, base: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(r) = client.get(format!("{base}/healthz")).send().await {
+            if r.status() == 200 {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("the server did not start");
+}
+
+fn spec(seed: u64) -> Value {
+    json!({
+        "name": format!("crash-{seed}"),
+        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": 20000, "seed": seed } ],
+        "outputs": ["x1"]
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_loses_no_job_and_runs_none_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let client = reqwest::Client::new();
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let mut server = start(&db, port);
+    wait_healthy(&client, &base).await;
+    let mut ids = Vec::new();
+    for seed in 0..6 {
+        let r = client.post(format!("{base}/v1/jobs")).json(&spec(seed)).send().await.unwrap();
+        assert_eq!(r.status(), 202);
+        ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
+    }
+    // Wait until a job is running with some progress, then kill without warning.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let list: Value =
+            client.get(format!("{base}/v1/jobs?status=running")).send().await.unwrap().json().await.unwrap();
+        if list["jobs"].as_array().unwrap().iter().any(|j| j["progress"].as_f64().unwrap() > 0.0) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no job started");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    server.kill().unwrap(); // SIGKILL
+    server.wait().unwrap();
+
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let mut server = start(&db, port);
+    wait_healthy(&client, &base).await;
+    let deadline = Instant::now() + Duration::from_secs(240);
+    let mut jobs = Vec::new();
+    for id in &ids {
+        loop {
+            let job: Value = client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap();
+            if job["status"] == "succeeded" {
+                jobs.push(job);
+                break;
+            }
+            assert!(job["status"] == "queued" || job["status"] == "running", "{job}");
+            assert!(Instant::now() < deadline, "job {id} did not finish: {job}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+    let interrupted: Vec<&Value> = jobs.iter().filter(|j| j["attempts"] == 2).collect();
+    assert!(!interrupted.is_empty(), "no job was interrupted by the kill");
+    assert!(jobs.iter().all(|j| j["attempts"].as_u64().unwrap() <= 2), "a job ran more than twice");
+
+    // An interrupted job's result equals an uninterrupted run of its spec.
+    let job = interrupted[0];
+    let result: Value = client
+        .get(format!("{base}/v1/jobs/{}/result", job["id"].as_str().unwrap()))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let spec_path = dir.path().join("spec.json");
+    std::fs::write(&spec_path, serde_json::to_vec(&job["spec"]).unwrap()).unwrap();
+    let out = dir.path().join("cli.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["run", spec_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(result["t"], cli["t"]);
+    assert_eq!(result["solvers"][0]["series"], cli["solvers"][0]["series"]);
+
+    let list: Value = client.get(format!("{base}/v1/jobs?limit=100")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 6, "a job was duplicated or lost");
+    server.kill().unwrap();
+    server.wait().unwrap();
+}
