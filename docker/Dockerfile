@@ -1,0 +1,24 @@
+# Build: docker build -f docker/Dockerfile -t gearuq .
+FROM rust:1.85-bookworm AS build
+WORKDIR /src
+COPY Cargo.toml Cargo.lock rustfmt.toml ./
+COPY src src
+COPY migrations migrations
+COPY examples examples
+RUN cargo build --release --locked --bin gearuq
+
+FROM debian:bookworm-slim
+RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates curl \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --uid 10001 --home /data gearuq && mkdir -p /data && chown gearuq /data
+COPY --from=build /src/target/release/gearuq /usr/local/bin/gearuq
+COPY examples /usr/share/gearuq/examples
+USER gearuq
+WORKDIR /data
+ENV GEARUQ_ADDR=0.0.0.0:8080 \
+    GEARUQ_DATABASE_URL=sqlite:///data/gearuq.db
+EXPOSE 8080
+HEALTHCHECK --interval=10s --timeout=3s CMD curl -fsS http://127.0.0.1:8080/healthz || exit 1
+STOPSIGNAL SIGTERM
+ENTRYPOINT ["gearuq"]
+CMD ["serve"]
