@@ -5,6 +5,8 @@ COPY Cargo.toml Cargo.lock rustfmt.toml ./
 COPY src src
 COPY migrations migrations
 COPY examples examples
+# The dashboard's prebuilt assets, embedded by src/api/dashboard.rs (no npm in the image).
+COPY web/dist web/dist
 RUN cargo build --release --locked --bin gearuq
 
 FROM debian:bookworm-slim
