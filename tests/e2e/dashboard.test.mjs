@@ -198,6 +198,40 @@ test('the download buttons give the result as JSON and CSV', async () => {
   assert.match(await rc.text(), /,/);
 });
 
+test('a long job shows live progress and can be cancelled from the page', async () => {
+  const events = [];
+  const onRequest = (r) => r.url().endsWith('/events') && events.push(r.url());
+  page.on('request', onRequest);
+  const slow = {
+    name: 'slow Monte Carlo, cancelled by the test',
+    uncertain: [{ parameter: 'wheel_radius', distribution: { kind: 'normal', mean: 1.0, std: 0.05 } }],
+    solvers: [{ method: 'mc', samples: 400000, seed: 1 }],
+    outputs: ['x1'],
+  };
+  await page.fill('[data-testid=spec-editor]', JSON.stringify(slow, null, 2));
+  await page.click('[data-testid=submit]');
+  await page.waitForSelector('[data-testid=job-head][data-status=running]', { timeout: 60_000 });
+  // The bar in the head moves while the job runs (server-sent events, or the list poll).
+  await page.waitForFunction(
+    () => {
+      const bar = document.querySelector('[data-testid=job-head] [role=progressbar]');
+      const v = bar ? Number(bar.getAttribute('aria-valuenow')) : 0;
+      return v > 0 && v < 100;
+    },
+    null,
+    { timeout: 60_000 },
+  );
+  assert.ok(events.length > 0, 'the page follows the running job through /events');
+  await page.click('[data-testid=cancel]');
+  await page.waitForSelector('[data-testid=job-head][data-status=cancelled]', { timeout: 60_000 });
+  await page.locator('[data-testid=jobs] li.job.selected .badge.cancelled').waitFor();
+  page.off('request', onRequest);
+  // Back to the succeeded quick job for the rest of the checks.
+  await page.locator('[data-testid=jobs] li.job', { hasText: 'quick look' }).first().click();
+  await page.waitForSelector('[data-testid=job-head][data-status=succeeded]');
+  await page.waitForFunction(() => window.__gearuq.inspect()?.mean?.points > 0);
+});
+
 test('the preset template spells out every preset value from the service', async () => {
   await page.selectOption('[data-testid=template]', 'preset');
   await page.waitForFunction(() => /"motor_torque"/.test(document.querySelector('[data-testid=spec-editor]').value));
