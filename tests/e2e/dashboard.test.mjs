@@ -94,7 +94,7 @@ test('the page loads with its embedded assets', async () => {
   assert.match(js.headers()['content-type'], /javascript/);
   const css = await page.request.get(`${base}/assets/app.css`);
   assert.match(css.headers()['content-type'], /text\/css/);
-  assert.equal(await page.locator('#health.up').count(), 1, 'the page reached the service');
+  await page.waitForSelector('#health.up', { timeout: 15_000 }); // the page reached the service
 });
 
 test('quick.json submitted through the form runs to success, followed live', async () => {
