@@ -8,7 +8,8 @@
 # (node's test runner), stops the service. Exits non-zero on any failure. Screenshots land in test-artifacts/.
 #
 # Environment: GEARUQ_BIN (use this binary, skip cargo), CHROMIUM (default /usr/bin/chromium),
-# GEARUQ_E2E_ARTIFACTS (default test-artifacts/), GEARUQ_E2E_KEEP=1 (keep the temp dir with the server log).
+# GEARUQ_E2E_ARTIFACTS (default test-artifacts/), GEARUQ_E2E_KEEP=1 (keep the temp dir with the server log),
+# GEARUQ_CHECK_DIST=1 (first fail if the committed web/dist is not what web/src builds to; needs npm ci in web/).
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -29,6 +30,11 @@ command -v node >/dev/null || { echo "e2e: node is missing (apt-get install node
 if [ ! -f "$here/node_modules/playwright-core/package.json" ]; then
   echo "e2e: npm ci in tests/e2e"
   (cd "$here" && npm ci --no-audit --no-fund --loglevel=error)
+fi
+
+if [ -n "${GEARUQ_CHECK_DIST:-}" ]; then
+  echo "e2e: checking that web/dist is built from web/src"
+  (cd "$root/web" && { [ -d node_modules/esbuild ] || npm ci --no-audit --no-fund --loglevel=error; } && node build.mjs --check)
 fi
 
 if [ -n "${GEARUQ_BIN:-}" ]; then
