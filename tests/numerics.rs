@@ -1,4 +1,5 @@
 //! The numerical core against closed forms, convergence rates and cross-method agreement.
+#![allow(clippy::needless_range_loop)] // index loops over grid points read like the formulas they check
 
 use gearuq::dynamics::{LinearSystem, Schedule};
 use gearuq::jobs::{self, JobControl, Limits};
