@@ -19,7 +19,7 @@ pub struct JobResult {
 pub struct SolverResult {
     /// The solver's label.
     pub label: String,
-    /// `pc`, `mc` or `collocation`.
+    /// `pc`, `mc`, `collocation`, `adaptive` or `stability`.
     pub method: String,
     /// Wall time of the solver, s.
     pub elapsed_s: f64,
@@ -36,6 +36,78 @@ pub struct SolverResult {
     pub runs: u64,
     /// Unknowns of each integrated system (8 (N + 1) for PC).
     pub system_size: usize,
+    /// The adaptive solver's final elements.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elements: Option<Vec<ElementResult>>,
+    /// The adaptive solver's bookkeeping.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive: Option<AdaptiveResult>,
+    /// The stability map of the first uncertain parameter (the stability solver; its `series` is empty).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stability: Option<StabilityResult>,
+    /// The stability maps of the other uncertain parameters, each scanned with the rest at their means.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stability_others: Option<Vec<StabilityResult>>,
+}
+
+/// One element of an adaptive partition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ElementResult {
+    /// `[low, high]` of each uncertain parameter, in its own units.
+    pub bounds: Vec<[f64; 2]>,
+    /// `[low, high]` of each germ.
+    pub germ_bounds: Vec<[f64; 2]>,
+    /// The element's probability.
+    pub probability: f64,
+    /// The element's share of the error estimate.
+    pub indicator: f64,
+    /// Left out because a node diverged and its mass is negligible (accounted for in the estimate).
+    pub excluded: bool,
+}
+
+/// The adaptive solver's bookkeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct AdaptiveResult {
+    /// Whether the estimate met the tolerance within the run budget.
+    pub converged: bool,
+    /// Number of elements.
+    pub elements: usize,
+    /// Where Gaussian germs are truncated (|xi|).
+    pub truncation: f64,
+    /// Probability beyond the truncation (its possible contribution is in the estimate).
+    pub tail_probability: f64,
+    /// Probability of excluded elements (likewise in the estimate).
+    pub excluded_probability: f64,
+}
+
+/// A Floquet stability map of one parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct StabilityResult {
+    /// The parameter's API name.
+    pub parameter: String,
+    /// Scanned values, ascending, in the parameter's units.
+    pub values: Vec<f64>,
+    /// Largest Floquet multiplier modulus at each value (rigid-body mode excluded).
+    pub max_multiplier: Vec<f64>,
+    /// `[low, high]` intervals where the largest multiplier exceeds 1.
+    pub unstable_intervals: Vec<[f64; 2]>,
+    /// Probability that the parameter falls in an unstable interval.
+    pub probability_unstable: f64,
+    /// `[low, high]` of the scan.
+    pub range: [f64; 2],
+    /// Direct-integration checks: the per-period growth of a long run at each interval's most unstable value.
+    pub checks: Vec<StabilityCheck>,
+}
+
+/// A direct-integration check of a multiplier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct StabilityCheck {
+    /// The parameter value.
+    pub value: f64,
+    /// The largest multiplier modulus.
+    pub multiplier: f64,
+    /// The per-period growth factor of a long Newmark run there.
+    pub integrated: f64,
 }
 
 /// Series of one coordinate.

@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use indexmap::IndexMap;
 
-use super::result::{JobResult, SeriesResult, SolverResult};
+use super::result::{
+    AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
+};
 use super::spec::{DistributionSpec, JobSpec, SolverSpec};
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::{self, Control, Distribution, Method, Problem, SolveError};
@@ -97,6 +99,8 @@ pub fn method(solver: &SolverSpec) -> Method {
         SolverSpec::Pc { order, .. } => Method::Pc { order: order as usize },
         SolverSpec::Mc { samples, seed, .. } => Method::MonteCarlo { samples, seed },
         SolverSpec::Collocation { nodes, .. } => Method::Collocation { nodes: nodes as usize },
+        SolverSpec::Adaptive { tolerance, max_runs, .. } => Method::Adaptive { tolerance, max_runs },
+        SolverSpec::Stability { points, sigmas, .. } => Method::Stability { points: points as usize, sigmas },
     }
 }
 
@@ -108,6 +112,64 @@ fn cost(solver: &SolverSpec, dimension: usize) -> f64 {
         }
         SolverSpec::Mc { samples, .. } => samples as f64 / 20.0,
         SolverSpec::Collocation { nodes, .. } => 2.0 * (nodes as f64).powi(dimension as i32) / 20.0,
+        // A typical adaptive solve spends a few times its initial partition (15^d runs per element).
+        SolverSpec::Adaptive { max_runs, .. } => (4.0 * 15f64.powi(dimension as i32) * 8.0).min(max_runs as f64) / 20.0,
+        // A monodromy matrix costs about a quarter of a run; the bisections add about half the grid again.
+        SolverSpec::Stability { points, .. } => dimension as f64 * points as f64 * 1.5 / 80.0,
+    }
+}
+
+type DetailFields =
+    (Option<Vec<ElementResult>>, Option<AdaptiveResult>, Option<StabilityResult>, Option<Vec<StabilityResult>>);
+
+/// The result fields of a solver's method-specific details.
+fn details(d: Option<uq::Details>) -> DetailFields {
+    match d {
+        None => (None, None, None, None),
+        Some(uq::Details::Adaptive(a)) => {
+            let elements = a
+                .elements
+                .iter()
+                .map(|e| ElementResult {
+                    bounds: e.parameter.iter().map(|&(l, h)| [l, h]).collect(),
+                    germ_bounds: e.germ.iter().map(|&(l, h)| [l, h]).collect(),
+                    probability: e.probability,
+                    indicator: e.indicator,
+                    excluded: e.excluded,
+                })
+                .collect();
+            let info = AdaptiveResult {
+                converged: a.converged,
+                elements: a.elements.len(),
+                truncation: a.truncation,
+                tail_probability: a.tail_probability,
+                excluded_probability: a.excluded_probability,
+            };
+            (Some(elements), Some(info), None, None)
+        }
+        Some(uq::Details::Stability(maps)) => {
+            let mut all: Vec<StabilityResult> = maps
+                .into_iter()
+                .map(|m| StabilityResult {
+                    parameter: m.parameter,
+                    values: m.values,
+                    max_multiplier: m.max_multiplier,
+                    unstable_intervals: m.unstable_intervals.iter().map(|&(l, h)| [l, h]).collect(),
+                    probability_unstable: m.probability_unstable,
+                    range: [m.range.0, m.range.1],
+                    checks: m
+                        .checks
+                        .iter()
+                        .map(|c| StabilityCheck { value: c.value, multiplier: c.multiplier, integrated: c.integrated })
+                        .collect(),
+                })
+                .collect();
+            if all.is_empty() {
+                return (None, None, None, None);
+            }
+            let first = all.remove(0);
+            (None, None, Some(first), if all.is_empty() { None } else { Some(all) })
+        }
     }
 }
 
@@ -127,12 +189,13 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     for (solver, c) in spec.solvers.iter().zip(&costs) {
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
-        let out = uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
+        let mut out = uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
             SolveError::Cancelled => RunError::Cancelled,
             source => RunError::Solver { label: solver.label().to_string(), source },
         })?;
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
+        let (elements, adaptive, stability, stability_others) = details(out.details.take());
         let series: IndexMap<String, SeriesResult> = spec
             .outputs
             .iter()
@@ -151,6 +214,10 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             error_estimate: out.error_estimate,
             runs: out.runs,
             system_size: out.system_size,
+            elements,
+            adaptive,
+            stability,
+            stability_others,
         });
     }
     (control.on_progress)(1.0);

@@ -65,15 +65,21 @@ pub enum SolverSpec {
     Mc { samples: u64, seed: u64, label: String },
     /// Tensor Gauss collocation.
     Collocation { nodes: u32, label: String },
+    /// Adaptive multi-element collocation to a relative L2 tolerance, within a run budget.
+    Adaptive { tolerance: f64, max_runs: u64, label: String },
+    /// Floquet stability scan of each uncertain parameter (no series).
+    Stability { points: u32, sigmas: f64, label: String },
 }
 
 impl SolverSpec {
     /// The solver's label.
     pub fn label(&self) -> &str {
         match self {
-            SolverSpec::Pc { label, .. } | SolverSpec::Mc { label, .. } | SolverSpec::Collocation { label, .. } => {
-                label
-            }
+            SolverSpec::Pc { label, .. }
+            | SolverSpec::Mc { label, .. }
+            | SolverSpec::Collocation { label, .. }
+            | SolverSpec::Adaptive { label, .. }
+            | SolverSpec::Stability { label, .. } => label,
         }
     }
 
@@ -83,6 +89,8 @@ impl SolverSpec {
             SolverSpec::Pc { .. } => "pc",
             SolverSpec::Mc { .. } => "mc",
             SolverSpec::Collocation { .. } => "collocation",
+            SolverSpec::Adaptive { .. } => "adaptive",
+            SolverSpec::Stability { .. } => "stability",
         }
     }
 }

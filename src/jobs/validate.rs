@@ -180,7 +180,10 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
 
     let uncertain = validate_uncertain(&mut c, root, &params, limits);
     let outputs = validate_outputs(&mut c, root);
-    let solvers = validate_solvers(&mut c, root, limits, uncertain.len(), steps);
+    let kinds: Vec<bool> =
+        uncertain.iter().map(|u| matches!(u.distribution, DistributionSpec::Normal { .. })).collect();
+    let kinds = if kinds.is_empty() { vec![true] } else { kinds };
+    let solvers = validate_solvers(&mut c, root, limits, &kinds, steps);
 
     if c.errors.is_empty() {
         Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs })
@@ -342,16 +345,35 @@ fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
     out
 }
 
+/// Default run budget of an adaptive solver.
+const DEFAULT_ADAPTIVE_RUNS: u64 = 20_000;
+
+/// Runs the adaptive solver's initial partition needs for these germ kinds (normal: true).
+fn adaptive_least_runs(kinds: &[bool]) -> u64 {
+    let inputs: Vec<crate::uq::Distribution> = kinds
+        .iter()
+        .map(|&normal| {
+            if normal {
+                crate::uq::Distribution::Normal { mean: 0.0, std: 1.0 }
+            } else {
+                crate::uq::Distribution::Uniform { low: -1.0, high: 1.0 }
+            }
+        })
+        .collect();
+    crate::uq::adaptive::initial_runs(&inputs)
+}
+
 fn validate_solvers(
     c: &mut Checker,
     root: &Map<String, Value>,
     limits: &Limits,
-    dimension: usize,
+    kinds: &[bool],
     steps: u64,
 ) -> Vec<SolverSpec> {
+    let dimension = kinds.len();
     let mut out = Vec::new();
     let Some(v) = root.get("solvers") else {
-        c.error("solvers", "is required: a list of solvers (pc, mc, collocation)");
+        c.error("solvers", "is required: a list of solvers (pc, mc, collocation, adaptive, stability)");
         return out;
     };
     let Some(items) = v.as_array() else {
@@ -432,12 +454,86 @@ fn validate_solvers(
                     Some(SolverSpec::Collocation { nodes, label: label.clone().unwrap_or(format!("collocation-{nodes}")) })
                 })
             }
+            Some("adaptive") => {
+                c.object(item, &path, &["method", "label", "tolerance", "max_runs"]);
+                let tolerance =
+                    if map.contains_key("tolerance") { c.number(map, &path, "tolerance") } else { Some(1e-3) };
+                let tolerance = tolerance.filter(|&t| {
+                    let ok = (1e-8..=0.5).contains(&t);
+                    if !ok {
+                        c.error(join(&path, "tolerance"), format!("must be from 1e-8 to 0.5; got {t}"));
+                    }
+                    ok
+                });
+                let least = adaptive_least_runs(kinds);
+                let max_runs = if map.contains_key("max_runs") {
+                    c.whole(map, &path, "max_runs", 1, limits.max_collocation_runs)
+                } else {
+                    Some(
+                        DEFAULT_ADAPTIVE_RUNS
+                            .clamp(least.min(limits.max_collocation_runs), limits.max_collocation_runs),
+                    )
+                };
+                let max_runs = max_runs.filter(|&r| {
+                    let ok = r >= least;
+                    if !ok {
+                        c.error(
+                            join(&path, "max_runs"),
+                            format!(
+                                "must be at least {least}: the initial partition in {} germs needs that many runs",
+                                kinds.len()
+                            ),
+                        );
+                    }
+                    ok
+                });
+                if least > limits.max_collocation_runs {
+                    c.error(join(&path, "method"), format!(
+                        "adaptive collocation in {} germs needs {least} runs to start, over the limit of {} (max_collocation_runs)",
+                        kinds.len(), limits.max_collocation_runs));
+                }
+                match (tolerance, max_runs) {
+                    (Some(tolerance), Some(max_runs)) => {
+                        sample_steps = sample_steps.saturating_add(max_runs.saturating_mul(steps));
+                        Some(SolverSpec::Adaptive {
+                            tolerance,
+                            max_runs,
+                            label: label.clone().unwrap_or(format!("adaptive-{tolerance:e}")),
+                        })
+                    }
+                    _ => None,
+                }
+            }
+            Some("stability") => {
+                c.object(item, &path, &["method", "label", "points", "sigmas"]);
+                let points =
+                    if map.contains_key("points") { c.whole(map, &path, "points", 2, 100_001) } else { Some(241) };
+                let sigmas = if map.contains_key("sigmas") { c.number(map, &path, "sigmas") } else { Some(6.0) };
+                let sigmas = sigmas.filter(|&x| {
+                    let ok = x > 0.0 && x <= 10.0;
+                    if !ok {
+                        c.error(join(&path, "sigmas"), format!("must be greater than 0 and at most 10; got {x}"));
+                    }
+                    ok
+                });
+                match (points, sigmas) {
+                    (Some(points), Some(sigmas)) => Some(SolverSpec::Stability {
+                        points: points as u32,
+                        sigmas,
+                        label: label.clone().unwrap_or("stability".to_string()),
+                    }),
+                    _ => None,
+                }
+            }
             Some(other) => {
-                c.error(join(&path, "method"), format!("unknown method {other:?}; expected pc, mc or collocation"));
+                c.error(
+                    join(&path, "method"),
+                    format!("unknown method {other:?}; expected pc, mc, collocation, adaptive or stability"),
+                );
                 None
             }
             None => {
-                c.error(join(&path, "method"), "is required: pc, mc or collocation");
+                c.error(join(&path, "method"), "is required: pc, mc, collocation, adaptive or stability");
                 None
             }
         };

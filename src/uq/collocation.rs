@@ -84,5 +84,5 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
     } else {
         None
     };
-    Ok(SolverOutput { series, samples: None, runs, error_estimate, system_size: problem.system.dof() })
+    Ok(SolverOutput { series, samples: None, runs, error_estimate, system_size: problem.system.dof(), details: None })
 }

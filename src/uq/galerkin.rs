@@ -165,12 +165,14 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
     match result {
         Ok(()) => {}
         Err(DynamicsError::Cancelled) => return Err(SolveError::Cancelled),
-        Err(DynamicsError::Diverged { step, magnitude, .. }) => return Err(SolveError::Diverged(format!(
+        Err(DynamicsError::Diverged { step, magnitude, .. }) => {
+            return Err(SolveError::Diverged(format!(
             "the Galerkin system of order {order} diverged at t = {:.6e} s (step {step}, |mode| = {magnitude:.3e}): \
                  the projected system is unstable; the inputs' range probably reaches a parametric instability \
                  (run the stability solver to see where)",
             step as f64 * problem.schedule.dt
-        ))),
+        )))
+        }
         Err(e) => return Err(SolveError::Dynamics(e)),
     }
     let error_estimate = if order == 0 {
@@ -183,5 +185,5 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
             .collect();
         Some(super::relative_l2(&truncated, &series))
     };
-    Ok(SolverOutput { series, samples: None, runs: 1, error_estimate, system_size: n * nb })
+    Ok(SolverOutput { series, samples: None, runs: 1, error_estimate, system_size: n * nb, details: None })
 }

@@ -1,15 +1,18 @@
 //! Uncertainty propagation through a parametric linear system: intrusive polynomial chaos (Galerkin),
-//! Monte Carlo and tensor collocation, on any [`ParametricSystem`].
+//! Monte Carlo, tensor collocation, adaptive multi-element collocation, and a Floquet stability map, on any
+//! [`ParametricSystem`].
 //!
 //! The one entry point the service uses is [`solve`]: a [`Problem`] and a [`Method`] in, a [`SolverOutput`]
 //! out. Nothing here does I/O; progress and cancellation go through the caller's [`Control`].
 
+pub mod adaptive;
 pub mod basis;
 pub mod collocation;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
 pub mod quadrature;
+pub mod stability;
 pub mod statistics;
 
 pub use distributions::Distribution;
@@ -68,6 +71,10 @@ pub enum Method {
     MonteCarlo { samples: u64, seed: u64 },
     /// Tensor Gauss collocation with `nodes` nodes per germ.
     Collocation { nodes: usize },
+    /// Adaptive multi-element collocation to a relative L2 `tolerance`, within `max_runs` deterministic runs.
+    Adaptive { tolerance: f64, max_runs: u64 },
+    /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support.
+    Stability { points: usize, sigmas: f64 },
 }
 
 /// What to solve: the system, its inputs' distributions, the time grid and the coordinates to report.
@@ -125,6 +132,17 @@ pub struct SolverOutput {
     pub error_estimate: Option<f64>,
     /// Size of the integrated system (8 (N+1) for PC).
     pub system_size: usize,
+    /// Method-specific results (adaptive elements, stability maps).
+    pub details: Option<Details>,
+}
+
+/// Method-specific results beyond the series.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Details {
+    /// The adaptive solver's partition and bookkeeping.
+    Adaptive(adaptive::Details),
+    /// One stability map per uncertain parameter.
+    Stability(Vec<stability::Map>),
 }
 
 /// Why a solver failed.
@@ -163,6 +181,12 @@ pub fn solve(problem: &Problem, method: &Method, control: &dyn Control) -> Resul
         Method::Pc { order } => galerkin::solve(problem, order, control),
         Method::MonteCarlo { samples, seed } => monte_carlo::solve(problem, samples, seed, control),
         Method::Collocation { nodes } => collocation::solve(problem, nodes, control),
+        Method::Adaptive { tolerance, max_runs } => {
+            adaptive::solve(problem, adaptive::Settings { tolerance, max_runs }, control)
+        }
+        Method::Stability { points, sigmas } => {
+            stability::solve(problem, stability::Settings { points, sigmas }, control)
+        }
     }
 }
 

@@ -198,5 +198,12 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
             std_stderr: Some(pick(&st.std_stderr, i)),
         })
         .collect();
-    SolverOutput { series, samples: Some(moments.count), runs: moments.count, error_estimate: None, system_size: n }
+    SolverOutput {
+        series,
+        samples: Some(moments.count),
+        runs: moments.count,
+        error_estimate: None,
+        system_size: n,
+        details: None,
+    }
 }
