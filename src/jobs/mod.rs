@@ -8,5 +8,5 @@ mod validate;
 
 pub use result::{JobResult, SeriesResult, SolverResult};
 pub use runner::{run_job, JobControl, RunError};
-pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, TimeSpec, UncertainSpec};
+pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
 pub use validate::{parse_spec, validate_value, FieldError};

@@ -104,8 +104,10 @@ pub struct StabilityResult {
 pub struct StabilityCheck {
     /// The parameter value.
     pub value: f64,
-    /// The largest multiplier modulus.
+    /// The largest multiplier modulus (exact exponentials).
     pub multiplier: f64,
+    /// The largest multiplier modulus of the Newmark scheme's period map.
+    pub newmark_multiplier: f64,
     /// The per-period growth factor of a long Newmark run there.
     pub integrated: f64,
 }

@@ -100,7 +100,11 @@ pub fn method(solver: &SolverSpec) -> Method {
         SolverSpec::Mc { samples, seed, .. } => Method::MonteCarlo { samples, seed },
         SolverSpec::Collocation { nodes, .. } => Method::Collocation { nodes: nodes as usize },
         SolverSpec::Adaptive { tolerance, max_runs, .. } => Method::Adaptive { tolerance, max_runs },
-        SolverSpec::Stability { points, sigmas, .. } => Method::Stability { points: points as usize, sigmas },
+        SolverSpec::Stability { points, sigmas, scheme, .. } => Method::Stability {
+            points: points as usize,
+            sigmas,
+            newmark: scheme == super::spec::StabilityScheme::Newmark,
+        },
     }
 }
 
@@ -160,7 +164,12 @@ fn details(d: Option<uq::Details>) -> DetailFields {
                     checks: m
                         .checks
                         .iter()
-                        .map(|c| StabilityCheck { value: c.value, multiplier: c.multiplier, integrated: c.integrated })
+                        .map(|c| StabilityCheck {
+                            value: c.value,
+                            multiplier: c.multiplier,
+                            newmark_multiplier: c.newmark_multiplier,
+                            integrated: c.integrated,
+                        })
                         .collect(),
                 })
                 .collect();

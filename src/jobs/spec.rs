@@ -68,7 +68,7 @@ pub enum SolverSpec {
     /// Adaptive multi-element collocation to a relative L2 tolerance, within a run budget.
     Adaptive { tolerance: f64, max_runs: u64, label: String },
     /// Floquet stability scan of each uncertain parameter (no series).
-    Stability { points: u32, sigmas: f64, label: String },
+    Stability { points: u32, sigmas: f64, scheme: StabilityScheme, label: String },
 }
 
 impl SolverSpec {
@@ -93,6 +93,16 @@ impl SolverSpec {
             SolverSpec::Stability { .. } => "stability",
         }
     }
+}
+
+/// Which period map a stability scan uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum StabilityScheme {
+    /// Exact matrix exponentials of the continuous model (independent of the time step).
+    Exact,
+    /// The Newmark scheme's discrete period map (what the time integration of the job does).
+    Newmark,
 }
 
 /// Sizes past which a job is refused before it is queued.

@@ -4,7 +4,7 @@ use serde::Serialize;
 use serde_json::{Map, Value};
 use std::collections::{BTreeMap, HashSet};
 
-use super::spec::{DistributionSpec, JobSpec, Limits, SolverSpec, TimeSpec, UncertainSpec};
+use super::spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
 use crate::model::{Parameter, ParameterSet, TimeGrid, Variability, COORDINATES};
 use crate::uq::basis::Basis;
 
@@ -505,7 +505,15 @@ fn validate_solvers(
                 }
             }
             Some("stability") => {
-                c.object(item, &path, &["method", "label", "points", "sigmas"]);
+                c.object(item, &path, &["method", "label", "points", "sigmas", "scheme"]);
+                let scheme = match c.string(map, &path, "scheme") {
+                    None | Some("exact") => Some(StabilityScheme::Exact),
+                    Some("newmark") => Some(StabilityScheme::Newmark),
+                    Some(other) => {
+                        c.error(join(&path, "scheme"), format!("unknown scheme {other:?}; expected exact or newmark"));
+                        None
+                    }
+                };
                 let points =
                     if map.contains_key("points") { c.whole(map, &path, "points", 2, 100_001) } else { Some(241) };
                 let sigmas = if map.contains_key("sigmas") { c.number(map, &path, "sigmas") } else { Some(6.0) };
@@ -516,10 +524,11 @@ fn validate_solvers(
                     }
                     ok
                 });
-                match (points, sigmas) {
-                    (Some(points), Some(sigmas)) => Some(SolverSpec::Stability {
+                match (points, sigmas, scheme) {
+                    (Some(points), Some(sigmas), Some(scheme)) => Some(SolverSpec::Stability {
                         points: points as u32,
                         sigmas,
+                        scheme,
                         label: label.clone().unwrap_or("stability".to_string()),
                     }),
                     _ => None,

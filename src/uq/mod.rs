@@ -73,8 +73,9 @@ pub enum Method {
     Collocation { nodes: usize },
     /// Adaptive multi-element collocation to a relative L2 `tolerance`, within `max_runs` deterministic runs.
     Adaptive { tolerance: f64, max_runs: u64 },
-    /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support.
-    Stability { points: usize, sigmas: f64 },
+    /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support;
+    /// the exact period map, or the Newmark scheme's when `newmark`.
+    Stability { points: usize, sigmas: f64, newmark: bool },
 }
 
 /// What to solve: the system, its inputs' distributions, the time grid and the coordinates to report.
@@ -184,8 +185,8 @@ pub fn solve(problem: &Problem, method: &Method, control: &dyn Control) -> Resul
         Method::Adaptive { tolerance, max_runs } => {
             adaptive::solve(problem, adaptive::Settings { tolerance, max_runs }, control)
         }
-        Method::Stability { points, sigmas } => {
-            stability::solve(problem, stability::Settings { points, sigmas }, control)
+        Method::Stability { points, sigmas, newmark } => {
+            stability::solve(problem, stability::Settings { points, sigmas, newmark }, control)
         }
     }
 }

@@ -34,6 +34,8 @@ pub struct Settings {
     pub points: usize,
     /// Half-width of the scanned range of a normal parameter, in standard deviations.
     pub sigmas: f64,
+    /// Scan the Newmark scheme's period map (what the time integration does) instead of the exact one.
+    pub newmark: bool,
 }
 
 /// A direct-integration check of one multiplier.
@@ -43,6 +45,8 @@ pub struct Check {
     pub value: f64,
     /// The largest multiplier modulus from the monodromy matrix.
     pub multiplier: f64,
+    /// The largest multiplier modulus of the Newmark scheme's one-period map (rigid modes excluded).
+    pub newmark_multiplier: f64,
     /// The per-period growth factor of the integrated response over the second half of a long run.
     pub integrated: f64,
 }
@@ -92,7 +96,9 @@ fn rigid_modes(system: &LinearSystem) -> DMatrix<f64> {
     }
 }
 
-fn reduce(system: &LinearSystem) -> Result<Reduced, String> {
+/// The system restricted to the M-orthogonal complement of its rigid modes (exact with Rayleigh damping: the
+/// rigid coordinate `r^T M q` decouples), unloaded.
+pub fn reduced_system(system: &LinearSystem) -> LinearSystem {
     let n = system.dof();
     let rigid = rigid_modes(system);
     // V: an orthonormal basis of { q : (M r)^T q = 0 }.
@@ -100,8 +106,7 @@ fn reduce(system: &LinearSystem) -> Result<Reduced, String> {
         DMatrix::identity(n, n)
     } else {
         let mr = &system.mass * &rigid;
-        let qr = mr.clone().qr();
-        let q = qr.q();
+        let q = mr.qr().q();
         let projector = DMatrix::identity(n, n) - &q * q.transpose();
         let eig = projector.symmetric_eigen();
         let cols: Vec<DVector<f64>> =
@@ -109,14 +114,28 @@ fn reduce(system: &LinearSystem) -> Result<Reduced, String> {
         DMatrix::from_columns(&cols)
     };
     let m = basis.ncols();
-    let mass = basis.transpose() * &system.mass * &basis;
-    let inv = mass.try_inverse().ok_or("the reduced mass matrix is singular")?;
-    let damping = &inv * (basis.transpose() * &system.damping * &basis);
-    let state = system
+    let congruence = |a: &DMatrix<f64>| basis.transpose() * a * &basis;
+    LinearSystem {
+        mass: congruence(&system.mass),
+        damping: congruence(&system.damping),
+        stiffness: system.stiffness.iter().map(congruence).collect(),
+        load: DVector::zeros(m),
+        reference: DVector::zeros(m),
+        initial_displacement: DVector::zeros(m),
+        initial_velocity: DVector::zeros(m),
+    }
+}
+
+fn reduce(system: &LinearSystem) -> Result<Reduced, String> {
+    let reduced = reduced_system(system);
+    let m = reduced.dof();
+    let inv = reduced.mass.clone().try_inverse().ok_or("the reduced mass matrix is singular")?;
+    let damping = &inv * &reduced.damping;
+    let state = reduced
         .stiffness
         .iter()
         .map(|k| {
-            let stiff = &inv * (basis.transpose() * k * &basis);
+            let stiff = &inv * k;
             let mut a = DMatrix::<f64>::zeros(2 * m, 2 * m);
             a.view_mut((0, m), (m, m)).copy_from(&DMatrix::identity(m, m));
             a.view_mut((m, 0), (m, m)).copy_from(&(-stiff));
@@ -151,7 +170,8 @@ pub fn monodromy(system: &LinearSystem, schedule: &Schedule) -> Result<DMatrix<f
     Ok(phi)
 }
 
-/// The one-period map of the Newmark scheme (state `[u, v]`, rigid modes included), for cross-checks.
+/// The one-period map of the Newmark scheme (state `[u, v]`) of `system` as given (pass [`reduced_system`] to
+/// leave the rigid modes out), for cross-checks.
 pub fn newmark_monodromy(system: &LinearSystem, schedule: &Schedule) -> Result<DMatrix<f64>, String> {
     let n = system.dof();
     let levels = system.stiffness.len();
@@ -163,7 +183,7 @@ pub fn newmark_monodromy(system: &LinearSystem, schedule: &Schedule) -> Result<D
         let (from, to) = (schedule.level(j), schedule.level(j + 1));
         let p = &parts.transition[from * levels + to];
         let r = &parts.velocity_gain[to];
-        let h = 2.0 * parts.half_a2;
+        let h = parts.half_a2;
         let mut step = DMatrix::<f64>::zeros(2 * n, 2 * n);
         step.view_mut((0, 0), (n, n)).copy_from(p);
         step.view_mut((0, n), (n, n)).copy_from(r);
@@ -180,9 +200,14 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
     m.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
 }
 
-/// The largest Floquet multiplier modulus (rigid modes excluded) of `system`.
-pub fn max_multiplier(system: &LinearSystem, schedule: &Schedule) -> Result<f64, String> {
-    Ok(spectral_radius(&monodromy(system, schedule)?))
+/// The largest Floquet multiplier modulus (rigid modes excluded) of `system`: of the exact period map, or of
+/// the Newmark scheme's when `newmark`.
+pub fn max_multiplier(system: &LinearSystem, schedule: &Schedule, newmark: bool) -> Result<f64, String> {
+    if newmark {
+        Ok(spectral_radius(&newmark_monodromy(&reduced_system(system), schedule)?))
+    } else {
+        Ok(spectral_radius(&monodromy(system, schedule)?))
+    }
 }
 
 /// Per-period growth of a long direct integration of the free (unloaded) system by the Newmark scheme:
@@ -243,7 +268,7 @@ fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Contr
         xi[input] = x;
         let values = problem.values_at(&xi);
         let system = system_at(problem, &values)?;
-        max_multiplier(&system, problem.schedule)
+        max_multiplier(&system, problem.schedule, settings.newmark)
             .map_err(|reason| SolveError::Model { at: problem.describe(&values), reason })
     };
     let n = settings.points.max(2);
@@ -310,8 +335,11 @@ fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Contr
         let system = system_at(problem, &values)?;
         // Enough periods for the growth to dominate, few enough to stay under the divergence bound.
         let periods = ((8.0 / r.ln().max(1e-3)) as usize).clamp(40, 2000);
+        let newmark = newmark_monodromy(&reduced_system(&system), problem.schedule)
+            .map(|m| spectral_radius(&m))
+            .unwrap_or(f64::NAN);
         if let Ok(g) = integrated_growth(&system, problem.schedule, periods) {
-            checks.push(Check { value: to_value(x), multiplier: r, integrated: g });
+            checks.push(Check { value: to_value(x), multiplier: r, newmark_multiplier: newmark, integrated: g });
         }
     }
     Ok(Map {
