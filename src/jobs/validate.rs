@@ -620,6 +620,42 @@ mod tests {
     }
 
     #[test]
+    fn adaptive_and_stability_get_defaults_and_their_problems_are_listed() {
+        let spec = validate_value(&json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "adaptive" }, { "method": "adaptive", "tolerance": 1e-4, "max_runs": 5000 },
+                        { "method": "stability" }, { "method": "stability", "points": 101, "sigmas": 4, "scheme": "newmark", "label": "nm" }]
+        }), &Limits::default()).unwrap();
+        let labels: Vec<_> = spec.solvers.iter().map(|s| s.label().to_string()).collect();
+        assert_eq!(labels, ["adaptive-1e-3", "adaptive-1e-4", "stability", "nm"]);
+        assert_eq!(
+            spec.solvers[0],
+            SolverSpec::Adaptive { tolerance: 1e-3, max_runs: 20_000, label: "adaptive-1e-3".into() }
+        );
+        assert_eq!(
+            spec.solvers[3],
+            SolverSpec::Stability { points: 101, sigmas: 4.0, scheme: StabilityScheme::Newmark, label: "nm".into() }
+        );
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "adaptive", "tolerance": 0 }, { "method": "adaptive", "max_runs": 100, "label": "b" },
+                        { "method": "adaptive", "tolerance": 1e-3, "nodes": 3, "label": "c" },
+                        { "method": "stability", "points": 1, "sigmas": 20, "scheme": "rk4" }]
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        for expected in [
+            "solvers[0].tolerance",
+            "solvers[1].max_runs",
+            "solvers[2].nodes",
+            "solvers[3].points",
+            "solvers[3].sigmas",
+            "solvers[3].scheme",
+        ] {
+            assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
     fn oversized_jobs_name_the_limit() {
         let e = errors(json!({
             "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],

@@ -381,13 +381,13 @@ impl Context<'_> {
                         acc.peak = acc.peak.max(d.abs());
                     }
                 }
-                for m in 0..dim {
-                    if gk[m] != 0.0 {
+                for (m, &g) in gk.iter().enumerate() {
+                    if g != 0.0 {
                         let (g1, g2) = (&mut acc.g1[m], &mut acc.g2[m]);
                         for e in 0..entries {
                             let d = acc.buffer[e] - self.reference[e];
-                            g1[e] = gk[m].mul_add(d, g1[e]);
-                            g2[e] = gk[m].mul_add(d * d, g2[e]);
+                            g1[e] = g.mul_add(d, g1[e]);
+                            g2[e] = g.mul_add(d * d, g2[e]);
                         }
                     }
                 }
@@ -705,9 +705,8 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         }
         pending.clear();
         let a = assess(&ctx, &global, &leaves);
-        for i in 0..leaves.len() {
-            let eta = indicator(&ctx, &global, &a, &leaves[i]);
-            leaves[i].indicator = eta;
+        for leaf in leaves.iter_mut() {
+            leaf.indicator = indicator(&ctx, &global, &a, leaf);
         }
         let first = *first_estimate.get_or_insert(a.estimate.max(settings.tolerance * 1.0001));
         let progress = if a.estimate <= settings.tolerance {
@@ -837,6 +836,24 @@ mod tests {
             let exact = if k % 2 == 0 { 2.0 / (k as f64 + 1.0) } else { 0.0 };
             assert!((m - exact).abs() < 1e-14, "degree {k}: {m} vs {exact}");
         }
+    }
+
+    #[test]
+    fn gear_short_grid_meets_the_tolerance_against_a_composite_reference() {
+        use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
+        let base = ParameterSet::guerine2015();
+        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
+        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        let outputs = [0, 1, 5];
+        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+        let truth = super::reference::statistics(&problem, &super::reference::composite(&inputs[0], 8.0, 160, 8));
+        let finer = super::reference::statistics(&problem, &super::reference::composite(&inputs[0], 8.0, 320, 8));
+        assert!(crate::uq::relative_l2(&truth, &finer) < 1e-9);
+        let out = solve(&problem, Settings { tolerance: 1e-3, max_runs: 20_000 }, &crate::uq::Unattended).unwrap();
+        let error = crate::uq::relative_l2(&out.series, &finer);
+        let estimate = out.error_estimate.unwrap();
+        assert!(estimate <= 1e-3 && error <= estimate, "error {error}, estimate {estimate}");
     }
 
     #[test]
