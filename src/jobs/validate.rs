@@ -572,7 +572,15 @@ mod tests {
 
     #[test]
     fn shared_examples_are_accepted() {
-        for name in ["paper-sigma02", "paper-sigma05", "paper-sigma10", "quick", "two-parameters"] {
+        for name in [
+            "paper-sigma02",
+            "paper-sigma05",
+            "paper-sigma10",
+            "quick",
+            "two-parameters",
+            "adaptive-sigma10",
+            "stability-undamped",
+        ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();
             let spec = parse_spec(&body, &Limits::default()).unwrap_or_else(|e| panic!("{name}: {e:?}"));

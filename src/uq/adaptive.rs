@@ -24,8 +24,9 @@
 //!   The mass of a box excluded below is charged the integrator's divergence bound `B` instead.
 //! - **Instability.** A node whose response grows past `B` (the linear model no longer describes the gear)
 //!   makes its box unusable. If the box is too light to matter (`p B` and `sqrt(p) B` below a hundredth of the
-//!   tolerance, relative to the nominal response) it is excluded and accounted for as above; otherwise the
-//!   solver fails with the diverging values, like collocation. Bounded growth (inside a damped instability
+//!   tolerance, relative to the nominal response's RMS) it is excluded and accounted for as above; otherwise it
+//!   is bisected down to a germ width of 1/32 to isolate the diverging region, and if a heavy broken box remains
+//!   the solver fails, naming the diverging elements, their probability and values, like collocation. Bounded growth (inside a damped instability
 //!   tongue over a finite time) is a number like any other and is simply resolved by refinement.
 
 use multiversion::multiversion;
@@ -68,6 +69,9 @@ const WG: [f64; 4] =
 
 /// The response beyond the truncation is taken to stay within this many times the largest deviation met.
 pub const TAIL_FACTOR: f64 = 10.0;
+
+/// A box that cannot be integrated is bisected down to this germ width before the solver gives up on it.
+const BROKEN_WIDTH: f64 = 1.0 / 32.0;
 
 /// Nodes per germ and box.
 const NODES: usize = 15;
@@ -660,48 +664,77 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
     let mut runs: u64 = 0;
     let mut first_estimate: Option<f64> = None;
     let (estimate, converged, assessment) = loop {
-        let evaluated: Vec<Result<Evaluated, SolveError>> =
-            pending.par_iter().map(|b| ctx.evaluate(b, control)).collect();
-        runs += per_box * pending.len() as u64;
-        for r in evaluated {
-            match r? {
-                Evaluated::Leaf(leaf) => {
-                    global.peak = global.peak.max(leaf.peak);
-                    for e in 0..ctx.entries {
-                        global.s1[e] += leaf.probability * leaf.k1[e] as f64;
-                        global.s2[e] += leaf.probability * leaf.k2[e] as f64;
+        // Evaluate the pending boxes; a broken box too heavy to leave out is bisected (along its widest germ)
+        // down to `BROKEN_WIDTH`, so the diverging region is isolated rather than the whole box condemned.
+        let mut fatal: Vec<Broken> = Vec::new();
+        while !pending.is_empty() {
+            let evaluated: Vec<Result<Evaluated, SolveError>> =
+                pending.par_iter().map(|b| ctx.evaluate(b, control)).collect();
+            runs += per_box * pending.len() as u64;
+            pending.clear();
+            for r in evaluated {
+                match r? {
+                    Evaluated::Leaf(leaf) => {
+                        global.peak = global.peak.max(leaf.peak);
+                        for e in 0..ctx.entries {
+                            global.s1[e] += leaf.probability * leaf.k1[e] as f64;
+                            global.s2[e] += leaf.probability * leaf.k2[e] as f64;
+                        }
+                        leaves.push(leaf);
                     }
-                    leaves.push(leaf);
-                }
-                Evaluated::Broken(b) => {
-                    if negligible(b.probability) {
+                    Evaluated::Broken(b) if negligible(b.probability) => {
                         global.excluded += b.probability;
                         excluded.push(b);
-                    } else {
-                        let values = |x: f64, k: usize| problem.inputs[k].from_germ(x);
-                        let range: Vec<String> = b
-                            .germ
-                            .iter()
-                            .enumerate()
-                            .map(|(k, &(lo, hi))| {
-                                format!(
-                                    "{} in [{:.6}, {:.6}]",
-                                    problem.system.input_name(k),
-                                    values(lo, k),
-                                    values(hi, k)
-                                )
-                            })
-                            .collect();
-                        return Err(SolveError::Diverged(format!(
-                            "adaptive collocation: an element of probability {:.3e} ({}) cannot be integrated, too heavy to leave out at tolerance {:.1e}: {}",
-                            b.probability,
-                            range.join(", "),
-                            settings.tolerance,
-                            describe_failures(problem, &b.failures, per_box, "node")
-                        )));
+                    }
+                    Evaluated::Broken(b) => {
+                        let k = (0..dim)
+                            .max_by(|&x, &y| (b.germ[x].1 - b.germ[x].0).total_cmp(&(b.germ[y].1 - b.germ[y].0)))
+                            .unwrap_or(0);
+                        let (lo, hi) = b.germ[k];
+                        if hi - lo <= BROKEN_WIDTH || runs + 2 * per_box > settings.max_runs {
+                            fatal.push(b);
+                        } else {
+                            let mid = 0.5 * (lo + hi);
+                            let mut left = b.germ.clone();
+                            left[k] = (lo, mid);
+                            let mut right = b.germ;
+                            right[k] = (mid, hi);
+                            pending.push(left);
+                            pending.push(right);
+                        }
                     }
                 }
             }
+        }
+        if !fatal.is_empty() {
+            fatal.sort_by(|a, b| b.probability.total_cmp(&a.probability));
+            let values = |x: f64, k: usize| problem.inputs[k].from_germ(x);
+            let mass: f64 = fatal.iter().map(|b| b.probability).sum();
+            let shown: Vec<String> = fatal
+                .iter()
+                .take(8)
+                .map(|b| {
+                    let range: Vec<String> = b
+                        .germ
+                        .iter()
+                        .enumerate()
+                        .map(|(k, &(lo, hi))| {
+                            format!("{} in [{:.6}, {:.6}]", problem.system.input_name(k), values(lo, k), values(hi, k))
+                        })
+                        .collect();
+                    format!("{} (probability {:.3e})", range.join(", "), b.probability)
+                })
+                .collect();
+            let failures: Vec<Failure> = fatal.iter().flat_map(|b| b.failures.iter().cloned()).collect();
+            return Err(SolveError::Diverged(format!(
+                "adaptive collocation: the response diverges on {} element{} of total probability {mass:.3e}, too heavy to leave out at tolerance {:.1e}: {}{}; {}",
+                fatal.len(),
+                if fatal.len() == 1 { "" } else { "s" },
+                settings.tolerance,
+                shown.join("; "),
+                if fatal.len() > 8 { "; ..." } else { "" },
+                describe_failures(problem, &failures, per_box * fatal.len() as u64, "node")
+            )));
         }
         pending.clear();
         let a = assess(&ctx, &global, &leaves);
