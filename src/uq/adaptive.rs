@@ -73,6 +73,9 @@ pub const TAIL_FACTOR: f64 = 10.0;
 /// A box that cannot be integrated is bisected down to this germ width before the solver gives up on it.
 const BROKEN_WIDTH: f64 = 1.0 / 32.0;
 
+/// Doerfler marking: each pass bisects the boxes with the largest indicators until they cover this fraction.
+const MARKING: f64 = 0.3;
+
 /// Nodes per germ and box.
 const NODES: usize = 15;
 
@@ -376,28 +379,29 @@ impl Context<'_> {
                     acc.failures.push(Failure { index: index as u64, values, reason });
                     return Ok(acc);
                 }
-                for e in 0..entries {
-                    let d = acc.buffer[e] - self.reference[e];
-                    let d2 = d * d;
-                    acc.k1[e] = wk.mul_add(d, acc.k1[e]);
-                    acc.k2[e] = wk.mul_add(d2, acc.k2[e]);
-                    if outer {
-                        acc.peak = acc.peak.max(d.abs());
-                    }
+                // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call
+                // a software fma.
+                let Acc { k1, k2, g1, g2, buffer, peak, .. } = &mut acc;
+                for ((x, r), (a, b)) in buffer.iter_mut().zip(&self.reference).zip(k1.iter_mut().zip(k2.iter_mut())) {
+                    let d = *x - r;
+                    *x = d;
+                    *a += wk * d;
+                    *b += wk * d * d;
+                }
+                if outer {
+                    *peak = buffer.iter().fold(*peak, |m, d| m.max(d.abs()));
                 }
                 for (m, &g) in gk.iter().enumerate() {
                     if g != 0.0 {
-                        let (g1, g2) = (&mut acc.g1[m], &mut acc.g2[m]);
-                        for e in 0..entries {
-                            let d = acc.buffer[e] - self.reference[e];
-                            g1[e] = g.mul_add(d, g1[e]);
-                            g2[e] = g.mul_add(d * d, g2[e]);
+                        for ((d, a), b) in buffer.iter().zip(g1[m].iter_mut()).zip(g2[m].iter_mut()) {
+                            *a += g * d;
+                            *b += g * d * d;
                         }
                     }
                 }
                 Ok(acc)
             })
-            .try_reduce(fresh, |mut a, b| {
+            .try_reduce_with(|mut a, b| {
                 for e in 0..entries {
                     a.k1[e] += b.k1[e];
                     a.k2[e] += b.k2[e];
@@ -412,7 +416,8 @@ impl Context<'_> {
                 a.runs += b.runs;
                 a.peak = a.peak.max(b.peak);
                 Ok(a)
-            })?;
+            })
+            .unwrap_or_else(|| Ok(fresh()))?;
         if !acc.failures.is_empty() {
             let mut failures = acc.failures;
             failures.sort_by_key(|f| f.index);
@@ -489,12 +494,17 @@ fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
     let (u1, u2) = global.unresolved();
     let mut e1: Vec<f64> = vec![u1; entries];
     let mut e2: Vec<f64> = vec![u2; entries];
-    for leaf in leaves {
-        for e in 0..entries {
-            e1[e] += leaf.probability * leaf.d1[e] as f64;
-            e2[e] += leaf.probability * leaf.d2[e] as f64;
+    const CHUNK: usize = 8192;
+    e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
+        let offset = c * CHUNK;
+        for leaf in leaves {
+            let (d1, d2) = (&leaf.d1[offset..offset + a.len()], &leaf.d2[offset..offset + b.len()]);
+            for i in 0..a.len() {
+                a[i] += leaf.probability * d1[i] as f64;
+                b[i] += leaf.probability * d2[i] as f64;
+            }
         }
-    }
+    });
     let mut mean = vec![0.0; entries];
     let mut std = vec![0.0; entries];
     let mut dmean2 = vec![0.0; outputs];
@@ -738,9 +748,7 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         }
         pending.clear();
         let a = assess(&ctx, &global, &leaves);
-        for leaf in leaves.iter_mut() {
-            leaf.indicator = indicator(&ctx, &global, &a, leaf);
-        }
+        leaves.par_iter_mut().for_each(|leaf| leaf.indicator = indicator(&ctx, &global, &a, leaf));
         let first = *first_estimate.get_or_insert(a.estimate.max(settings.tolerance * 1.0001));
         let progress = if a.estimate <= settings.tolerance {
             1.0
@@ -764,7 +772,8 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         let mut marked = Vec::new();
         let mut covered = 0.0;
         for &i in &order {
-            if marked.len() >= budget || (covered >= 0.5 * total && marked.len() >= 2) || leaves[i].indicator <= 0.0 {
+            if marked.len() >= budget || (covered >= MARKING * total && marked.len() >= 2) || leaves[i].indicator <= 0.0
+            {
                 break;
             }
             // Boxes narrower than this in every germ are not split further (a kink would never converge).
@@ -837,7 +846,7 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         converged,
         truncation: TRUNCATION,
         tail_probability: (1.0 - total_box).max(0.0),
-        excluded_probability: excluded.iter().map(|b| b.probability).sum(),
+        excluded_probability: excluded.iter().map(|b| b.probability).sum::<f64>() + 0.0,
     };
     Ok(SolverOutput {
         series,

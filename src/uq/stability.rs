@@ -322,7 +322,7 @@ fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Contr
     }
     let to_value = |x: f64| dist.from_germ(x);
     let unstable_intervals: Vec<(f64, f64)> = intervals.iter().map(|&(a, b)| (to_value(a), to_value(b))).collect();
-    let probability_unstable = unstable_intervals.iter().map(|&(a, b)| dist.probability(a, b)).sum();
+    let probability_unstable = unstable_intervals.iter().map(|&(a, b)| dist.probability(a, b)).sum::<f64>() + 0.0;
     // One direct-integration check per interval, at its most unstable scanned point.
     let mut checks = Vec::new();
     for &(a, b) in &intervals {
