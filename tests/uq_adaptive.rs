@@ -112,13 +112,14 @@ fn adaptive(problem: &Problem, tolerance: f64) -> uq::SolverOutput {
 #[test]
 fn adaptive_reaches_the_tolerance_on_the_oscillator_with_a_gaussian_frequency() {
     let system = Oscillator { inputs: 1 };
-    let inputs = [Distribution::Normal { mean: std::f64::consts::PI, std: 0.1 * std::f64::consts::PI }];
-    let schedule = Schedule::constant(0.01, 1000);
+    // Over t = 30 the phase spreads by 14 rad per std of the germ: the response is a rough function of it.
+    let inputs = [Distribution::Normal { mean: std::f64::consts::PI, std: 0.15 * std::f64::consts::PI }];
+    let schedule = Schedule::constant(0.01, 3000);
     let problem = Problem { system: &system, inputs: &inputs, schedule: &schedule, outputs: &[0] };
     let truth = oscillator_truth(&inputs, &schedule);
     // The discrete mean follows the continuous closed form cos(w0 t) exp(-s^2 t^2 / 2) early on.
     let t = 1.0;
-    let closed = (std::f64::consts::PI * t).cos() * (-0.5 * (0.1 * std::f64::consts::PI * t).powi(2)).exp();
+    let closed = (std::f64::consts::PI * t).cos() * (-0.5 * (0.15 * std::f64::consts::PI * t).powi(2)).exp();
     assert!((truth[0].mean[100] - closed).abs() < 2e-3, "{} vs {closed}", truth[0].mean[100]);
     for tolerance in [1e-2, 1e-4, 1e-6] {
         let out = adaptive(&problem, tolerance);
