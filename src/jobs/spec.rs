@@ -65,15 +65,21 @@ pub enum SolverSpec {
     Mc { samples: u64, seed: u64, label: String },
     /// Tensor Gauss collocation.
     Collocation { nodes: u32, label: String },
+    /// Adaptive multi-element collocation to a relative L2 tolerance, within a run budget.
+    Adaptive { tolerance: f64, max_runs: u64, label: String },
+    /// Floquet stability scan of each uncertain parameter (no series).
+    Stability { points: u32, sigmas: f64, scheme: StabilityScheme, label: String },
 }
 
 impl SolverSpec {
     /// The solver's label.
     pub fn label(&self) -> &str {
         match self {
-            SolverSpec::Pc { label, .. } | SolverSpec::Mc { label, .. } | SolverSpec::Collocation { label, .. } => {
-                label
-            }
+            SolverSpec::Pc { label, .. }
+            | SolverSpec::Mc { label, .. }
+            | SolverSpec::Collocation { label, .. }
+            | SolverSpec::Adaptive { label, .. }
+            | SolverSpec::Stability { label, .. } => label,
         }
     }
 
@@ -83,8 +89,20 @@ impl SolverSpec {
             SolverSpec::Pc { .. } => "pc",
             SolverSpec::Mc { .. } => "mc",
             SolverSpec::Collocation { .. } => "collocation",
+            SolverSpec::Adaptive { .. } => "adaptive",
+            SolverSpec::Stability { .. } => "stability",
         }
     }
+}
+
+/// Which period map a stability scan uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum StabilityScheme {
+    /// Exact matrix exponentials of the continuous model (independent of the time step).
+    Exact,
+    /// The Newmark scheme's discrete period map (what the time integration of the job does).
+    Newmark,
 }
 
 /// Sizes past which a job is refused before it is queued.

@@ -126,6 +126,10 @@ mod tests {
                 runs: 10,
                 system_size: 8,
                 warnings: vec!["a caveat that must survive the round trip".into()],
+                elements: None,
+                adaptive: None,
+                stability: None,
+                stability_others: None,
             }],
         }
     }

@@ -118,5 +118,13 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
     } else {
         None
     };
-    Ok(SolverOutput { series, samples: None, runs, error_estimate, system_size: problem.system.dof(), warnings })
+    Ok(SolverOutput {
+        series,
+        samples: None,
+        runs,
+        error_estimate,
+        system_size: problem.system.dof(),
+        warnings,
+        details: None,
+    })
 }

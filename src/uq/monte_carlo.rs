@@ -260,5 +260,6 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
         error_estimate: None,
         system_size: n,
         warnings: Vec::new(),
+        details: None,
     }
 }
