@@ -244,14 +244,24 @@ async fn queue_past_its_depth_answers_429_with_retry_after() {
     c.workers = Some(0);
     c.max_queue_depth = 3;
     let server = TestServer::start(c).await;
+    let mut ids = Vec::new();
     for seed in 0..3 {
-        server.submit_ok(&small_spec(seed)).await;
+        ids.push(server.submit_ok(&small_spec(seed)).await);
     }
     let r = server.submit(&small_spec(9)).await;
     assert_eq!(r.status(), 429);
     assert!(r.headers()["retry-after"].to_str().unwrap().parse::<u64>().unwrap() >= 1);
     let p: Value = r.json().await.unwrap();
     assert_eq!(p["type"], "urn:gearuq:problem:queue-full");
+    let keyed = server.client.post(server.url("/v1/jobs")).header("Idempotency-Key", "k").json(&small_spec(9));
+    assert_eq!(keyed.send().await.unwrap().status(), 429);
+    // A job leaving the queue frees a place.
+    let r = server.client.post(server.url(&format!("/v1/jobs/{}/cancel", ids[0]))).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    server.submit_ok(&small_spec(9)).await;
+    assert_eq!(server.submit(&small_spec(10)).await.status(), 429);
+    let metrics = server.client.get(server.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("gearuq_queue_depth 3"), "{metrics}");
     server.stop().await;
 }
 

@@ -21,6 +21,11 @@ use crate::jobs::{JobResult, JobSpec};
 const JOB_COLUMNS: &str =
     "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
 
+/// Inserts a queued job from binds ?1 to ?8; callers append the depth condition.
+const INSERT_JOB: &str =
+    "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
+     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8";
+
 /// A job store on one SQLite file.
 #[derive(Clone)]
 pub struct SqliteStore {
@@ -65,57 +70,71 @@ impl SqliteStore {
         let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
         let hash = hex(&Sha256::digest(spec_json.as_bytes()));
         let now = now_ms();
-        let mut tx = self.writer.begin().await?;
-        if let Some((key, _)) = &new.idempotency {
-            let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?")
-                .bind(key)
-                .fetch_optional(&mut *tx)
-                .await?;
-            if let Some(row) = earlier {
-                let id: String = row.try_get(0)?;
-                let earlier_hash: Option<String> = row.try_get(1)?;
-                let expires: Option<i64> = row.try_get(2)?;
-                if expires.is_some_and(|e| e > now) {
-                    tx.rollback().await?;
-                    if earlier_hash.as_deref() != Some(hash.as_str()) {
-                        return Err(StoreError::IdempotencyMismatch);
+        let inserted = match &new.idempotency {
+            // The common case is one statement: the depth check and the insert together, no transaction.
+            None => {
+                let done =
+                    sqlx::query(&format!("{INSERT_JOB} WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9"))
+                        .bind(new.id.to_string())
+                        .bind(&new.spec.name)
+                        .bind(&spec_json)
+                        .bind(new.max_attempts as i64)
+                        .bind(None::<String>)
+                        .bind(None::<String>)
+                        .bind(None::<i64>)
+                        .bind(now)
+                        .bind(new.max_queue_depth.min(i64::MAX as u64) as i64)
+                        .execute(&self.writer)
+                        .await?;
+                done.rows_affected() == 1
+            }
+            Some((key, ttl)) => {
+                let mut tx = self.writer.begin().await?;
+                let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?")
+                    .bind(key)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+                if let Some(row) = earlier {
+                    let id: String = row.try_get(0)?;
+                    let earlier_hash: Option<String> = row.try_get(1)?;
+                    let expires: Option<i64> = row.try_get(2)?;
+                    if expires.is_some_and(|e| e > now) {
+                        tx.rollback().await?;
+                        if earlier_hash.as_deref() != Some(hash.as_str()) {
+                            return Err(StoreError::IdempotencyMismatch);
+                        }
+                        let id = Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+                        let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
+                        return Ok(Submitted { job, created: false });
                     }
-                    let id = Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-                    let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
-                    return Ok(Submitted { job, created: false });
-                }
-                // An expired key is free again.
-                sqlx::query("UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?")
+                    // An expired key is free again.
+                    sqlx::query(
+                        "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?",
+                    )
                     .bind(&id)
                     .execute(&mut *tx)
                     .await?;
+                }
+                let done =
+                    sqlx::query(&format!("{INSERT_JOB} WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9"))
+                        .bind(new.id.to_string())
+                        .bind(&new.spec.name)
+                        .bind(&spec_json)
+                        .bind(new.max_attempts as i64)
+                        .bind(key)
+                        .bind(&hash)
+                        .bind(now + ttl.as_millis() as i64)
+                        .bind(now)
+                        .bind(new.max_queue_depth.min(i64::MAX as u64) as i64)
+                        .execute(&mut *tx)
+                        .await?;
+                tx.commit().await?;
+                done.rows_affected() == 1
             }
-        }
-        let queued: i64 =
-            sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetch_one(&mut *tx).await?;
-        if queued as u64 >= new.max_queue_depth {
-            tx.rollback().await?;
+        };
+        if !inserted {
             return Err(StoreError::QueueFull(new.max_queue_depth));
         }
-        let (key, key_hash, key_expires) = match &new.idempotency {
-            Some((key, ttl)) => (Some(key.clone()), Some(hash), Some(now + ttl.as_millis() as i64)),
-            None => (None, None, None),
-        };
-        sqlx::query(
-            "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
-             VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
-        )
-        .bind(new.id.to_string())
-        .bind(&new.spec.name)
-        .bind(&spec_json)
-        .bind(new.max_attempts as i64)
-        .bind(key)
-        .bind(key_hash)
-        .bind(key_expires)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
         let job = Job {
             id: new.id,
             name: new.spec.name.clone(),
