@@ -393,3 +393,26 @@ async fn preset_health_and_openapi_answer() {
     }
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn graceful_shutdown_requeues_a_running_job_without_using_an_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let mut c = config(&db);
+    c.workers = Some(1);
+    let server = TestServer::start(c).await;
+    let id = server.submit_ok(&long_spec()).await;
+    server.wait_for(&id, &["running"], Duration::from_secs(20)).await;
+    let began = std::time::Instant::now();
+    server.stop().await;
+    assert!(began.elapsed() < Duration::from_secs(15), "shutdown took {:?}", began.elapsed());
+
+    let mut c = config(&db);
+    c.workers = Some(0);
+    let server = TestServer::start(c).await;
+    let (_, job) = server.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "queued", "{job}");
+    assert_eq!(job["attempts"], 0);
+    assert_eq!(job["progress"], 0.0);
+    server.stop().await;
+}

@@ -264,13 +264,8 @@ pub async fn get_result(
 ) -> Result<Response, ApiError> {
     let view = ResultView::from_query(&query)?;
     let cached = load_result(&state, id).await?;
-    let body = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, ApiError> {
-        if view.is_whole() {
-            return Ok(cached.json().to_vec());
-        }
-        let r = view.apply(&cached.result)?;
-        serde_json::to_vec(&r).map_err(|e| ApiError::Internal(e.to_string()))
-    });
+    // Serialising a large result is CPU work; keep it off the async threads (a cache hit returns at once).
+    let body = tokio::task::spawn_blocking(move || cached.view_json(&view));
     let body = body.await.map_err(|e| ApiError::Internal(e.to_string()))??;
     Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], Body::from(body)).into_response())
 }

@@ -168,17 +168,44 @@ pub fn to_csv(result: &JobResult) -> String {
     out
 }
 
-/// A decoded result, with its whole JSON once someone asked for it.
+/// Most small views (downsampled or filtered JSON) kept per result; dashboards ask the same few again and again.
+const VIEWS_PER_RESULT: usize = 16;
+/// Views up to this many points are kept; larger ones are rebuilt each time.
+const MAX_KEPT_VIEW_POINTS: usize = 20_000;
+
+/// A decoded result, with its whole JSON (and a few small views) once someone asked for them.
 pub struct CachedResult {
     /// The result.
     pub result: JobResult,
     json: OnceLock<Bytes>,
+    views: Mutex<HashMap<(Option<Vec<String>>, Option<usize>), Bytes>>,
 }
 
 impl CachedResult {
     /// The whole result as JSON, serialised once.
     pub fn json(&self) -> Bytes {
         self.json.get_or_init(|| Bytes::from(serde_json::to_vec(&self.result).expect("a result serialises"))).clone()
+    }
+
+    /// The result as `view` shows it, as JSON; small views are serialised once.
+    pub fn view_json(&self, view: &ResultView) -> Result<Bytes, ApiError> {
+        if view.is_whole() {
+            return Ok(self.json());
+        }
+        let key = (view.outputs.clone(), view.max_points);
+        if let Some(hit) = self.views.lock().expect("views lock").get(&key) {
+            return Ok(hit.clone());
+        }
+        let shown = view.apply(&self.result)?;
+        let json = Bytes::from(serde_json::to_vec(&shown).map_err(|e| ApiError::Internal(e.to_string()))?);
+        if shown.t.len() <= MAX_KEPT_VIEW_POINTS {
+            let mut views = self.views.lock().expect("views lock");
+            if views.len() >= VIEWS_PER_RESULT {
+                views.clear();
+            }
+            views.insert(key, json.clone());
+        }
+        Ok(json)
     }
 }
 
@@ -222,7 +249,7 @@ impl ResultCache {
                 .sum::<usize>();
         // 8 bytes decoded plus about 22 as JSON text.
         let weight = floats * 30 + 1024;
-        let entry = Arc::new(CachedResult { result, json: OnceLock::new() });
+        let entry = Arc::new(CachedResult { result, json: OnceLock::new(), views: Mutex::default() });
         if weight > self.budget {
             return entry;
         }
