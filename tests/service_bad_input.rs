@@ -161,7 +161,11 @@ fn cases() -> Vec<Case> {
         raw_case("empty body", "", 422, Some("")),
         raw_case("over-long body", format!("{{\"name\": \"{}\"}}", "x".repeat(BODY_LIMIT + 10)), 413, None),
         Case { content_type: Some("text/plain"), ..raw_case("wrong content type", valid.clone(), 415, None) },
-        Case { content_type: None, ..raw_case("no content type", valid.clone(), 415, None) },
+        Case {
+            content_type: Some("application/x-www-form-urlencoded"),
+            ..raw_case("form content type (curl -d)", valid.clone(), 415, None)
+        },
+        Case { content_type: Some("application/xml"), ..raw_case("XML content type", valid.clone(), 415, None) },
         Case {
             headers: vec![("Idempotency-Key", "k".repeat(300))],
             ..raw_case("over-long idempotency key", valid.clone(), 400, Some("Idempotency-Key"))
@@ -243,5 +247,17 @@ async fn malformed_requests_get_4xx_problem_json_naming_the_field() {
     let (status, _) = server.get_json("/healthz").await;
     assert_eq!(status, 200);
     server.submit_ok(&small_spec(1)).await;
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_body_without_content_type_is_taken_as_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(&dir.path().join("jobs.db"));
+    c.workers = Some(0);
+    let server = TestServer::start(c).await;
+    let body = serde_json::to_vec(&small_spec(1)).unwrap();
+    let r = server.client.post(server.url("/v1/jobs")).body(body).send().await.unwrap();
+    assert_eq!(r.status(), 202);
     server.stop().await;
 }

@@ -42,7 +42,8 @@ impl<S: Send + Sync> FromRequestParts<S> for QueryPairs {
     }
 }
 
-/// A JSON request body: `Content-Type: application/json` (or `+json`), within the body limit.
+/// A JSON request body within the body limit: `Content-Type: application/json` (or `+json`), or none at all
+/// (taken as JSON); any other declared type is a 415.
 pub struct JsonBody(pub Bytes);
 
 impl FromRequest<AppState> for JsonBody {
@@ -51,9 +52,13 @@ impl FromRequest<AppState> for JsonBody {
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         let content_type = req.headers().get(CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
         let essence = content_type.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
-        if !(essence == "application/json" || (essence.starts_with("application/") && essence.ends_with("+json"))) {
-            let got = if content_type.is_empty() { "no Content-Type".to_string() } else { format!("{content_type:?}") };
-            return Err(ApiError::UnsupportedMediaType(format!("the body must be application/json, not {got}")));
+        let json = essence.is_empty()
+            || essence == "application/json"
+            || (essence.starts_with("application/") && essence.ends_with("+json"));
+        if !json {
+            return Err(ApiError::UnsupportedMediaType(format!(
+                "the body must be application/json, not {content_type:?}"
+            )));
         }
         let limit = state.settings.body_limit;
         Bytes::from_request(req, state).await.map(JsonBody).map_err(|e| {
