@@ -173,12 +173,15 @@ const VIEWS_PER_RESULT: usize = 16;
 /// Views up to this many points are kept; larger ones are rebuilt each time.
 const MAX_KEPT_VIEW_POINTS: usize = 20_000;
 
+/// What identifies a view: its outputs and its point count.
+type ViewKey = (Option<Vec<String>>, Option<usize>);
+
 /// A decoded result, with its whole JSON (and a few small views) once someone asked for them.
 pub struct CachedResult {
     /// The result.
     pub result: JobResult,
     json: OnceLock<Bytes>,
-    views: Mutex<HashMap<(Option<Vec<String>>, Option<usize>), Bytes>>,
+    views: Mutex<HashMap<ViewKey, Bytes>>,
 }
 
 impl CachedResult {
