@@ -21,19 +21,11 @@ const IDLE_POLL: Duration = Duration::from_millis(500);
 pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
     let permits = Arc::new(Semaphore::new(state.settings.workers));
     let mut tasks = JoinSet::new();
-    let reclaim_every = (state.settings.lease / 2).max(Duration::from_millis(200));
-    let mut last_reclaim = Instant::now();
+    // Reclaiming runs on its own so that it goes on while every worker is busy.
+    let reclaimer = tokio::spawn(reclaim_loop(state.clone(), stop.clone()));
     loop {
         if *stop.borrow() {
             break;
-        }
-        if last_reclaim.elapsed() >= reclaim_every {
-            last_reclaim = Instant::now();
-            match state.store.reclaim(false).await {
-                Ok(0) => {}
-                Ok(n) => tracing::warn!(jobs = n, "reclaimed jobs whose lease expired"),
-                Err(e) => tracing::error!(error = %e, "reclaiming stale leases failed"),
-            }
         }
         let permit = tokio::select! {
             p = permits.clone().acquire_owned() => p.expect("the semaphore is never closed"),
@@ -59,6 +51,7 @@ pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
         }
         while tasks.try_join_next().is_some() {}
     }
+    let _ = reclaimer.await;
     // Stopping: running jobs see their cancel flag, stop, and are requeued by run_claim.
     for flag in state.running.lock().expect("running lock").values() {
         flag.store(true, Ordering::Relaxed);
@@ -68,6 +61,25 @@ pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
     if drained.is_err() {
         // Whatever is still running keeps its lease until it expires; the next start requeues it.
         tracing::warn!(jobs = tasks.len(), "jobs did not stop within the grace period");
+    }
+}
+
+/// Every half lease, returns jobs whose lease expired to the queue (or fails those out of attempts).
+async fn reclaim_loop(state: AppState, mut stop: watch::Receiver<bool>) {
+    let every = (state.settings.lease / 2).max(Duration::from_millis(200));
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(every) => {}
+            _ = stop.changed() => return,
+        }
+        if *stop.borrow() {
+            return;
+        }
+        match state.store.reclaim(false).await {
+            Ok(0) => {}
+            Ok(n) => tracing::warn!(jobs = n, "reclaimed jobs whose lease expired"),
+            Err(e) => tracing::error!(error = %e, "reclaiming stale leases failed"),
+        }
     }
 }
 
