@@ -1,0 +1,113 @@
+//! A stalled worker process (SIGSTOP) loses its lease to a second process; when it wakes (SIGCONT) it can
+//! overwrite nothing: the job ends succeeded once, on attempt 2, with the result of an uninterrupted run.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn start(db: &std::path::Path, port: u16) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-secs", "2"])
+        .arg("--database-url")
+        .arg(format!("sqlite://{}", db.display()))
+        .env("GEARUQ_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+fn signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success();
+    assert!(ok, "kill {sig} failed");
+}
+
+async fn wait_healthy(client: &reqwest::Client, base: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(r) = client.get(format!("{base}/healthz")).send().await {
+            if r.status() == 200 {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("the server did not start");
+}
+
+async fn job(client: &reqwest::Client, base: &str, id: &str) -> Value {
+    client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
+    let (port_a, port_b) = (free_port(), free_port());
+    let (base_a, base_b) = (format!("http://127.0.0.1:{port_a}"), format!("http://127.0.0.1:{port_b}"));
+    let mut a = start(&db, port_a);
+    wait_healthy(&client, &base_a).await;
+    let spec = json!({
+        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": 30000, "seed": 4 } ],
+        "outputs": ["x1"]
+    });
+    let r = client.post(format!("{base_a}/v1/jobs")).json(&spec).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while job(&client, &base_a, &id).await["status"] != "running" {
+        assert!(Instant::now() < deadline, "the job never started");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    signal(&a, "-STOP");
+
+    let mut b = start(&db, port_b);
+    wait_healthy(&client, &base_b).await;
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let done = loop {
+        let j = job(&client, &base_b, &id).await;
+        if j["status"] == "succeeded" || j["status"] == "failed" {
+            break j;
+        }
+        assert!(Instant::now() < deadline, "B never finished the job: {j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 2, "{done}");
+    let result_b: Value =
+        client.get(format!("{base_b}/v1/jobs/{id}/result")).send().await.unwrap().json().await.unwrap();
+
+    // Wake the stale worker and give it time to try to write.
+    signal(&a, "-CONT");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let after = job(&client, &base_b, &id).await;
+    assert_eq!(after["status"], "succeeded");
+    assert_eq!(after["attempts"], 2);
+    assert_eq!(after["finished_at"], done["finished_at"], "the stale attempt rewrote the job");
+    let result_after: Value =
+        client.get(format!("{base_b}/v1/jobs/{id}/result")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(result_after, result_b);
+    // And the result is the seed's, as an uninterrupted run gives it.
+    let spec_path = dir.path().join("spec.json");
+    std::fs::write(&spec_path, serde_json::to_vec(&done["spec"]).unwrap()).unwrap();
+    let out = dir.path().join("cli.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["run", spec_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(run.status.success());
+    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(result_b["solvers"][0]["series"], cli["solvers"][0]["series"]);
+    for child in [&mut a, &mut b] {
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+}
