@@ -244,14 +244,24 @@ async fn queue_past_its_depth_answers_429_with_retry_after() {
     c.workers = Some(0);
     c.max_queue_depth = 3;
     let server = TestServer::start(c).await;
+    let mut ids = Vec::new();
     for seed in 0..3 {
-        server.submit_ok(&small_spec(seed)).await;
+        ids.push(server.submit_ok(&small_spec(seed)).await);
     }
     let r = server.submit(&small_spec(9)).await;
     assert_eq!(r.status(), 429);
     assert!(r.headers()["retry-after"].to_str().unwrap().parse::<u64>().unwrap() >= 1);
     let p: Value = r.json().await.unwrap();
     assert_eq!(p["type"], "urn:gearuq:problem:queue-full");
+    let keyed = server.client.post(server.url("/v1/jobs")).header("Idempotency-Key", "k").json(&small_spec(9));
+    assert_eq!(keyed.send().await.unwrap().status(), 429);
+    // A job leaving the queue frees a place.
+    let r = server.client.post(server.url(&format!("/v1/jobs/{}/cancel", ids[0]))).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    server.submit_ok(&small_spec(9)).await;
+    assert_eq!(server.submit(&small_spec(10)).await.status(), 429);
+    let metrics = server.client.get(server.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("gearuq_queue_depth 3"), "{metrics}");
     server.stop().await;
 }
 
@@ -381,5 +391,28 @@ async fn preset_health_and_openapi_answer() {
             assert_ne!(status, 405, "{method} {path}");
         }
     }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn graceful_shutdown_requeues_a_running_job_without_using_an_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let mut c = config(&db);
+    c.workers = Some(1);
+    let server = TestServer::start(c).await;
+    let id = server.submit_ok(&long_spec()).await;
+    server.wait_for(&id, &["running"], Duration::from_secs(20)).await;
+    let began = std::time::Instant::now();
+    server.stop().await;
+    assert!(began.elapsed() < Duration::from_secs(15), "shutdown took {:?}", began.elapsed());
+
+    let mut c = config(&db);
+    c.workers = Some(0);
+    let server = TestServer::start(c).await;
+    let (_, job) = server.get_json(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(job["status"], "queued", "{job}");
+    assert_eq!(job["attempts"], 0);
+    assert_eq!(job["progress"], 0.0);
     server.stop().await;
 }
