@@ -51,3 +51,58 @@ async fn failed_result_write_fails_the_job_and_failed_insert_answers_503() {
     assert_eq!(job["status"], "succeeded");
     server.stop().await;
 }
+
+/// Unmounts the test's tmpfs however the test ends.
+struct Unmount(std::path::PathBuf);
+
+impl Drop for Unmount {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+/// A really full disk, not a simulated one: the database lives on a 2 MiB tmpfs and a job's result does not
+/// fit. The job fails with the reason, nothing is reported as stored, and the service keeps serving small jobs.
+/// Mounting needs root (as in CI); elsewhere the test says it is skipped.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_really_full_disk_fails_the_job_and_the_service_keeps_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let mount_point = dir.path().join("tiny");
+    std::fs::create_dir(&mount_point).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=2m", "tmpfs"])
+        .arg(&mount_point)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !mounted {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    }
+    let _unmount = Unmount(mount_point.clone());
+    let server = TestServer::start(config(&mount_point.join("jobs.db"))).await;
+
+    // 40,001 points x 8 coordinates x 4 Monte Carlo series of noisy f64: about 10 MB, far past 2 MiB.
+    let big = serde_json::json!({
+        "name": "too big for the disk",
+        "time": { "mesh_periods": 400, "steps_per_period": 100 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": 20, "seed": 1 } ]
+    });
+    let id = server.submit_ok(&big).await;
+    let job = server.wait_for(&id, &["failed", "succeeded"], Duration::from_secs(120)).await;
+    assert_eq!(job["status"], "failed", "{job}");
+    let error = job["error"].as_str().unwrap();
+    assert!(error.starts_with("the result could not be stored"), "{job}");
+    let r = server.client.get(server.url(&format!("/v1/jobs/{id}/result"))).send().await.unwrap();
+    assert_eq!(r.status(), 409, "no result may be reported for an unsaved job");
+
+    // Still serving: health, and a small job that fits.
+    let (status, _) = server.get_json("/healthz").await;
+    assert_eq!(status, 200);
+    let id = server.submit_ok(&small_spec(6)).await;
+    let job = server.wait_for(&id, &["failed", "succeeded"], Duration::from_secs(60)).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    server.stop().await;
+}
