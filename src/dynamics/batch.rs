@@ -68,6 +68,25 @@ impl StepPlan {
 const LANES: usize = 8;
 type Lanes = [f64; LANES];
 
+/// A cache-line-aligned value: every 64-byte vector load of the kernel then touches one cache line, not two
+/// (an 8-byte-aligned `[f64; 8]` straddles lines almost always, which halves load throughput and more).
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Aligned<T>(T);
+
+impl<T> std::ops::Deref for Aligned<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<T> std::ops::DerefMut for Aligned<T> {
+    fn deref_mut(&mut self) -> &mut T {
+        &mut self.0
+    }
+}
+
 /// Steps per time tile: every group of a batch crosses one tile before the next, so the tile's per-lane power
 /// sums (16 points x 4 powers x N x 8 lanes) stay in cache instead of streaming megabytes per system.
 const TILE_STEPS: usize = 16;
@@ -75,13 +94,13 @@ const TILE_STEPS: usize = 16;
 /// Up to [`LANES`] systems in structure-of-arrays form: `P u` for all of them is N^2 vertical fused
 /// multiply-adds with no shuffles, which is what makes the batch fast.
 struct Group<const N: usize> {
-    transition: Vec<[[Lanes; N]; N]>,
-    velocity_gain: Vec<[[Lanes; N]; N]>,
-    forcing: Vec<[Lanes; N]>,
-    weight: Lanes,
-    u: [Lanes; N],
-    v: [Lanes; N],
-    peak: [Lanes; N],
+    transition: Vec<Aligned<[[Lanes; N]; N]>>,
+    velocity_gain: Vec<Aligned<[[Lanes; N]; N]>>,
+    forcing: Vec<Aligned<[Lanes; N]>>,
+    weight: Aligned<Lanes>,
+    u: Aligned<[Lanes; N]>,
+    v: Aligned<[Lanes; N]>,
+    peak: Aligned<[Lanes; N]>,
     /// How many lanes hold real systems (the rest repeat lane 0 with weight 0).
     used: usize,
 }
@@ -89,7 +108,7 @@ struct Group<const N: usize> {
 impl<const N: usize> Group<N> {
     fn new(steppers: &[Stepper<N>], weights: &[f64]) -> Self {
         let lane = |l: usize| if l < steppers.len() { l } else { 0 };
-        let matrices = |pick: &dyn Fn(&Stepper<N>) -> &Vec<[[f64; N]; N]>| -> Vec<[[Lanes; N]; N]> {
+        let matrices = |pick: &dyn Fn(&Stepper<N>) -> &Vec<[[f64; N]; N]>| -> Vec<Aligned<[[Lanes; N]; N]>> {
             (0..pick(&steppers[0]).len())
                 .map(|m| {
                     let mut out = [[[0.0; LANES]; N]; N];
@@ -100,18 +119,18 @@ impl<const N: usize> Group<N> {
                             }
                         }
                     }
-                    out
+                    Aligned(out)
                 })
                 .collect()
         };
-        let vectors = |pick: &dyn Fn(&Stepper<N>) -> [f64; N]| -> [Lanes; N] {
+        let vectors = |pick: &dyn Fn(&Stepper<N>) -> [f64; N]| -> Aligned<[Lanes; N]> {
             let mut out = [[0.0; LANES]; N];
             for (i, x) in out.iter_mut().enumerate() {
                 for (l, y) in x.iter_mut().enumerate() {
                     *y = pick(&steppers[lane(l)])[i];
                 }
             }
-            out
+            Aligned(out)
         };
         let mut weight = [0.0; LANES];
         weight[..weights.len()].copy_from_slice(weights);
@@ -119,10 +138,10 @@ impl<const N: usize> Group<N> {
             transition: matrices(&|s| &s.transition),
             velocity_gain: matrices(&|s| &s.velocity_gain),
             forcing: (0..steppers[0].forcing.len()).map(|m| vectors(&|s| s.forcing[m])).collect(),
-            weight,
+            weight: Aligned(weight),
             u: vectors(&|s| s.initial_displacement),
             v: vectors(&|s| s.initial_velocity),
-            peak: [[0.0; LANES]; N],
+            peak: Aligned([[0.0; LANES]; N]),
             used: steppers.len(),
         }
     }
@@ -176,14 +195,14 @@ fn accumulate_batch_with<const N: usize>(
             block[3][i] += w * d * d * d * d;
         }
     }
-    let mut lane_sums = vec![[[[0.0; LANES]; N]; 4]; TILE_STEPS];
+    let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); TILE_STEPS];
     let mut tile_start = 0;
     while tile_start < steps {
         let tile_end = (tile_start + TILE_STEPS).min(steps);
         let first = plan.segments.partition_point(|seg| seg.end <= tile_start);
         let segments = &plan.segments[first..];
         for block in lane_sums.iter_mut() {
-            *block = [[[0.0; LANES]; N]; 4];
+            **block = [[[0.0; LANES]; N]; 4];
         }
         for group in groups.iter_mut() {
             match (group as &mut dyn std::any::Any).downcast_mut::<Group<8>>() {
@@ -191,7 +210,7 @@ fn accumulate_batch_with<const N: usize>(
                 Some(eight) => {
                     let (ref8, _) = reference.as_flattened().as_chunks::<8>();
                     let lanes8 = (&mut lane_sums as &mut dyn std::any::Any)
-                        .downcast_mut::<Vec<[[Lanes; 8]; 4]>>()
+                        .downcast_mut::<Vec<Aligned<[[Lanes; 8]; 4]>>>()
                         .expect("same N");
                     tile_eight(eight, segments, tile_start, tile_end, ref8, half_a2, lanes8, simd)
                 }
@@ -236,7 +255,7 @@ fn tile_eight(
     end: usize,
     reference: &[[f64; 8]],
     half_a2: f64,
-    lane_sums: &mut [[[Lanes; 8]; 4]],
+    lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     simd: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
@@ -257,7 +276,7 @@ fn tile_eight(
 /// lane-of-array layout), and no stable portable-SIMD API exists yet.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Group, Lanes, Segment};
+    use super::{Aligned, Group, Lanes, Segment};
     use std::arch::x86_64::*;
 
     #[target_feature(enable = "avx512f")]
@@ -268,7 +287,7 @@ mod avx512 {
         end: usize,
         reference: &[[f64; 8]],
         half_a2: f64,
-        lane_sums: &mut [[[Lanes; 8]; 4]],
+        lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     ) {
         // Macros, not closures: a closure is a separate function without this one's target features, and the
         // call it would cost per load undoes the vectorisation.
@@ -314,7 +333,7 @@ mod avx512 {
                     v[i] = _mm512_sub_pd(_mm512_mul_pd(h2, _mm512_sub_pd(next[i], u[i])), v[i]);
                 }
                 u = next;
-                let [s1, s2, s3, s4] = &mut lane_sums[j - start];
+                let [s1, s2, s3, s4] = &mut lane_sums[j - start].0;
                 for i in 0..8 {
                     let d = _mm512_sub_pd(u[i], _mm512_set1_pd(rf[i]));
                     let wd = _mm512_mul_pd(w, d);
@@ -346,10 +365,10 @@ fn tile<const N: usize>(
     end: usize,
     reference: &[[f64; N]],
     half_a2: f64,
-    lane_sums: &mut [[[Lanes; N]; 4]],
+    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
 ) {
-    let (mut u, mut v, mut peak) = (g.u, g.v, g.peak);
-    let w = g.weight;
+    let (mut u, mut v, mut peak) = (g.u.0, g.v.0, g.peak.0);
+    let w = g.weight.0;
     for seg in segments {
         if seg.start >= end {
             break;
@@ -361,7 +380,7 @@ fn tile<const N: usize>(
         let refs = &reference[a + 1..b + 1];
         let acc = &mut lane_sums[a - start..b - start];
         for (rf, block) in refs.iter().zip(acc.iter_mut()) {
-            let mut next = *h;
+            let mut next = h.0;
             for k in 0..N {
                 for i in 0..N {
                     for l in 0..LANES {
@@ -376,7 +395,7 @@ fn tile<const N: usize>(
                 }
             }
             u = next;
-            let [s1, s2, s3, s4] = block;
+            let [s1, s2, s3, s4] = &mut block.0;
             for i in 0..N {
                 for l in 0..LANES {
                     let d = u[i][l] - rf[i];
@@ -398,7 +417,7 @@ fn tile<const N: usize>(
             peak[i][l] = if a > peak[i][l] { a } else { peak[i][l] };
         }
     }
-    (g.u, g.v, g.peak) = (u, v, peak);
+    (g.u.0, g.v.0, g.peak.0) = (u, v, peak);
 }
 
 impl<const N: usize> Stepper<N> {

@@ -909,42 +909,6 @@ mod tests {
     }
 }
 
-#[cfg(test)]
-mod timing {
-    use super::*;
-    use crate::model::{gear_system, schedule, ParameterSet, TimeGrid};
-    use crate::uq::statistics::PowerSums;
-
-    #[test]
-    #[ignore]
-    fn time_trajectory_vs_batch() {
-        let p = ParameterSet::guerine2015();
-        let sys = gear_system(&p).unwrap();
-        let sch = schedule(&p, TimeGrid::GUERINE2015);
-        let plan = StepPlan::new(&sch, 2);
-        let outputs: Vec<usize> = (0..8).collect();
-        let mut out = vec![0.0; sch.points() * 8];
-        let t = std::time::Instant::now();
-        for _ in 0..200 {
-            trajectory(&sys, &sch, &plan, &outputs, &mut out).unwrap();
-        }
-        eprintln!("trajectory {:?}", t.elapsed() / 200);
-        let runner = crate::uq::monte_carlo::Runner::new(&sch, 2, 8);
-        let reference = vec![0.0; sch.points() * 8];
-        let mut sums = PowerSums::new(sch.points(), 8);
-        let t = std::time::Instant::now();
-        for _ in 0..200 {
-            runner.accumulate(&sys, &reference, 1.0, &mut sums).unwrap();
-        }
-        eprintln!("batch {:?}", t.elapsed() / 200);
-        let t = std::time::Instant::now();
-        for _ in 0..200 {
-            let _ = Integrator::new(&sys, &sch).unwrap();
-        }
-        eprintln!("integrator new {:?}", t.elapsed() / 200);
-    }
-}
-
 /// Reference solutions for measurements: composite Gauss-Legendre in the germ, through the collocation code path
 /// (batch stepper and mergeable moments), independent of the adaptive solver's bookkeeping.
 #[cfg(test)]
