@@ -320,14 +320,21 @@ mod avx512 {
             for j in a..b {
                 let rf = &reference[j + 1];
                 let mut next = [_mm512_setzero_pd(); 8];
+                let mut from_velocity = [_mm512_setzero_pd(); 8];
                 for i in 0..8 {
                     next[i] = load!(&h[i]);
+                    from_velocity[i] = _mm512_mul_pd(load!(&r[0][i]), v[0]);
                 }
                 for k in 0..8 {
                     for i in 0..8 {
                         next[i] = _mm512_fmadd_pd(load!(&p[k][i]), u[k], next[i]);
-                        next[i] = _mm512_fmadd_pd(load!(&r[k][i]), v[k], next[i]);
+                        if k > 0 {
+                            from_velocity[i] = _mm512_fmadd_pd(load!(&r[k][i]), v[k], from_velocity[i]);
+                        }
                     }
+                }
+                for i in 0..8 {
+                    next[i] = _mm512_add_pd(next[i], from_velocity[i]);
                 }
                 for i in 0..8 {
                     v[i] = _mm512_sub_pd(_mm512_mul_pd(h2, _mm512_sub_pd(next[i], u[i])), v[i]);
@@ -381,12 +388,25 @@ fn tile<const N: usize>(
         let acc = &mut lane_sums[a - start..b - start];
         for (rf, block) in refs.iter().zip(acc.iter_mut()) {
             let mut next = h.0;
+            let mut from_velocity = [[0.0; LANES]; N];
+            for i in 0..N {
+                for l in 0..LANES {
+                    from_velocity[i][l] = r[0][i][l] * v[0][l];
+                }
+            }
             for k in 0..N {
                 for i in 0..N {
                     for l in 0..LANES {
                         next[i][l] = p[k][i][l].mul_add(u[k][l], next[i][l]);
-                        next[i][l] = r[k][i][l].mul_add(v[k][l], next[i][l]);
+                        if k > 0 {
+                            from_velocity[i][l] = r[k][i][l].mul_add(v[k][l], from_velocity[i][l]);
+                        }
                     }
+                }
+            }
+            for i in 0..N {
+                for l in 0..LANES {
+                    next[i][l] += from_velocity[i][l];
                 }
             }
             for i in 0..N {
