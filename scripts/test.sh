@@ -1,7 +1,18 @@
 #!/usr/bin/env bash
-# Every test: the Rust suites (unit, numerics, service integration through real HTTP) and the dashboard's
-# end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing).
+# Every test: the Rust suites (unit, numerics, service integration through real HTTP), the store and service
+# suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, and the dashboard's end-to-end test
+# in headless Chromium (which installs Debian's chromium and its npm packages if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --locked
+if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
+  # The suites that go through the store, again on PostgreSQL (service_multiprocess, PostgreSQL-only, ran
+  # above). Each TestServer gets a fresh database on the server the URL names.
+  echo "== the store and service suites on PostgreSQL"
+  GEARUQ_TEST_BACKEND=postgres cargo test --locked --test store_contract --test service_jobs \
+    --test service_bad_input --test service_crash --test service_lease --test service_load \
+    --test service_storage_faults --test spec_fuzz
+else
+  echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
+fi
 GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash tests/e2e/run.sh

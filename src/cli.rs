@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
 
-use crate::config::ServeConfig;
+use crate::config::{ServeConfig, WorkerConfig};
 use crate::jobs::{self, JobControl, Limits};
 
 /// Uncertainty propagation through spur gear dynamics.
@@ -34,8 +34,10 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
-    /// Start the HTTP service (the default with no arguments).
+    /// Start the HTTP service (the default with no arguments), with workers unless `--no-workers`.
     Serve(ServeConfig),
+    /// Run workers only (no HTTP) on a shared database, next to `gearuq serve --no-workers` processes.
+    Worker(WorkerConfig),
     /// Print the benchmark table of the numerics (Monte Carlo, PC, collocation on the paper case).
     Bench(crate::bench::BenchArgs),
 }
@@ -53,6 +55,7 @@ pub fn main() -> ExitCode {
     match cli.command {
         Some(Command::Run { spec, out, threads, quiet }) => run(spec, out, threads, quiet),
         Some(Command::Serve(config)) => crate::api::serve_blocking(config),
+        Some(Command::Worker(config)) => crate::api::work_blocking(config),
         Some(Command::Bench(args)) => crate::bench::run(args),
         None => crate::api::serve_blocking(DefaultServe::parse_from(["gearuq"]).config),
     }

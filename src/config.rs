@@ -10,12 +10,15 @@ pub struct ServeConfig {
     /// Address to listen on.
     #[arg(long, env = "GEARUQ_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: String,
-    /// Database URL (`sqlite://PATH`, created if missing).
+    /// Database URL: `sqlite://PATH` (created if missing) or `postgres://USER@HOST/DB` (shared by processes).
     #[arg(long, env = "GEARUQ_DATABASE_URL", default_value = "sqlite://gearuq.db")]
     pub database_url: String,
     /// Jobs run at once (default: the number of cores; 0 runs no workers, the API only).
     #[arg(long, env = "GEARUQ_WORKERS")]
     pub workers: Option<usize>,
+    /// Serve the API only; `gearuq worker` processes run the jobs (same as `--workers 0`).
+    #[arg(long, env = "GEARUQ_NO_WORKERS")]
+    pub no_workers: bool,
     /// Log filter (tracing's EnvFilter syntax).
     #[arg(long, env = "GEARUQ_LOG", default_value = "info")]
     pub log: String,
@@ -76,8 +79,47 @@ impl ServeConfig {
         }
     }
 
-    /// Worker count: the option, or the number of cores.
+    /// Worker count: none with `--no-workers`, else the option, or the number of cores.
     pub fn worker_count(&self) -> usize {
+        if self.no_workers {
+            return 0;
+        }
         self.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+    }
+}
+
+/// Options of `gearuq worker`: a process that only claims and runs jobs (no HTTP), next to `gearuq serve`
+/// processes on the same database. The names and variables are `serve`'s, so one environment fits both.
+#[derive(Debug, Clone, Args)]
+pub struct WorkerConfig {
+    /// Database URL; workers in other processes need PostgreSQL (`postgres://USER@HOST/DB`).
+    #[arg(long, env = "GEARUQ_DATABASE_URL", default_value = "sqlite://gearuq.db")]
+    pub database_url: String,
+    /// Jobs run at once (default: the number of cores).
+    #[arg(long, env = "GEARUQ_WORKERS")]
+    pub workers: Option<usize>,
+    /// Log filter (tracing's EnvFilter syntax).
+    #[arg(long, env = "GEARUQ_LOG", default_value = "info")]
+    pub log: String,
+    /// Seconds a lease lasts without a heartbeat.
+    #[arg(long, env = "GEARUQ_LEASE_SECS", default_value_t = 30)]
+    pub lease_secs: u64,
+    /// Seconds to wait for running jobs to stop (and be requeued) on shutdown.
+    #[arg(long, env = "GEARUQ_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    pub shutdown_grace_secs: u64,
+}
+
+impl WorkerConfig {
+    /// The service configuration a worker process runs with: its own options over `serve`'s defaults.
+    pub fn serve_config(&self) -> ServeConfig {
+        ServeConfig {
+            database_url: self.database_url.clone(),
+            workers: self.workers,
+            no_workers: false,
+            log: self.log.clone(),
+            lease_secs: self.lease_secs,
+            shutdown_grace_secs: self.shutdown_grace_secs,
+            ..ServeConfig::defaults()
+        }
     }
 }

@@ -1,38 +1,24 @@
 //! kill -9 the real binary while jobs are queued and running; the next start finishes every job once, with
 //! the same result as an uninterrupted run.
 
+mod common;
+
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use common::{free_port, wait_healthy};
 use serde_json::{json, Value};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
 
 fn start(db: &std::path::Path, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "2"])
+        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "2", "--lease-secs", "4"])
         .arg("--database-url")
-        .arg(format!("sqlite://{}", db.display()))
+        .arg(common::database_url(db))
         .env("GEARUQ_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
-}
-
-async fn wait_healthy(client: &reqwest::Client, base: &str) {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while Instant::now() < deadline {
-        if let Ok(r) = client.get(format!("{base}/healthz")).send().await {
-            if r.status() == 200 {
-                return;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("the server did not start");
 }
 
 fn spec(seed: u64) -> Value {

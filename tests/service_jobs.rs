@@ -286,10 +286,7 @@ async fn diverging_undamped_job_fails_with_a_clear_error_and_no_result() {
     assert_eq!(r.status(), 409);
     server.stop().await;
     // Nothing was stored for it.
-    let conn = format!("sqlite://{}", dir.path().join("jobs.db").display());
-    let pool = sqlx::SqlitePool::connect(&conn).await.unwrap();
-    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM results").fetch_one(&pool).await.unwrap();
-    assert_eq!(n, 0);
+    assert_eq!(common::stored_results(&common::database_url(&dir.path().join("jobs.db"))).await, 0);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

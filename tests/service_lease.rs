@@ -1,20 +1,19 @@
 //! A stalled worker process (SIGSTOP) loses its lease to a second process; when it wakes (SIGCONT) it can
 //! overwrite nothing: the job ends succeeded once, on attempt 2, with the result of an uninterrupted run.
 
+mod common;
+
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use common::{free_port, wait_healthy};
 use serde_json::{json, Value};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
 
 fn start(db: &std::path::Path, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_gearuq"))
         .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-secs", "2"])
         .arg("--database-url")
-        .arg(format!("sqlite://{}", db.display()))
+        .arg(common::database_url(db))
         .env("GEARUQ_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -25,19 +24,6 @@ fn start(db: &std::path::Path, port: u16) -> Child {
 fn signal(child: &Child, sig: &str) {
     let ok = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success();
     assert!(ok, "kill {sig} failed");
-}
-
-async fn wait_healthy(client: &reqwest::Client, base: &str) {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while Instant::now() < deadline {
-        if let Ok(r) = client.get(format!("{base}/healthz")).send().await {
-            if r.status() == 200 {
-                return;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("the server did not start");
 }
 
 async fn job(client: &reqwest::Client, base: &str, id: &str) -> Value {

@@ -1,8 +1,9 @@
 //! Storage faults: a write that fails marks the job failed with the reason (or refuses the submission with
 //! 503); the service neither crashes nor reports success for an unsaved result.
 //!
-//! The fault is injected with SQLite triggers from a second connection, which fail exactly the writes a full
-//! disk or read-only file would.
+//! The fault is injected with triggers from a second connection (SQLite's `RAISE`, or PostgreSQL's
+//! `RAISE EXCEPTION` under `GEARUQ_TEST_BACKEND=postgres`), which fail exactly the writes a full disk or
+//! read-only file would.
 
 mod common;
 
@@ -15,14 +16,10 @@ use serde_json::Value;
 async fn failed_result_write_fails_the_job_and_failed_insert_answers_503() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("jobs.db");
-    let server = TestServer::start(config(&db)).await;
-    let side = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display())).await.unwrap();
-    sqlx::query(
-        "CREATE TRIGGER full_disk BEFORE INSERT ON results BEGIN SELECT RAISE(FAIL, 'database or disk is full'); END",
-    )
-    .execute(&side)
-    .await
-    .unwrap();
+    let config = config(&db);
+    let faults = Faults::connect(&config.database_url).await;
+    let server = TestServer::start(config).await;
+    faults.fail_inserts("results", "database or disk is full").await;
 
     let id = server.submit_ok(&small_spec(3)).await;
     let job = server.wait_for(&id, &["failed", "succeeded"], Duration::from_secs(60)).await;
@@ -32,10 +29,7 @@ async fn failed_result_write_fails_the_job_and_failed_insert_answers_503() {
     assert_eq!(r.status(), 409);
 
     // A submission whose insert fails: 503 problem+json, no internals, Retry-After.
-    sqlx::query("CREATE TRIGGER no_jobs BEFORE INSERT ON jobs BEGIN SELECT RAISE(FAIL, 'disk I/O error'); END")
-        .execute(&side)
-        .await
-        .unwrap();
+    faults.fail_inserts("jobs", "disk I/O error").await;
     let r = server.submit(&small_spec(4)).await;
     assert_eq!(r.status(), 503);
     assert!(r.headers().contains_key("retry-after"));
@@ -44,12 +38,62 @@ async fn failed_result_write_fails_the_job_and_failed_insert_answers_503() {
     assert!(!p["detail"].as_str().unwrap().contains("disk I/O"), "internals leaked: {p}");
 
     // Once the fault clears, the service works as before.
-    sqlx::query("DROP TRIGGER no_jobs").execute(&side).await.unwrap();
-    sqlx::query("DROP TRIGGER full_disk").execute(&side).await.unwrap();
+    faults.clear("jobs").await;
+    faults.clear("results").await;
     let id = server.submit_ok(&small_spec(5)).await;
     let job = server.wait_for(&id, &["failed", "succeeded"], Duration::from_secs(60)).await;
     assert_eq!(job["status"], "succeeded");
     server.stop().await;
+}
+
+/// A second connection that makes inserts into a table fail, on either engine.
+enum Faults {
+    Sqlite(sqlx::SqlitePool),
+    Postgres(sqlx::PgPool),
+}
+
+impl Faults {
+    async fn connect(url: &str) -> Faults {
+        if url.starts_with("sqlite:") {
+            Faults::Sqlite(sqlx::SqlitePool::connect(url).await.unwrap())
+        } else {
+            Faults::Postgres(sqlx::PgPool::connect(url).await.unwrap())
+        }
+    }
+
+    async fn fail_inserts(&self, table: &str, message: &str) {
+        match self {
+            Faults::Sqlite(pool) => {
+                let sql = format!(
+                    "CREATE TRIGGER fail_{table} BEFORE INSERT ON {table} BEGIN SELECT RAISE(FAIL, '{message}'); END"
+                );
+                sqlx::query(&sql).execute(pool).await.unwrap();
+            }
+            Faults::Postgres(pool) => {
+                let function = format!(
+                    "CREATE FUNCTION fail_{table}() RETURNS trigger AS $$ BEGIN RAISE EXCEPTION '{message}'; END $$
+                     LANGUAGE plpgsql"
+                );
+                sqlx::query(&function).execute(pool).await.unwrap();
+                let trigger = format!(
+                    "CREATE TRIGGER fail_{table} BEFORE INSERT ON {table} FOR EACH ROW EXECUTE FUNCTION fail_{table}()"
+                );
+                sqlx::query(&trigger).execute(pool).await.unwrap();
+            }
+        }
+    }
+
+    async fn clear(&self, table: &str) {
+        match self {
+            Faults::Sqlite(pool) => {
+                sqlx::query(&format!("DROP TRIGGER fail_{table}")).execute(pool).await.unwrap();
+            }
+            Faults::Postgres(pool) => {
+                sqlx::query(&format!("DROP TRIGGER fail_{table} ON {table}")).execute(pool).await.unwrap();
+                sqlx::query(&format!("DROP FUNCTION fail_{table}")).execute(pool).await.unwrap();
+            }
+        }
+    }
 }
 
 /// Unmounts the test's tmpfs however the test ends.
@@ -66,6 +110,10 @@ impl Drop for Unmount {
 /// Mounting needs root (as in CI); elsewhere the test says it is skipped.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_really_full_disk_fails_the_job_and_the_service_keeps_serving() {
+    if common::postgres() {
+        eprintln!("skipped: the database file on a tmpfs is SQLite's; PostgreSQL's disk is its server's");
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let mount_point = dir.path().join("tiny");
     std::fs::create_dir(&mount_point).unwrap();

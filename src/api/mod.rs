@@ -28,9 +28,9 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use uuid::Uuid;
 
-use crate::config::ServeConfig;
+use crate::config::{ServeConfig, WorkerConfig};
 use crate::jobs::Limits;
-use crate::store::{self, JobStore, StoreError};
+use crate::store::{self, Backend, JobStore, StoreError};
 
 pub use error::{ApiError, Problem};
 
@@ -157,33 +157,45 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Runs the service on `listener` until `shutdown` completes: opens and migrates the store, returns jobs
-/// left running by a dead process to the queue, serves HTTP and runs the workers; on shutdown stops claiming,
-/// drains HTTP, and requeues what could not finish.
-pub async fn serve(
-    config: ServeConfig,
-    listener: tokio::net::TcpListener,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) -> Result<(), ServeError> {
+/// Opens the store and returns jobs whose worker died to the queue. On SQLite a starting process assumes it
+/// is the only one and takes back every running job; on PostgreSQL other processes' live leases are theirs,
+/// so only expired ones are taken back.
+async fn open_store(config: &ServeConfig) -> Result<Arc<dyn JobStore>, ServeError> {
     let store = store::open(&config.database_url).await?;
-    let recovered = store.reclaim(true).await?;
+    let recovered = store.reclaim(store.backend() == Backend::Sqlite).await?;
     if recovered > 0 {
-        tracing::warn!(recovered, "jobs left running by an earlier process were returned to the queue");
+        tracing::warn!(recovered, "jobs left running by a stopped process were returned to the queue");
     }
-    let settings = Settings::from_config(&config);
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let state: AppState = Arc::new(Shared {
+    Ok(store)
+}
+
+/// The state one process shares between its handlers and workers.
+fn shared(config: &ServeConfig, store: Arc<dyn JobStore>, stop: watch::Receiver<bool>) -> AppState {
+    Arc::new(Shared {
         store,
         metrics: metrics::Metrics::default(),
         cache: results::ResultCache::new(config.result_cache_mb.saturating_mul(1 << 20)),
         wake: Notify::new(),
         running: Mutex::default(),
         stopping: AtomicBool::new(false),
-        stop: stop_rx.clone(),
+        stop,
         owner: format!("{}-{}", std::process::id(), Uuid::new_v4().simple()),
         openapi_json: Default::default(),
-        settings,
-    });
+        settings: Settings::from_config(config),
+    })
+}
+
+/// Runs the service on `listener` until `shutdown` completes: opens and migrates the store, returns jobs
+/// left running by a dead process to the queue, serves HTTP and runs the workers (none with `--no-workers`);
+/// on shutdown stops claiming, drains HTTP, and requeues what could not finish.
+pub async fn serve(
+    config: ServeConfig,
+    listener: tokio::net::TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServeError> {
+    let store = open_store(&config).await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let state = shared(&config, store, stop_rx.clone());
     let dispatcher = tokio::spawn(workers::run(state.clone(), stop_rx));
     let addr = listener.local_addr()?;
     tracing::info!(%addr, workers = state.settings.workers, "gearuq serving");
@@ -204,10 +216,46 @@ pub async fn serve(
     Ok(())
 }
 
+/// Runs workers only (`gearuq worker`) until `shutdown` completes, then requeues what could not finish.
+pub async fn work(config: WorkerConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
+    let config = config.serve_config();
+    let store = open_store(&config).await?;
+    if store.backend() == Backend::Sqlite {
+        tracing::warn!("a worker on SQLite shares the file with processes on this machine only");
+    }
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let state = shared(&config, store, stop_rx.clone());
+    tracing::info!(workers = state.settings.workers, owner = %state.owner, "gearuq worker running");
+    let dispatcher = tokio::spawn(workers::run(state.clone(), stop_rx));
+    shutdown.await;
+    tracing::info!("shutting down: no new claims, requeueing unfinished jobs");
+    state.stopping.store(true, Ordering::SeqCst);
+    let _ = stop_tx.send(true);
+    if let Err(e) = dispatcher.await {
+        tracing::error!(error = %e, "the worker pool ended abnormally");
+    }
+    Ok(())
+}
+
 /// Starts the service from the command line and blocks until SIGTERM or Ctrl-C.
 pub fn serve_blocking(config: ServeConfig) -> std::process::ExitCode {
-    let filter = tracing_subscriber::EnvFilter::try_new(&config.log)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    block_on_cli(&config.log.clone(), async move {
+        let listener = tokio::net::TcpListener::bind(&config.addr)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", config.addr))?;
+        serve(config, listener, shutdown_signal()).await.map_err(|e| e.to_string())
+    })
+}
+
+/// Starts a worker-only process from the command line and blocks until SIGTERM or Ctrl-C.
+pub fn work_blocking(config: WorkerConfig) -> std::process::ExitCode {
+    block_on_cli(&config.log.clone(), async move { work(config, shutdown_signal()).await.map_err(|e| e.to_string()) })
+}
+
+/// Sets up logging and a runtime, runs `main` on it, and turns its error into exit code 1.
+fn block_on_cli(log: &str, main: impl Future<Output = Result<(), String>> + Send + 'static) -> std::process::ExitCode {
+    let filter =
+        tracing_subscriber::EnvFilter::try_new(log).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
     let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
         Ok(r) => r,
@@ -216,22 +264,13 @@ pub fn serve_blocking(config: ServeConfig) -> std::process::ExitCode {
             return std::process::ExitCode::from(1);
         }
     };
-    runtime.block_on(async move {
-        let listener = match tokio::net::TcpListener::bind(&config.addr).await {
-            Ok(l) => l,
-            Err(e) => {
-                eprintln!("error: cannot listen on {}: {e}", config.addr);
-                return std::process::ExitCode::from(1);
-            }
-        };
-        match serve(config, listener, shutdown_signal()).await {
-            Ok(()) => std::process::ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                std::process::ExitCode::from(1)
-            }
+    match runtime.block_on(main) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(1)
         }
-    })
+    }
 }
 
 /// Completes on Ctrl-C or SIGTERM.

@@ -5,6 +5,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use futures::stream::{BoxStream, StreamExt};
 use tokio::sync::{watch, OwnedSemaphorePermit, Semaphore};
 use tokio::task::JoinSet;
 
@@ -14,7 +15,7 @@ use crate::store::{Claim, Lease};
 
 /// How often a running job's progress is looked at (and written when it changed).
 const PROGRESS_TICK: Duration = Duration::from_millis(250);
-/// How long an idle dispatcher sleeps when no submission wakes it.
+/// How long an idle dispatcher sleeps when no submission wakes it: the fallback when a notification is lost.
 const IDLE_POLL: Duration = Duration::from_millis(500);
 
 /// Claims and runs jobs until `stop` flips, then cancels what runs (it is requeued) and waits for it.
@@ -23,6 +24,11 @@ pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
     let mut tasks = JoinSet::new();
     // Reclaiming runs on its own so that it goes on while every worker is busy.
     let reclaimer = tokio::spawn(reclaim_loop(state.clone(), stop.clone()));
+    // Jobs queued by other processes (PostgreSQL's NOTIFY) wake the claim loop as local submissions do.
+    let listener = match state.store.wakeups() {
+        Some(wakeups) if state.settings.workers > 0 => Some(tokio::spawn(forward_wakeups(state.clone(), wakeups))),
+        _ => None,
+    };
     loop {
         if *stop.borrow() {
             break;
@@ -52,6 +58,9 @@ pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
         while tasks.try_join_next().is_some() {}
     }
     let _ = reclaimer.await;
+    if let Some(listener) = listener {
+        listener.abort();
+    }
     // Stopping: running jobs see their cancel flag, stop, and are requeued by run_claim.
     for flag in state.running.lock().expect("running lock").values() {
         flag.store(true, Ordering::Relaxed);
@@ -61,6 +70,14 @@ pub async fn run(state: AppState, mut stop: watch::Receiver<bool>) {
     if drained.is_err() {
         // Whatever is still running keeps its lease until it expires; the next start requeues it.
         tracing::warn!(jobs = tasks.len(), "jobs did not stop within the grace period");
+    }
+}
+
+/// Turns each store wake-up into a wake-up of the claim loop; a permit is kept when the loop is busy, so a
+/// notification that arrives mid-claim is not lost.
+async fn forward_wakeups(state: AppState, mut wakeups: BoxStream<'static, ()>) {
+    while wakeups.next().await.is_some() {
+        state.wake.notify_one();
     }
 }
 

@@ -1,18 +1,22 @@
-//! The job store: a [`JobStore`] trait (what the service needs from a database) and its SQLite adapter.
+//! The job store: a [`JobStore`] trait (what the service needs from a database) and its two adapters,
+//! SQLite (embedded, one machine) and PostgreSQL (any number of API and worker processes on many hosts).
 //!
 //! Every change a worker makes to a running job is fenced on the attempt number it claimed, so a worker whose
 //! lease was reclaimed can never overwrite the newer attempt.
 
 pub mod codec;
+pub mod postgres;
 pub mod sqlite;
 
 use chrono::{DateTime, Utc};
 use futures::future::BoxFuture;
+use futures::stream::BoxStream;
 use serde::Serialize;
 use uuid::Uuid;
 
 use crate::jobs::{JobResult, JobSpec};
 
+pub use postgres::PostgresStore;
 pub use sqlite::SqliteStore;
 
 /// Errors of the store layer.
@@ -37,7 +41,7 @@ pub enum StoreError {
     #[error("corrupt stored data: {0}")]
     Corrupt(String),
     /// The database URL names no supported engine.
-    #[error("unsupported database URL (expected sqlite://PATH): {0}")]
+    #[error("unsupported database URL (expected sqlite://PATH or postgres://...): {0}")]
     UnsupportedUrl(String),
 }
 
@@ -176,11 +180,22 @@ pub struct Counts {
     pub by_status: Vec<(JobStatus, u64)>,
 }
 
+/// The database engine behind a store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One SQLite file: one machine, normally one process.
+    Sqlite,
+    /// A PostgreSQL database shared by many processes.
+    Postgres,
+}
+
 /// Shorthand for the store's futures.
 pub type StoreFuture<'a, T> = BoxFuture<'a, Result<T, StoreError>>;
 
-/// What the service needs from a job database. One adapter per engine (SQLite now, PostgreSQL later).
+/// What the service needs from a job database. One adapter per engine.
 pub trait JobStore: Send + Sync + 'static {
+    /// Which engine this is.
+    fn backend(&self) -> Backend;
     /// Answers when the database does.
     fn ping(&self) -> StoreFuture<'_, ()>;
     /// Inserts a job (or returns the one its idempotency key names).
@@ -210,12 +225,19 @@ pub trait JobStore: Send + Sync + 'static {
     fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
     /// Jobs per status.
     fn counts(&self) -> StoreFuture<'_, Counts>;
+    /// Yields whenever another process may have queued a job (PostgreSQL's LISTEN/NOTIFY); `None` for
+    /// engines that cannot tell, where workers rely on in-process wake-ups and polling.
+    fn wakeups(&self) -> Option<BoxStream<'static, ()>> {
+        None
+    }
 }
 
 /// Opens the store a database URL names.
 pub async fn open(url: &str) -> Result<std::sync::Arc<dyn JobStore>, StoreError> {
     if url.starts_with("sqlite:") {
         Ok(std::sync::Arc::new(SqliteStore::open(url).await?))
+    } else if url.starts_with("postgres:") || url.starts_with("postgresql:") {
+        Ok(std::sync::Arc::new(PostgresStore::open(url).await?))
     } else {
         Err(StoreError::UnsupportedUrl(url.to_string()))
     }
@@ -229,4 +251,59 @@ pub(crate) fn now_ms() -> i64 {
 /// A stored millisecond time as a UTC time.
 pub(crate) fn from_ms(ms: i64) -> DateTime<Utc> {
     DateTime::from_timestamp_millis(ms).unwrap_or_default()
+}
+
+/// The job a fresh submission inserted, as [`JobStore::submit`] returns it (no read back needed).
+fn queued_job(new: NewJob, now: i64) -> Job {
+    Job {
+        id: new.id,
+        name: new.spec.name.clone(),
+        status: JobStatus::Queued,
+        progress: 0.0,
+        attempts: 0,
+        max_attempts: new.max_attempts,
+        cancel_requested: false,
+        created_at: from_ms(now),
+        started_at: None,
+        finished_at: None,
+        error: None,
+        spec: new.spec,
+    }
+}
+
+/// A page of at most `limit` jobs from a query that asked for `limit + 1` (the extra one says there is more).
+fn page(mut jobs: Vec<Job>, limit: u32) -> JobPage {
+    let next = if jobs.len() > limit as usize {
+        jobs.truncate(limit as usize);
+        jobs.last().map(|j| j.id)
+    } else {
+        None
+    };
+    JobPage { jobs, next }
+}
+
+/// Counts for every status from `(status, count)` rows (statuses with no job count 0).
+fn counts_from(rows: Vec<(String, i64)>) -> Counts {
+    let mut by_status: Vec<(JobStatus, u64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
+    for (s, n) in rows {
+        if let Some(entry) = by_status.iter_mut().find(|(st, _)| st.as_str() == s) {
+            entry.1 = n as u64;
+        }
+    }
+    Counts { by_status }
+}
+
+/// Decodes a stored result on a blocking thread: inflating a large result is CPU work.
+async fn decode_off_thread(meta: String, data: Vec<u8>) -> Result<Option<JobResult>, StoreError> {
+    tokio::task::spawn_blocking(move || codec::decode(&meta, &data).map(Some))
+        .await
+        .map_err(|e| StoreError::Corrupt(e.to_string()))?
+}
+
+fn parse_spec_column(spec: &str) -> Result<JobSpec, StoreError> {
+    serde_json::from_str(spec).map_err(|e| StoreError::Corrupt(format!("stored spec: {e}")))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -12,10 +12,10 @@ use sqlx::Row;
 use uuid::Uuid;
 
 use super::{
-    codec, from_ms, now_ms, Claim, Counts, Job, JobPage, JobStatus, JobStore, Lease, NewJob, StoreError, StoreFuture,
-    Submitted,
+    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, JobStore, Lease,
+    NewJob, StoreError, StoreFuture, Submitted,
 };
-use crate::jobs::{JobResult, JobSpec};
+use crate::jobs::JobResult;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -49,7 +49,7 @@ impl SqliteStore {
             .acquire_timeout(Duration::from_secs(120))
             .connect_with(options.clone())
             .await?;
-        sqlx::migrate!("./migrations").run(&writer).await?;
+        sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
             .max_connections(4)
             .acquire_timeout(Duration::from_secs(60))
@@ -135,21 +135,7 @@ impl SqliteStore {
         if !inserted {
             return Err(StoreError::QueueFull(new.max_queue_depth));
         }
-        let job = Job {
-            id: new.id,
-            name: new.spec.name.clone(),
-            status: JobStatus::Queued,
-            progress: 0.0,
-            attempts: 0,
-            max_attempts: new.max_attempts,
-            cancel_requested: false,
-            created_at: from_ms(now),
-            started_at: None,
-            finished_at: None,
-            error: None,
-            spec: new.spec,
-        };
-        Ok(Submitted { job, created: true })
+        Ok(Submitted { job: super::queued_job(new, now), created: true })
     }
 
     async fn list_jobs(
@@ -167,14 +153,8 @@ impl SqliteStore {
         .bind(limit as i64 + 1)
         .fetch_all(&self.reader)
         .await?;
-        let mut jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
-        let next = if jobs.len() > limit as usize {
-            jobs.truncate(limit as usize);
-            jobs.last().map(|j| j.id)
-        } else {
-            None
-        };
-        Ok(JobPage { jobs, next })
+        let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
+        Ok(super::page(jobs, limit))
     }
 
     async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
@@ -342,29 +322,23 @@ impl SqliteStore {
             .fetch_optional(&self.reader)
             .await?;
         let Some(row) = row else { return Ok(None) };
-        let meta: String = row.try_get(0)?;
-        let data: Vec<u8> = row.try_get(1)?;
-        // Inflating a large result is CPU work; keep it off the async threads.
-        tokio::task::spawn_blocking(move || codec::decode(&meta, &data).map(Some))
-            .await
-            .map_err(|e| StoreError::Corrupt(e.to_string()))?
+        super::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
     }
 
     async fn count_jobs(&self) -> Result<Counts, StoreError> {
         let rows = sqlx::query("SELECT status, COUNT(*) FROM jobs GROUP BY status").fetch_all(&self.reader).await?;
-        let mut by_status: Vec<(JobStatus, u64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
-        for r in rows {
-            let s: String = r.try_get(0)?;
-            let n: i64 = r.try_get(1)?;
-            if let Some(entry) = by_status.iter_mut().find(|(st, _)| st.as_str() == s) {
-                entry.1 = n as u64;
-            }
-        }
-        Ok(Counts { by_status })
+        let pairs = rows
+            .iter()
+            .map(|r| Ok((r.try_get::<String, _>(0)?, r.try_get::<i64, _>(1)?)))
+            .collect::<Result<Vec<_>, sqlx::Error>>()?;
+        Ok(super::counts_from(pairs))
     }
 }
 
 impl JobStore for SqliteStore {
+    fn backend(&self) -> Backend {
+        Backend::Sqlite
+    }
     fn ping(&self) -> StoreFuture<'_, ()> {
         Box::pin(async move {
             sqlx::query("SELECT 1").execute(&self.reader).await?;
@@ -415,10 +389,6 @@ impl JobStore for SqliteStore {
     }
 }
 
-fn parse_spec_column(spec: &str) -> Result<JobSpec, StoreError> {
-    serde_json::from_str(spec).map_err(|e| StoreError::Corrupt(format!("stored spec: {e}")))
-}
-
 fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
     let corrupt = |e: &dyn std::fmt::Display| StoreError::Corrupt(e.to_string());
     let id: String = row.try_get(0)?;
@@ -438,110 +408,4 @@ fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
         finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
         error: row.try_get(11)?,
     })
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn spec() -> JobSpec {
-        crate::jobs::parse_spec(
-            br#"{"uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1, "std": 0.1}}],
-                 "solvers": [{"method": "pc", "order": 2}]}"#,
-            &crate::jobs::Limits::default(),
-        )
-        .unwrap()
-    }
-
-    async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, SqliteStore, Uuid) {
-        let dir = tempfile::tempdir().unwrap();
-        let store = SqliteStore::open(&format!("sqlite://{}", dir.path().join("t.db").display())).await.unwrap();
-        let id = Uuid::now_v7();
-        let new = NewJob { id, spec: spec(), max_attempts, idempotency: None, max_queue_depth: 100 };
-        store.submit_job(new).await.unwrap();
-        (dir, store, id)
-    }
-
-    fn tiny_result(id: Uuid) -> JobResult {
-        JobResult { job_id: id.to_string(), t: vec![0.0, 1.0], solvers: vec![] }
-    }
-
-    const SHORT: Duration = Duration::from_millis(1);
-    const LONG: Duration = Duration::from_secs(60);
-
-    #[tokio::test]
-    async fn stale_worker_cannot_overwrite_a_reclaimed_attempt() {
-        let (_dir, store, id) = store_with_job(3).await;
-        let first = store.claim_job("a", SHORT).await.unwrap().unwrap();
-        assert_eq!(first.attempt, 1);
-        tokio::time::sleep(Duration::from_millis(10)).await;
-        assert_eq!(store.reclaim_jobs(false).await.unwrap(), 1);
-        let second = store.claim_job("b", LONG).await.unwrap().unwrap();
-        assert_eq!((second.id, second.attempt), (id, 2));
-        // The first worker wakes up: every write of its attempt is refused.
-        assert_eq!(store.heartbeat_job(id, 1, 0.5, LONG).await.unwrap(), Lease::Lost);
-        assert!(!store.complete_job(id, 1, &tiny_result(id)).await.unwrap());
-        assert!(!store.finish_job(id, 1, JobStatus::Failed, Some("stale")).await.unwrap());
-        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Running);
-        assert_eq!(store.heartbeat_job(id, 2, 0.5, LONG).await.unwrap(), Lease::Held);
-        assert!(store.complete_job(id, 2, &tiny_result(id)).await.unwrap());
-        let job = store.get_job(id).await.unwrap().unwrap();
-        assert_eq!((job.status, job.attempts), (JobStatus::Succeeded, 2));
-        assert_eq!(store.load_result(id).await.unwrap().unwrap(), tiny_result(id));
-    }
-
-    #[tokio::test]
-    async fn attempts_are_bounded_and_shown() {
-        let (_dir, store, id) = store_with_job(2).await;
-        for _ in 0..2 {
-            store.claim_job("a", SHORT).await.unwrap().unwrap();
-            tokio::time::sleep(Duration::from_millis(10)).await;
-            store.reclaim_jobs(false).await.unwrap();
-        }
-        let job = store.get_job(id).await.unwrap().unwrap();
-        assert_eq!((job.status, job.attempts, job.max_attempts), (JobStatus::Failed, 2, 2));
-        assert!(job.error.unwrap().contains("gave up after 2 attempts"));
-        assert!(store.claim_job("a", LONG).await.unwrap().is_none());
-    }
-
-    #[tokio::test]
-    async fn a_live_lease_is_not_reclaimed_but_startup_reclaims_all() {
-        let (_dir, store, id) = store_with_job(3).await;
-        store.claim_job("a", LONG).await.unwrap().unwrap();
-        assert_eq!(store.reclaim_jobs(false).await.unwrap(), 0);
-        assert_eq!(store.reclaim_jobs(true).await.unwrap(), 1);
-        let job = store.get_job(id).await.unwrap().unwrap();
-        assert_eq!((job.status, job.progress), (JobStatus::Queued, 0.0));
-    }
-
-    #[tokio::test]
-    async fn shutdown_requeue_does_not_use_an_attempt_unless_cancel_was_asked() {
-        let (_dir, store, id) = store_with_job(3).await;
-        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
-        assert!(store.requeue_job(id, c.attempt).await.unwrap());
-        let job = store.get_job(id).await.unwrap().unwrap();
-        assert_eq!((job.status, job.attempts), (JobStatus::Queued, 0));
-        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
-        assert_eq!(c.attempt, 1);
-        let job = store.cancel_job(id).await.unwrap().unwrap();
-        assert_eq!((job.status, job.cancel_requested), (JobStatus::Running, true));
-        assert_eq!(store.heartbeat_job(id, 1, 0.1, LONG).await.unwrap(), Lease::CancelRequested);
-        assert!(store.requeue_job(id, 1).await.unwrap());
-        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Cancelled);
-    }
-
-    #[tokio::test]
-    async fn non_finite_results_are_never_stored() {
-        let (_dir, store, id) = store_with_job(3).await;
-        let c = store.claim_job("a", LONG).await.unwrap().unwrap();
-        let mut r = tiny_result(id);
-        r.t[1] = f64::NAN;
-        assert!(matches!(store.complete_job(id, c.attempt, &r).await, Err(StoreError::NonFinite)));
-        assert!(store.load_result(id).await.unwrap().is_none());
-        assert_eq!(store.get_job(id).await.unwrap().unwrap().status, JobStatus::Running);
-    }
 }

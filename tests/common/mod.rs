@@ -1,4 +1,5 @@
-//! A real server on 127.0.0.1:0 with a temporary SQLite file, and small helpers to talk to it.
+//! A real server on 127.0.0.1:0 with a temporary SQLite file (or, with `GEARUQ_TEST_BACKEND=postgres`, a
+//! fresh database on the PostgreSQL server `GEARUQ_TEST_POSTGRES_URL` names), and small helpers to talk to it.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -19,10 +20,84 @@ pub struct TestServer {
     task: Option<JoinHandle<()>>,
 }
 
-/// Defaults for tests: 2 workers, the given database file.
+/// Whether this run tests the PostgreSQL adapter (`GEARUQ_TEST_BACKEND=postgres`).
+pub fn postgres() -> bool {
+    std::env::var("GEARUQ_TEST_BACKEND").is_ok_and(|b| b == "postgres")
+}
+
+/// The PostgreSQL server for tests, when one is configured (`postgres://USER@HOST:PORT/DB`).
+pub fn postgres_server_url() -> Option<String> {
+    std::env::var("GEARUQ_TEST_POSTGRES_URL").ok().filter(|u| !u.is_empty())
+}
+
+/// The database URL a test uses for the file `db`: the file itself on SQLite, or a PostgreSQL database named
+/// after it (created if missing), so a test that restarts the service on one file finds its jobs again.
+pub fn database_url(db: &Path) -> String {
+    if !postgres() {
+        return format!("sqlite://{}", db.display());
+    }
+    let server = postgres_server_url().expect("GEARUQ_TEST_BACKEND=postgres needs GEARUQ_TEST_POSTGRES_URL");
+    fresh_postgres_database(&server, &db.display().to_string())
+}
+
+/// Creates (once) a database on `server` named after `key` and returns its URL.
+pub fn fresh_postgres_database(server: &str, key: &str) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    key.hash(&mut hasher);
+    let name = format!("gearuq_test_{:016x}", hasher.finish());
+    let admin = server.to_string();
+    let created = name.clone();
+    // Its own thread and runtime: callers are sync functions that run inside a test's runtime.
+    std::thread::spawn(move || {
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        runtime.block_on(async move {
+            use sqlx::Connection;
+            let mut conn = sqlx::PgConnection::connect(&admin).await.expect("the test PostgreSQL server answers");
+            let exists: Option<i32> = sqlx::query_scalar("SELECT 1 FROM pg_database WHERE datname = $1")
+                .bind(&created)
+                .fetch_optional(&mut conn)
+                .await
+                .unwrap();
+            if exists.is_none() {
+                sqlx::query(&format!("CREATE DATABASE {created}")).execute(&mut conn).await.unwrap();
+            }
+        })
+    })
+    .join()
+    .unwrap();
+    with_database(server, &name)
+}
+
+/// `url` with its database replaced by `name`.
+fn with_database(url: &str, name: &str) -> String {
+    let (base, query) = url.split_once('?').map_or((url, None), |(b, q)| (b, Some(q)));
+    let authority_end = base.find("://").map_or(0, |i| i + 3);
+    let root = match base[authority_end..].find('/') {
+        Some(slash) => &base[..authority_end + slash],
+        None => base,
+    };
+    match query {
+        Some(q) => format!("{root}/{name}?{q}"),
+        None => format!("{root}/{name}"),
+    }
+}
+
+/// Rows in the results table of the database at `url`, on either engine.
+pub async fn stored_results(url: &str) -> i64 {
+    if url.starts_with("sqlite:") {
+        let pool = sqlx::SqlitePool::connect(url).await.unwrap();
+        sqlx::query_scalar("SELECT COUNT(*) FROM results").fetch_one(&pool).await.unwrap()
+    } else {
+        let pool = sqlx::PgPool::connect(url).await.unwrap();
+        sqlx::query_scalar("SELECT COUNT(*) FROM results").fetch_one(&pool).await.unwrap()
+    }
+}
+
+/// Defaults for tests: 2 workers, the given database file (or its PostgreSQL stand-in).
 pub fn config(db: &Path) -> ServeConfig {
     let mut c = ServeConfig::defaults();
-    c.database_url = format!("sqlite://{}", db.display());
+    c.database_url = database_url(db);
     c.workers = Some(2);
     c.shutdown_grace_secs = 20;
     c
@@ -141,4 +216,23 @@ pub fn example(name: &str) -> PathBuf {
 /// Reads an example spec.
 pub fn example_json(name: &str) -> Value {
     serde_json::from_slice(&std::fs::read(example(name)).unwrap()).unwrap()
+}
+
+/// A free port on loopback (for service processes a test starts).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Waits until the service at `base` answers `/healthz` with 200.
+pub async fn wait_healthy(client: &reqwest::Client, base: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(r) = client.get(format!("{base}/healthz")).send().await {
+            if r.status() == 200 {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("the server did not start");
 }

@@ -1,0 +1,443 @@
+//! The PostgreSQL adapter: one database shared by any number of API and worker processes.
+//!
+//! It keeps the SQLite adapter's semantics statement for statement (same columns, same fencing on
+//! `attempts`), and differs where many processes meet: claims lock their row with `FOR UPDATE SKIP LOCKED`
+//! so concurrent workers never wait on or double-claim one job, submissions with one idempotency key are
+//! serialised by a transaction-scoped advisory lock, and a trigger `NOTIFY`s `gearuq_queue` whenever a job
+//! enters the queue, which [`PostgresStore::queue_wakeups`] turns into wake-ups for idle workers.
+
+use std::time::Duration;
+
+use futures::stream::BoxStream;
+use sha2::{Digest, Sha256};
+use sqlx::postgres::{PgListener, PgPool, PgPoolOptions, PgRow};
+use sqlx::Row;
+use uuid::Uuid;
+
+use super::{
+    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, JobStore, Lease,
+    NewJob, StoreError, StoreFuture, Submitted,
+};
+use crate::jobs::JobResult;
+
+/// Columns of a [`Job`], in the order [`job_from_row`] reads them.
+const JOB_COLUMNS: &str =
+    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
+
+/// The channel the queue trigger notifies (see `migrations/postgres/0001_jobs.sql`).
+pub const QUEUE_CHANNEL: &str = "gearuq_queue";
+
+/// Inserts a queued job from binds $1 to $8 while fewer than $9 jobs are queued. Two submitters may both pass
+/// the check at once, so the depth limit can be overshot by the number of concurrent submissions; it is a
+/// back-pressure signal, not an invariant, and a shared counter row would serialise every status change.
+const INSERT_JOB: &str =
+    "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
+     SELECT $1, $2, $3, 'queued', $4, $5, $6, $7, $8
+     WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9";
+
+/// A job store on one PostgreSQL database.
+#[derive(Clone)]
+pub struct PostgresStore {
+    pool: PgPool,
+}
+
+impl PostgresStore {
+    /// Connects to and migrates the database at `url` (`postgres://...`). Migrations take PostgreSQL's
+    /// advisory lock, so processes starting together apply them once.
+    pub async fn open(url: &str) -> Result<PostgresStore, StoreError> {
+        let pool =
+            PgPoolOptions::new().max_connections(8).acquire_timeout(Duration::from_secs(60)).connect(url).await?;
+        sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+        Ok(PostgresStore { pool })
+    }
+
+    async fn get_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
+        let row = sqlx::query(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.map(|r| job_from_row(&r)).transpose()
+    }
+
+    async fn submit_job(&self, new: NewJob) -> Result<Submitted, StoreError> {
+        let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        let hash = hex(&Sha256::digest(spec_json.as_bytes()));
+        let now = now_ms();
+        let depth = new.max_queue_depth.min(i64::MAX as u64) as i64;
+        let inserted = match &new.idempotency {
+            None => {
+                let done = sqlx::query(INSERT_JOB)
+                    .bind(new.id)
+                    .bind(&new.spec.name)
+                    .bind(&spec_json)
+                    .bind(new.max_attempts as i32)
+                    .bind(None::<String>)
+                    .bind(None::<String>)
+                    .bind(None::<i64>)
+                    .bind(now)
+                    .bind(depth)
+                    .execute(&self.pool)
+                    .await?;
+                done.rows_affected() == 1
+            }
+            Some((key, ttl)) => {
+                let mut tx = self.pool.begin().await?;
+                // Two processes submitting one key at once: the second waits here, then sees the first's job.
+                sqlx::query("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))")
+                    .bind(key)
+                    .execute(&mut *tx)
+                    .await?;
+                let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = $1")
+                    .bind(key)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+                if let Some(row) = earlier {
+                    let id: Uuid = row.try_get(0)?;
+                    let earlier_hash: Option<String> = row.try_get(1)?;
+                    let expires: Option<i64> = row.try_get(2)?;
+                    if expires.is_some_and(|e| e > now) {
+                        tx.rollback().await?;
+                        if earlier_hash.as_deref() != Some(hash.as_str()) {
+                            return Err(StoreError::IdempotencyMismatch);
+                        }
+                        let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
+                        return Ok(Submitted { job, created: false });
+                    }
+                    // An expired key is free again.
+                    sqlx::query(
+                        "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = $1",
+                    )
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                let done = sqlx::query(INSERT_JOB)
+                    .bind(new.id)
+                    .bind(&new.spec.name)
+                    .bind(&spec_json)
+                    .bind(new.max_attempts as i32)
+                    .bind(key)
+                    .bind(&hash)
+                    .bind(now + ttl.as_millis() as i64)
+                    .bind(now)
+                    .bind(depth)
+                    .execute(&mut *tx)
+                    .await?;
+                tx.commit().await?;
+                done.rows_affected() == 1
+            }
+        };
+        if !inserted {
+            return Err(StoreError::QueueFull(new.max_queue_depth));
+        }
+        Ok(Submitted { job: super::queued_job(new, now), created: true })
+    }
+
+    async fn list_jobs(
+        &self,
+        before: Option<Uuid>,
+        limit: u32,
+        status: Option<JobStatus>,
+    ) -> Result<JobPage, StoreError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1::uuid IS NULL OR id < $1) AND ($2::text IS NULL OR status = $2)
+             ORDER BY id DESC LIMIT $3"
+        ))
+        .bind(before)
+        .bind(status.map(JobStatus::as_str))
+        .bind(limit as i64 + 1)
+        .fetch_all(&self.pool)
+        .await?;
+        let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
+        Ok(super::page(jobs, limit))
+    }
+
+    async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = $1 WHERE id = $2 AND status = 'queued'")
+            .bind(now_ms())
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET cancel_requested = TRUE WHERE id = $1 AND status = 'running'")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        self.get_job(id).await
+    }
+
+    async fn claim_job(&self, owner: &str, lease: Duration) -> Result<Option<Claim>, StoreError> {
+        let now = now_ms();
+        // SKIP LOCKED: a worker passes over the row another worker is claiming instead of waiting for it. The
+        // outer `status = 'queued'` makes a row claimed in between (re-checked after the lock) no match.
+        let row = sqlx::query(
+            "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = $1, lease_expires_at = $2,
+                 started_at = $3, progress = 0, error = NULL
+             WHERE id = (SELECT id FROM jobs WHERE status = 'queued' ORDER BY id LIMIT 1 FOR UPDATE SKIP LOCKED)
+                 AND status = 'queued'
+             RETURNING id, attempts, spec",
+        )
+        .bind(owner)
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else { return Ok(None) };
+        let spec: String = row.try_get(2)?;
+        Ok(Some(Claim {
+            id: row.try_get(0)?,
+            attempt: row.try_get::<i32, _>(1)? as u32,
+            spec: parse_spec_column(&spec)?,
+        }))
+    }
+
+    async fn heartbeat_job(&self, id: Uuid, attempt: u32, progress: f64, lease: Duration) -> Result<Lease, StoreError> {
+        let row = sqlx::query(
+            "UPDATE jobs SET progress = $1, lease_expires_at = $2
+             WHERE id = $3 AND attempts = $4 AND status = 'running' RETURNING cancel_requested",
+        )
+        .bind(progress.clamp(0.0, 1.0))
+        .bind(now_ms() + lease.as_millis() as i64)
+        .bind(id)
+        .bind(attempt as i32)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            None => Lease::Lost,
+            Some(r) if r.try_get::<bool, _>(0)? => Lease::CancelRequested,
+            Some(_) => Lease::Held,
+        })
+    }
+
+    async fn complete_job(&self, id: Uuid, attempt: u32, result: &JobResult) -> Result<bool, StoreError> {
+        let (meta, data) = codec::encode(result)?;
+        let now = now_ms();
+        let mut tx = self.pool.begin().await?;
+        let done = sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', progress = 1, finished_at = $1, lease_owner = NULL,
+                 lease_expires_at = NULL, error = NULL
+             WHERE id = $2 AND attempts = $3 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(id)
+        .bind(attempt as i32)
+        .execute(&mut *tx)
+        .await?;
+        if done.rows_affected() == 0 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query(
+            "INSERT INTO results (job_id, meta, data, created_at) VALUES ($1, $2, $3, $4)
+             ON CONFLICT (job_id) DO UPDATE SET meta = EXCLUDED.meta, data = EXCLUDED.data,
+                 created_at = EXCLUDED.created_at",
+        )
+        .bind(id)
+        .bind(meta)
+        .bind(data)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn finish_job(
+        &self,
+        id: Uuid,
+        attempt: u32,
+        status: JobStatus,
+        error: Option<&str>,
+    ) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET status = $1, error = $2, finished_at = $3, lease_owner = NULL, lease_expires_at = NULL
+             WHERE id = $4 AND attempts = $5 AND status = 'running'",
+        )
+        .bind(status.as_str())
+        .bind(error)
+        .bind(now_ms())
+        .bind(id)
+        .bind(attempt as i32)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn requeue_job(&self, id: Uuid, attempt: u32) -> Result<bool, StoreError> {
+        let done = sqlx::query(
+            "UPDATE jobs SET status = CASE WHEN cancel_requested THEN 'cancelled' ELSE 'queued' END,
+                 finished_at = CASE WHEN cancel_requested THEN $3 ELSE NULL END,
+                 attempts = attempts - 1, progress = 0, started_at = NULL, lease_owner = NULL, lease_expires_at = NULL
+             WHERE id = $1 AND attempts = $2 AND status = 'running'",
+        )
+        .bind(id)
+        .bind(attempt as i32)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn reclaim_jobs(&self, all: bool) -> Result<u64, StoreError> {
+        let now = now_ms();
+        let stale = "status = 'running' AND ($1 OR lease_expires_at IS NULL OR lease_expires_at < $2)";
+        let mut tx = self.pool.begin().await?;
+        let cancelled = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'cancelled', finished_at = $2, lease_owner = NULL, lease_expires_at = NULL
+             WHERE {stale} AND cancel_requested"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let failed = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'failed', finished_at = $2, lease_owner = NULL, lease_expires_at = NULL,
+                 error = 'gave up after ' || attempts || ' attempts: the worker stopped before finishing'
+             WHERE {stale} AND attempts >= max_attempts"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let requeued = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, lease_owner = NULL,
+                 lease_expires_at = NULL
+             WHERE {stale}"
+        ))
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(cancelled.rows_affected() + failed.rows_affected() + requeued.rows_affected())
+    }
+
+    async fn load_result(&self, id: Uuid) -> Result<Option<JobResult>, StoreError> {
+        let row =
+            sqlx::query("SELECT meta, data FROM results WHERE job_id = $1").bind(id).fetch_optional(&self.pool).await?;
+        let Some(row) = row else { return Ok(None) };
+        super::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
+    }
+
+    async fn count_jobs(&self) -> Result<Counts, StoreError> {
+        let rows = sqlx::query("SELECT status, COUNT(*) FROM jobs GROUP BY status").fetch_all(&self.pool).await?;
+        let pairs = rows
+            .iter()
+            .map(|r| Ok((r.try_get::<String, _>(0)?, r.try_get::<i64, _>(1)?)))
+            .collect::<Result<Vec<_>, sqlx::Error>>()?;
+        Ok(super::counts_from(pairs))
+    }
+
+    /// A stream that yields whenever a job enters the queue, from any process. On a lost connection it yields
+    /// once (so the worker looks at the queue) and listens again after a pause; polling covers the gap.
+    fn queue_wakeups(&self) -> BoxStream<'static, ()> {
+        let pool = self.pool.clone();
+        Box::pin(futures::stream::unfold(None::<PgListener>, move |listener| {
+            let pool = pool.clone();
+            async move {
+                let mut listener = match listener {
+                    Some(l) => l,
+                    None => match listen(&pool).await {
+                        Ok(l) => l,
+                        Err(e) => {
+                            tracing::warn!(error = %e, "LISTEN {QUEUE_CHANNEL} failed; polling until it works");
+                            tokio::time::sleep(Duration::from_secs(1)).await;
+                            return Some(((), None));
+                        }
+                    },
+                };
+                match listener.recv().await {
+                    Ok(_) => Some(((), Some(listener))),
+                    Err(e) => {
+                        tracing::warn!(error = %e, "the LISTEN connection failed; reconnecting");
+                        tokio::time::sleep(Duration::from_secs(1)).await;
+                        Some(((), None))
+                    }
+                }
+            }
+        }))
+    }
+}
+
+async fn listen(pool: &PgPool) -> Result<PgListener, sqlx::Error> {
+    let mut listener = PgListener::connect_with(pool).await?;
+    listener.listen(QUEUE_CHANNEL).await?;
+    Ok(listener)
+}
+
+impl JobStore for PostgresStore {
+    fn backend(&self) -> Backend {
+        Backend::Postgres
+    }
+    fn ping(&self) -> StoreFuture<'_, ()> {
+        Box::pin(async move {
+            sqlx::query("SELECT 1").execute(&self.pool).await?;
+            Ok(())
+        })
+    }
+    fn submit(&self, job: NewJob) -> StoreFuture<'_, Submitted> {
+        Box::pin(self.submit_job(job))
+    }
+    fn get(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
+        Box::pin(self.get_job(id))
+    }
+    fn list(&self, before: Option<Uuid>, limit: u32, status: Option<JobStatus>) -> StoreFuture<'_, JobPage> {
+        Box::pin(self.list_jobs(before, limit, status))
+    }
+    fn cancel(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
+        Box::pin(self.cancel_job(id))
+    }
+    fn claim(&self, owner: &str, lease: Duration) -> StoreFuture<'_, Option<Claim>> {
+        let owner = owner.to_string();
+        Box::pin(async move { self.claim_job(&owner, lease).await })
+    }
+    fn heartbeat(&self, id: Uuid, attempt: u32, progress: f64, lease: Duration) -> StoreFuture<'_, Lease> {
+        Box::pin(self.heartbeat_job(id, attempt, progress, lease))
+    }
+    fn complete(&self, id: Uuid, attempt: u32, result: &JobResult) -> StoreFuture<'_, bool> {
+        let result = result.clone();
+        Box::pin(async move { self.complete_job(id, attempt, &result).await })
+    }
+    fn fail(&self, id: Uuid, attempt: u32, error: &str) -> StoreFuture<'_, bool> {
+        let error = error.to_string();
+        Box::pin(async move { self.finish_job(id, attempt, JobStatus::Failed, Some(&error)).await })
+    }
+    fn mark_cancelled(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
+        Box::pin(self.finish_job(id, attempt, JobStatus::Cancelled, None))
+    }
+    fn requeue(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
+        Box::pin(self.requeue_job(id, attempt))
+    }
+    fn reclaim(&self, all: bool) -> StoreFuture<'_, u64> {
+        Box::pin(self.reclaim_jobs(all))
+    }
+    fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>> {
+        Box::pin(self.load_result(id))
+    }
+    fn counts(&self) -> StoreFuture<'_, Counts> {
+        Box::pin(self.count_jobs())
+    }
+    fn wakeups(&self) -> Option<BoxStream<'static, ()>> {
+        Some(self.queue_wakeups())
+    }
+}
+
+fn job_from_row(row: &PgRow) -> Result<Job, StoreError> {
+    let status: String = row.try_get(3)?;
+    let spec: String = row.try_get(2)?;
+    Ok(Job {
+        id: row.try_get(0)?,
+        name: row.try_get(1)?,
+        spec: parse_spec_column(&spec)?,
+        status: JobStatus::parse(&status).ok_or_else(|| StoreError::Corrupt(format!("status {status}")))?,
+        progress: row.try_get(4)?,
+        attempts: row.try_get::<i32, _>(5)? as u32,
+        max_attempts: row.try_get::<i32, _>(6)? as u32,
+        cancel_requested: row.try_get(7)?,
+        created_at: from_ms(row.try_get(8)?),
+        started_at: row.try_get::<Option<i64>, _>(9)?.map(from_ms),
+        finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
+        error: row.try_get(11)?,
+    })
+}

@@ -1,0 +1,179 @@
+//! Many processes on one PostgreSQL: one `gearuq serve --no-workers` and three `gearuq worker` processes.
+//! 300 jobs, one worker killed with `kill -9` while it runs a job halfway through: every job succeeds, only the
+//! job the dead worker held is claimed twice, and each job has exactly one stored result.
+//!
+//! Needs `GEARUQ_TEST_POSTGRES_URL` (scripts/postgres.sh prints one); without it the tests say they are skipped.
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{free_port, wait_healthy};
+use serde_json::{json, Value};
+
+/// The processes of one deployment, killed when the test ends however it ends.
+struct Fleet {
+    api: Child,
+    workers: Vec<Child>,
+    base: String,
+    database_url: String,
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        for child in std::iter::once(&mut self.api).chain(self.workers.iter_mut()) {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+fn gearuq(args: &[&str], database_url: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(args)
+        .args(["--database-url", database_url])
+        .env("GEARUQ_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill").args([sig, &pid.to_string()]).status().unwrap().success();
+    assert!(ok, "kill {sig} failed");
+}
+
+fn worker(database_url: &str) -> Child {
+    gearuq(&["worker", "--workers", "1", "--lease-secs", "4"], database_url)
+}
+
+/// Starts the API process and `workers` worker processes on a fresh database, or says why it cannot.
+async fn fleet(client: &reqwest::Client, key: &str, workers: usize) -> Option<Fleet> {
+    let Some(server) = common::postgres_server_url() else {
+        eprintln!("skipped: set GEARUQ_TEST_POSTGRES_URL (scripts/postgres.sh starts a server and prints it)");
+        return None;
+    };
+    let database_url = common::fresh_postgres_database(&server, key);
+    let port = free_port();
+    let api = gearuq(&["serve", "--no-workers", "--addr", &format!("127.0.0.1:{port}")], &database_url);
+    let base = format!("http://127.0.0.1:{port}");
+    // The API process migrates the database before it answers; workers start on a migrated schema.
+    let mut fleet = Fleet { api, workers: Vec::new(), base, database_url };
+    wait_healthy(client, &fleet.base).await;
+    fleet.workers = (0..workers).map(|_| worker(&fleet.database_url)).collect();
+    Some(fleet)
+}
+
+fn spec(seed: u64) -> Value {
+    json!({
+        "name": format!("fleet-{seed}"),
+        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": 2048, "seed": seed } ],
+        "outputs": ["x1"]
+    })
+}
+
+async fn submit_all(client: &reqwest::Client, base: &str, jobs: u64) {
+    for seed in 0..jobs {
+        let r = client.post(format!("{base}/v1/jobs")).json(&spec(seed)).send().await.unwrap();
+        assert_eq!(r.status(), 202, "{:?}", r.text().await);
+    }
+}
+
+async fn count(pool: &sqlx::PgPool, sql: &str) -> i64 {
+    sqlx::query_scalar(sql).fetch_one(pool).await.unwrap()
+}
+
+/// Waits until every one of `jobs` jobs succeeded (none may fail), returning how long it took.
+async fn wait_all_succeeded(pool: &sqlx::PgPool, jobs: i64, timeout: Duration) -> Duration {
+    let began = Instant::now();
+    loop {
+        let failed = count(pool, "SELECT COUNT(*) FROM jobs WHERE status IN ('failed', 'cancelled')").await;
+        assert_eq!(failed, 0, "a job failed");
+        if count(pool, "SELECT COUNT(*) FROM jobs WHERE status = 'succeeded'").await == jobs {
+            return began.elapsed();
+        }
+        assert!(began.elapsed() < timeout, "not every job succeeded in {timeout:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_workers_one_killed_every_job_succeeds_once() {
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let Some(mut fleet) = fleet(&client, &dir.path().display().to_string(), 3).await else { return };
+    let pool = sqlx::PgPool::connect(&fleet.database_url).await.unwrap();
+    const JOBS: i64 = 300;
+    submit_all(&client, &fleet.base, JOBS as u64).await;
+
+    // Halfway, kill a worker while it holds a job (its lease owner names its pid). It is stopped first, so the
+    // job seen running under its lease cannot finish between the look and the kill.
+    let victim = fleet.workers[0].id();
+    let owner = format!("{victim}-%");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let held: uuid::Uuid = loop {
+        let done = count(&pool, "SELECT COUNT(*) FROM jobs WHERE status = 'succeeded'").await;
+        if done >= JOBS / 2 {
+            signal(victim, "-STOP");
+            // Let a commit the worker sent just before it stopped land.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let running: Option<uuid::Uuid> =
+                sqlx::query_scalar("SELECT id FROM jobs WHERE status = 'running' AND lease_owner LIKE $1")
+                    .bind(&owner)
+                    .fetch_optional(&pool)
+                    .await
+                    .unwrap();
+            if let Some(id) = running {
+                fleet.workers[0].kill().unwrap(); // SIGKILL
+                fleet.workers[0].wait().unwrap();
+                break id;
+            }
+            signal(victim, "-CONT");
+        }
+        assert!(Instant::now() < deadline, "the fleet never reached half the jobs with the victim busy");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    };
+
+    // The survivors reclaim the dead worker's job when its lease expires and finish everything.
+    wait_all_succeeded(&pool, JOBS, Duration::from_secs(300)).await;
+    let results = count(&pool, "SELECT COUNT(*) FROM results").await;
+    assert_eq!(results, JOBS, "every job has exactly one result");
+    let retried: Vec<(uuid::Uuid, i32)> =
+        sqlx::query_as("SELECT id, attempts FROM jobs WHERE attempts <> 1").fetch_all(&pool).await.unwrap();
+    // The dead worker's job alone ran twice: no live worker's job was taken from it, none was claimed by two.
+    assert_eq!(retried, vec![(held, 2)], "only the killed worker's job may be claimed twice");
+    let (status, job) = {
+        let r = client.get(format!("{}/v1/jobs/{held}", fleet.base)).send().await.unwrap();
+        (r.status(), r.json::<Value>().await.unwrap())
+    };
+    assert_eq!(status, 200);
+    assert_eq!(job["status"], "succeeded", "{job}");
+}
+
+/// Throughput of the same 120 jobs with 1, 2 and 3 worker processes (one job at a time each). Run with
+/// `cargo test --release --test service_multiprocess -- --ignored --nocapture`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a measurement, not a check: prints jobs per second for 1, 2 and 3 workers"]
+async fn throughput_with_one_two_and_three_workers() {
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
+    const JOBS: i64 = 120;
+    let mut table = Vec::new();
+    for workers in 1..=3 {
+        let dir = tempfile::tempdir().unwrap();
+        // Jobs are queued before the workers start, so the clock measures running, not submitting.
+        let Some(mut fleet) = fleet(&client, &dir.path().display().to_string(), 0).await else { return };
+        let pool = sqlx::PgPool::connect(&fleet.database_url).await.unwrap();
+        submit_all(&client, &fleet.base, JOBS as u64).await;
+        fleet.workers = (0..workers).map(|_| worker(&fleet.database_url)).collect();
+        let elapsed = wait_all_succeeded(&pool, JOBS, Duration::from_secs(600)).await;
+        table.push((workers, elapsed, JOBS as f64 / elapsed.as_secs_f64()));
+    }
+    eprintln!("workers  seconds  jobs/s");
+    for (workers, elapsed, rate) in table {
+        eprintln!("{workers:>7}  {:>7.2}  {rate:>6.1}", elapsed.as_secs_f64());
+    }
+}

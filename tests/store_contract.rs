@@ -1,0 +1,145 @@
+//! The store's contract, through the `JobStore` trait, on whichever engine the run tests (SQLite, or
+//! PostgreSQL with `GEARUQ_TEST_BACKEND=postgres`): fencing on the attempt, bounded attempts, leases,
+//! shutdown requeues and non-finite results, the same on both adapters.
+
+mod common;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use gearuq::jobs::{JobResult, JobSpec, Limits};
+use gearuq::store::{JobStatus, JobStore, Lease, NewJob, StoreError};
+use uuid::Uuid;
+
+fn spec() -> JobSpec {
+    gearuq::jobs::parse_spec(
+        br#"{"uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1, "std": 0.1}}],
+             "solvers": [{"method": "pc", "order": 2}]}"#,
+        &Limits::default(),
+    )
+    .unwrap()
+}
+
+async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, Arc<dyn JobStore>, Uuid) {
+    let dir = tempfile::tempdir().unwrap();
+    let store = gearuq::store::open(&common::database_url(&dir.path().join("t.db"))).await.unwrap();
+    let id = Uuid::now_v7();
+    let new = NewJob { id, spec: spec(), max_attempts, idempotency: None, max_queue_depth: 100 };
+    store.submit(new).await.unwrap();
+    (dir, store, id)
+}
+
+fn tiny_result(id: Uuid) -> JobResult {
+    JobResult { job_id: id.to_string(), t: vec![0.0, 1.0], solvers: vec![] }
+}
+
+const SHORT: Duration = Duration::from_millis(1);
+const LONG: Duration = Duration::from_secs(60);
+
+#[tokio::test]
+async fn stale_worker_cannot_overwrite_a_reclaimed_attempt() {
+    let (_dir, store, id) = store_with_job(3).await;
+    let first = store.claim("a", SHORT).await.unwrap().unwrap();
+    assert_eq!(first.attempt, 1);
+    tokio::time::sleep(Duration::from_millis(10)).await;
+    assert_eq!(store.reclaim(false).await.unwrap(), 1);
+    let second = store.claim("b", LONG).await.unwrap().unwrap();
+    assert_eq!((second.id, second.attempt), (id, 2));
+    // The first worker wakes up: every write of its attempt is refused.
+    assert_eq!(store.heartbeat(id, 1, 0.5, LONG).await.unwrap(), Lease::Lost);
+    assert!(!store.complete(id, 1, &tiny_result(id)).await.unwrap());
+    assert!(!store.fail(id, 1, "stale").await.unwrap());
+    assert_eq!(store.get(id).await.unwrap().unwrap().status, JobStatus::Running);
+    assert_eq!(store.heartbeat(id, 2, 0.5, LONG).await.unwrap(), Lease::Held);
+    assert!(store.complete(id, 2, &tiny_result(id)).await.unwrap());
+    let job = store.get(id).await.unwrap().unwrap();
+    assert_eq!((job.status, job.attempts), (JobStatus::Succeeded, 2));
+    assert_eq!(store.result(id).await.unwrap().unwrap(), tiny_result(id));
+}
+
+#[tokio::test]
+async fn attempts_are_bounded_and_shown() {
+    let (_dir, store, id) = store_with_job(2).await;
+    for _ in 0..2 {
+        store.claim("a", SHORT).await.unwrap().unwrap();
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        store.reclaim(false).await.unwrap();
+    }
+    let job = store.get(id).await.unwrap().unwrap();
+    assert_eq!((job.status, job.attempts, job.max_attempts), (JobStatus::Failed, 2, 2));
+    assert!(job.error.unwrap().contains("gave up after 2 attempts"));
+    assert!(store.claim("a", LONG).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn a_live_lease_is_not_reclaimed_but_startup_reclaims_all() {
+    let (_dir, store, id) = store_with_job(3).await;
+    store.claim("a", LONG).await.unwrap().unwrap();
+    assert_eq!(store.reclaim(false).await.unwrap(), 0);
+    assert_eq!(store.reclaim(true).await.unwrap(), 1);
+    let job = store.get(id).await.unwrap().unwrap();
+    assert_eq!((job.status, job.progress), (JobStatus::Queued, 0.0));
+}
+
+#[tokio::test]
+async fn shutdown_requeue_does_not_use_an_attempt_unless_cancel_was_asked() {
+    let (_dir, store, id) = store_with_job(3).await;
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert!(store.requeue(id, c.attempt).await.unwrap());
+    let job = store.get(id).await.unwrap().unwrap();
+    assert_eq!((job.status, job.attempts), (JobStatus::Queued, 0));
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert_eq!(c.attempt, 1);
+    let job = store.cancel(id).await.unwrap().unwrap();
+    assert_eq!((job.status, job.cancel_requested), (JobStatus::Running, true));
+    assert_eq!(store.heartbeat(id, 1, 0.1, LONG).await.unwrap(), Lease::CancelRequested);
+    assert!(store.requeue(id, 1).await.unwrap());
+    assert_eq!(store.get(id).await.unwrap().unwrap().status, JobStatus::Cancelled);
+}
+
+#[tokio::test]
+async fn non_finite_results_are_never_stored() {
+    let (_dir, store, id) = store_with_job(3).await;
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    let mut r = tiny_result(id);
+    r.t[1] = f64::NAN;
+    assert!(matches!(store.complete(id, c.attempt, &r).await, Err(StoreError::NonFinite)));
+    assert!(store.result(id).await.unwrap().is_none());
+    assert_eq!(store.get(id).await.unwrap().unwrap().status, JobStatus::Running);
+}
+
+/// Many claimers at once (threads of one process here, processes in service_multiprocess): each job is
+/// claimed exactly once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_claims_take_each_job_once() {
+    let (_dir, store, first) = store_with_job(3).await;
+    let mut ids = vec![first];
+    for _ in 0..39 {
+        let id = Uuid::now_v7();
+        store
+            .submit(NewJob { id, spec: spec(), max_attempts: 3, idempotency: None, max_queue_depth: 100 })
+            .await
+            .unwrap();
+        ids.push(id);
+    }
+    let claimers: Vec<_> = (0..8)
+        .map(|w| {
+            let store = store.clone();
+            tokio::spawn(async move {
+                let mut got = Vec::new();
+                while let Some(c) = store.claim(&format!("w{w}"), LONG).await.unwrap() {
+                    assert_eq!(c.attempt, 1);
+                    got.push(c.id);
+                }
+                got
+            })
+        })
+        .collect();
+    let mut claimed = Vec::new();
+    for c in claimers {
+        claimed.extend(c.await.unwrap());
+    }
+    claimed.sort();
+    ids.sort();
+    assert_eq!(claimed, ids, "every job claimed once, none twice");
+}
