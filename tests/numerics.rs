@@ -221,6 +221,31 @@ fn monte_carlo_is_bitwise_identical_whatever_the_thread_count() {
     assert_ne!(bits(&one), bits(&other));
 }
 
+/// A run split into sample batches (as workers of a split job run them) equals the one-process run bit for
+/// bit when every batch hands back its per-chunk moments and they are folded in chunk order.
+#[test]
+fn monte_carlo_batches_folded_in_chunk_order_equal_one_run_bit_for_bit() {
+    use gearuq::uq::monte_carlo::{chunk_moments, fold_chunks, moments, output, CHUNK};
+    let s = oscillator_schedule();
+    let inputs = [Distribution::Normal { mean: OMEGA0, std: SIGMA }];
+    let problem = oscillator_problem(&s, &inputs);
+    let samples = 3000;
+    let one = moments(&problem, 0, samples, 99, &Unattended).unwrap();
+    // Batches of three chunks, the last one short, run (and here: computed) independently.
+    let batch = 3 * CHUNK;
+    let batches: Vec<Vec<_>> = (0..samples)
+        .step_by(batch as usize)
+        .map(|first| chunk_moments(&problem, first, batch.min(samples - first), 99, &Unattended).unwrap())
+        .collect();
+    let folded = fold_chunks(one.mean.len(), batches.iter().flatten());
+    assert_eq!(folded, one);
+    let bits = |o: &gearuq::uq::SolverOutput| -> Vec<u64> {
+        o.series.iter().flat_map(|s| s.mean.iter().chain(&s.std)).map(|x| x.to_bits()).collect()
+    };
+    let solved = solve(&problem, &Method::MonteCarlo { samples, seed: 99 }, &Unattended).unwrap();
+    assert_eq!(bits(&output(&problem, &folded)), bits(&solved));
+}
+
 fn gear_problem_parts(periods: u32, std: f64) -> (GearModel, Vec<Distribution>, Schedule) {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: periods, steps_per_period: 100 });

@@ -4,6 +4,87 @@
 //! Every change a worker makes to a running job is fenced on the attempt number it claimed, so a worker whose
 //! lease was reclaimed can never overwrite the newer attempt.
 
+/// The [`JobStore`] impl of an adapter whose inherent async methods (`ping_db`, `submit_job`, `get_job`, ...)
+/// carry the operations: the trait's boxing and argument copying, written once for every adapter. Items after
+/// the backend (e.g. `wakeups`) are added to the impl as they are.
+macro_rules! impl_job_store {
+    ($store:ty, $backend:expr $(, $extra:item)* $(,)?) => {
+        impl $crate::store::JobStore for $store {
+            fn backend(&self) -> $crate::store::Backend {
+                $backend
+            }
+            fn ping(&self) -> $crate::store::StoreFuture<'_, ()> {
+                Box::pin(self.ping_db())
+            }
+            fn submit(&self, job: $crate::store::NewJob) -> $crate::store::StoreFuture<'_, $crate::store::Submitted> {
+                Box::pin(self.submit_job(job))
+            }
+            fn get(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
+                Box::pin(self.get_job(id))
+            }
+            fn list(
+                &self,
+                before: Option<uuid::Uuid>,
+                limit: u32,
+                status: Option<$crate::store::JobStatus>,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::JobPage> {
+                Box::pin(self.list_jobs(before, limit, status))
+            }
+            fn cancel(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
+                Box::pin(self.cancel_job(id))
+            }
+            fn claim(
+                &self,
+                owner: &str,
+                lease: std::time::Duration,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::store::Claim>> {
+                let owner = owner.to_string();
+                Box::pin(async move { self.claim_job(&owner, lease).await })
+            }
+            fn heartbeat(
+                &self,
+                id: uuid::Uuid,
+                attempt: u32,
+                progress: f64,
+                lease: std::time::Duration,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::Lease> {
+                Box::pin(self.heartbeat_job(id, attempt, progress, lease))
+            }
+            fn complete(
+                &self,
+                id: uuid::Uuid,
+                attempt: u32,
+                result: &$crate::jobs::JobResult,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let result = result.clone();
+                Box::pin(async move { self.complete_job(id, attempt, &result).await })
+            }
+            fn fail(&self, id: uuid::Uuid, attempt: u32, error: &str) -> $crate::store::StoreFuture<'_, bool> {
+                let error = error.to_string();
+                Box::pin(async move {
+                    self.finish_job(id, attempt, $crate::store::JobStatus::Failed, Some(&error)).await
+                })
+            }
+            fn mark_cancelled(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.finish_job(id, attempt, $crate::store::JobStatus::Cancelled, None))
+            }
+            fn requeue(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.requeue_job(id, attempt))
+            }
+            fn reclaim(&self, all: bool) -> $crate::store::StoreFuture<'_, u64> {
+                Box::pin(self.reclaim_jobs(all))
+            }
+            fn result(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::JobResult>> {
+                Box::pin(self.load_result(id))
+            }
+            fn counts(&self) -> $crate::store::StoreFuture<'_, $crate::store::Counts> {
+                Box::pin(self.count_jobs())
+            }
+            $($extra)*
+        }
+    };
+}
+
 pub mod codec;
 pub mod postgres;
 pub mod sqlite;

@@ -15,8 +15,8 @@ use sqlx::Row;
 use uuid::Uuid;
 
 use super::{
-    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, JobStore, Lease,
-    NewJob, StoreError, StoreFuture, Submitted,
+    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, Lease, NewJob,
+    StoreError, Submitted,
 };
 use crate::jobs::JobResult;
 
@@ -49,6 +49,11 @@ impl PostgresStore {
             PgPoolOptions::new().max_connections(8).acquire_timeout(Duration::from_secs(60)).connect(url).await?;
         sqlx::migrate!("./migrations/postgres").run(&pool).await?;
         Ok(PostgresStore { pool })
+    }
+
+    async fn ping_db(&self) -> Result<(), StoreError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
     }
 
     async fn get_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
@@ -366,62 +371,13 @@ async fn listen(pool: &PgPool) -> Result<PgListener, sqlx::Error> {
     Ok(listener)
 }
 
-impl JobStore for PostgresStore {
-    fn backend(&self) -> Backend {
-        Backend::Postgres
-    }
-    fn ping(&self) -> StoreFuture<'_, ()> {
-        Box::pin(async move {
-            sqlx::query("SELECT 1").execute(&self.pool).await?;
-            Ok(())
-        })
-    }
-    fn submit(&self, job: NewJob) -> StoreFuture<'_, Submitted> {
-        Box::pin(self.submit_job(job))
-    }
-    fn get(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
-        Box::pin(self.get_job(id))
-    }
-    fn list(&self, before: Option<Uuid>, limit: u32, status: Option<JobStatus>) -> StoreFuture<'_, JobPage> {
-        Box::pin(self.list_jobs(before, limit, status))
-    }
-    fn cancel(&self, id: Uuid) -> StoreFuture<'_, Option<Job>> {
-        Box::pin(self.cancel_job(id))
-    }
-    fn claim(&self, owner: &str, lease: Duration) -> StoreFuture<'_, Option<Claim>> {
-        let owner = owner.to_string();
-        Box::pin(async move { self.claim_job(&owner, lease).await })
-    }
-    fn heartbeat(&self, id: Uuid, attempt: u32, progress: f64, lease: Duration) -> StoreFuture<'_, Lease> {
-        Box::pin(self.heartbeat_job(id, attempt, progress, lease))
-    }
-    fn complete(&self, id: Uuid, attempt: u32, result: &JobResult) -> StoreFuture<'_, bool> {
-        let result = result.clone();
-        Box::pin(async move { self.complete_job(id, attempt, &result).await })
-    }
-    fn fail(&self, id: Uuid, attempt: u32, error: &str) -> StoreFuture<'_, bool> {
-        let error = error.to_string();
-        Box::pin(async move { self.finish_job(id, attempt, JobStatus::Failed, Some(&error)).await })
-    }
-    fn mark_cancelled(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
-        Box::pin(self.finish_job(id, attempt, JobStatus::Cancelled, None))
-    }
-    fn requeue(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool> {
-        Box::pin(self.requeue_job(id, attempt))
-    }
-    fn reclaim(&self, all: bool) -> StoreFuture<'_, u64> {
-        Box::pin(self.reclaim_jobs(all))
-    }
-    fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>> {
-        Box::pin(self.load_result(id))
-    }
-    fn counts(&self) -> StoreFuture<'_, Counts> {
-        Box::pin(self.count_jobs())
-    }
+impl_job_store!(
+    PostgresStore,
+    Backend::Postgres,
     fn wakeups(&self) -> Option<BoxStream<'static, ()>> {
         Some(self.queue_wakeups())
     }
-}
+);
 
 fn job_from_row(row: &PgRow) -> Result<Job, StoreError> {
     let status: String = row.try_get(3)?;

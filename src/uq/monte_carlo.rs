@@ -204,8 +204,13 @@ pub fn solve(problem: &Problem, samples: u64, seed: u64, control: &dyn Control) 
     Ok(output(problem, &moments))
 }
 
-/// The merged moments of samples `[first, first + count)`: the unit a distributed run splits and merges.
-/// `first` must be a multiple of [`CHUNK`] for the merge to reproduce a single run bit for bit.
+/// The merged moments of samples `[first, first + count)`, reduced as one run reduces them: chunk by chunk,
+/// each merged into the running total in chunk order.
+///
+/// Merging the totals of two sample ranges is *not* the same reduction: floating-point merges do not
+/// associate, so `(c0 + c1) + (c2 + c3)` differs in the last bits from `((c0 + c1) + c2) + c3`. A run split
+/// into batches reproduces a one-process run bit for bit only by keeping each batch's per-chunk moments
+/// ([`chunk_moments`]) and folding every chunk in index order ([`fold_chunks`]).
 pub fn moments(
     problem: &Problem,
     first: u64,
@@ -213,6 +218,46 @@ pub fn moments(
     seed: u64,
     control: &dyn Control,
 ) -> Result<Moments, SolveError> {
+    let mut total = Moments::empty(problem.schedule.points() * problem.system.dof());
+    for_each_chunk(problem, first, count, seed, control, |m| total.merge(&m))?;
+    Ok(total)
+}
+
+/// The moments of every chunk of samples `[first, first + count)`, unmerged, in chunk order: what a batch of a
+/// split run hands back. `first` must be a multiple of [`CHUNK`] so its chunks are the one-process run's.
+pub fn chunk_moments(
+    problem: &Problem,
+    first: u64,
+    count: u64,
+    seed: u64,
+    control: &dyn Control,
+) -> Result<Vec<Moments>, SolveError> {
+    debug_assert_eq!(first % CHUNK, 0, "a batch must start on a chunk boundary");
+    let mut chunks = Vec::new();
+    for_each_chunk(problem, first, count, seed, control, |m| chunks.push(m))?;
+    Ok(chunks)
+}
+
+/// Folds chunk moments in the order given, as one run does: with every chunk of samples `0..n` in index order,
+/// the result equals [`moments`]`(problem, 0, n, ...)` bit for bit.
+pub fn fold_chunks<'a>(entries: usize, chunks: impl IntoIterator<Item = &'a Moments>) -> Moments {
+    let mut total = Moments::empty(entries);
+    for m in chunks {
+        total.merge(m);
+    }
+    total
+}
+
+/// Runs the chunks of samples `[first, first + count)` in parallel waves and hands each chunk's moments to
+/// `take` in chunk order; fails with every diverged sample once all ran.
+fn for_each_chunk(
+    problem: &Problem,
+    first: u64,
+    count: u64,
+    seed: u64,
+    control: &dyn Control,
+    mut take: impl FnMut(Moments),
+) -> Result<(), SolveError> {
     let n = problem.system.dof();
     let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
     let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
@@ -220,14 +265,13 @@ pub fn moments(
     let end = first + count;
     let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
     let wave = rayon::current_num_threads().max(1) * 2;
-    let mut total = Moments::empty(problem.schedule.points() * n);
     let mut failures = Vec::new();
     for (w, group) in chunks.chunks(wave).enumerate() {
         let results: Vec<_> =
             group.par_iter().map(|&(s, e)| run_chunk(problem, &runner, &reference, seed, s, e, control)).collect();
         for r in results {
             let (m, f) = r?;
-            total.merge(&m);
+            take(m);
             failures.extend(f);
         }
         control.report(((w + 1) * wave).min(chunks.len()) as f64 / chunks.len() as f64);
@@ -235,7 +279,7 @@ pub fn moments(
     if !failures.is_empty() {
         return Err(SolveError::Diverged(describe_failures(problem, &failures, count, "sample")));
     }
-    Ok(total)
+    Ok(())
 }
 
 /// The Monte Carlo output of merged moments.
