@@ -244,6 +244,12 @@ fn monte_carlo_batches_folded_in_chunk_order_equal_one_run_bit_for_bit() {
     };
     let solved = solve(&problem, &Method::MonteCarlo { samples, seed: 99 }, &Unattended).unwrap();
     assert_eq!(bits(&output(&problem, &folded)), bits(&solved));
+    // Why batches hand back chunks: merging the batches' totals is another reduction, off in the last bits.
+    let mut totals = fold_chunks(one.mean.len(), &batches[0]);
+    for b in &batches[1..] {
+        totals.merge(&fold_chunks(one.mean.len(), b));
+    }
+    assert_ne!(totals, one, "merging batch totals happened to reproduce the chunk-order fold here");
 }
 
 fn gear_problem_parts(periods: u32, std: f64) -> (GearModel, Vec<Distribution>, Schedule) {

@@ -155,7 +155,7 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
 }
 
 /// Throughput of the same 120 jobs with 1, 2 and 3 worker processes (one job at a time each). Run with
-/// `cargo test --release --test service_multiprocess -- --ignored --nocapture`.
+/// `cargo test --test service_multiprocess -- --ignored --nocapture` (the test profile is optimised).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "a measurement, not a check: prints jobs per second for 1, 2 and 3 workers"]
 async fn throughput_with_one_two_and_three_workers() {

@@ -17,8 +17,10 @@ async fn failed_result_write_fails_the_job_and_failed_insert_answers_503() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("jobs.db");
     let config = config(&db);
-    let faults = Faults::connect(&config.database_url).await;
+    let url = config.database_url.clone();
+    // After the start: the service creates and migrates the database.
     let server = TestServer::start(config).await;
+    let faults = Faults::connect(&url).await;
     faults.fail_inserts("results", "database or disk is full").await;
 
     let id = server.submit_ok(&small_spec(3)).await;
