@@ -1,18 +1,103 @@
-//! The job store: a [`JobStore`] trait (what the service needs from a database) and its SQLite adapter.
+//! The job store: a [`JobStore`] trait (what the service needs from a database) and its two adapters,
+//! SQLite (embedded, one machine) and PostgreSQL (any number of API and worker processes on many hosts).
 //!
 //! Every change a worker makes to a running job is fenced on the attempt number it claimed, so a worker whose
 //! lease was reclaimed can never overwrite the newer attempt.
 
+/// The [`JobStore`] impl of an adapter whose inherent async methods (`ping_db`, `submit_job`, `get_job`, ...)
+/// carry the operations: the trait's boxing and argument copying, written once for every adapter. Items after
+/// the backend (e.g. `wakeups`) are added to the impl as they are.
+macro_rules! impl_job_store {
+    ($store:ty, $backend:expr $(, $extra:item)* $(,)?) => {
+        impl $crate::store::JobStore for $store {
+            fn backend(&self) -> $crate::store::Backend {
+                $backend
+            }
+            fn ping(&self) -> $crate::store::StoreFuture<'_, ()> {
+                Box::pin(self.ping_db())
+            }
+            fn submit(&self, job: $crate::store::NewJob) -> $crate::store::StoreFuture<'_, $crate::store::Submitted> {
+                Box::pin(self.submit_job(job))
+            }
+            fn get(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
+                Box::pin(self.get_job(id))
+            }
+            fn list(
+                &self,
+                before: Option<uuid::Uuid>,
+                limit: u32,
+                status: Option<$crate::store::JobStatus>,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::JobPage> {
+                Box::pin(self.list_jobs(before, limit, status))
+            }
+            fn cancel(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
+                Box::pin(self.cancel_job(id))
+            }
+            fn claim(
+                &self,
+                owner: &str,
+                lease: std::time::Duration,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::store::Claim>> {
+                let owner = owner.to_string();
+                Box::pin(async move { self.claim_job(&owner, lease).await })
+            }
+            fn heartbeat(
+                &self,
+                id: uuid::Uuid,
+                attempt: u32,
+                progress: f64,
+                lease: std::time::Duration,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::Lease> {
+                Box::pin(self.heartbeat_job(id, attempt, progress, lease))
+            }
+            fn complete(
+                &self,
+                id: uuid::Uuid,
+                attempt: u32,
+                result: &$crate::jobs::JobResult,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let result = result.clone();
+                Box::pin(async move { self.complete_job(id, attempt, &result).await })
+            }
+            fn fail(&self, id: uuid::Uuid, attempt: u32, error: &str) -> $crate::store::StoreFuture<'_, bool> {
+                let error = error.to_string();
+                Box::pin(async move {
+                    self.finish_job(id, attempt, $crate::store::JobStatus::Failed, Some(&error)).await
+                })
+            }
+            fn mark_cancelled(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.finish_job(id, attempt, $crate::store::JobStatus::Cancelled, None))
+            }
+            fn requeue(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.requeue_job(id, attempt))
+            }
+            fn reclaim(&self, all: bool) -> $crate::store::StoreFuture<'_, u64> {
+                Box::pin(self.reclaim_jobs(all))
+            }
+            fn result(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::JobResult>> {
+                Box::pin(self.load_result(id))
+            }
+            fn counts(&self) -> $crate::store::StoreFuture<'_, $crate::store::Counts> {
+                Box::pin(self.count_jobs())
+            }
+            $($extra)*
+        }
+    };
+}
+
 pub mod codec;
+pub mod postgres;
 pub mod sqlite;
 
 use chrono::{DateTime, Utc};
 use futures::future::BoxFuture;
+use futures::stream::BoxStream;
 use serde::Serialize;
 use uuid::Uuid;
 
 use crate::jobs::{JobResult, JobSpec};
 
+pub use postgres::PostgresStore;
 pub use sqlite::SqliteStore;
 
 /// Errors of the store layer.
@@ -37,7 +122,7 @@ pub enum StoreError {
     #[error("corrupt stored data: {0}")]
     Corrupt(String),
     /// The database URL names no supported engine.
-    #[error("unsupported database URL (expected sqlite://PATH): {0}")]
+    #[error("unsupported database URL (expected sqlite://PATH or postgres://...): {0}")]
     UnsupportedUrl(String),
 }
 
@@ -176,11 +261,22 @@ pub struct Counts {
     pub by_status: Vec<(JobStatus, u64)>,
 }
 
+/// The database engine behind a store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// One SQLite file: one machine, normally one process.
+    Sqlite,
+    /// A PostgreSQL database shared by many processes.
+    Postgres,
+}
+
 /// Shorthand for the store's futures.
 pub type StoreFuture<'a, T> = BoxFuture<'a, Result<T, StoreError>>;
 
-/// What the service needs from a job database. One adapter per engine (SQLite now, PostgreSQL later).
+/// What the service needs from a job database. One adapter per engine.
 pub trait JobStore: Send + Sync + 'static {
+    /// Which engine this is.
+    fn backend(&self) -> Backend;
     /// Answers when the database does.
     fn ping(&self) -> StoreFuture<'_, ()>;
     /// Inserts a job (or returns the one its idempotency key names).
@@ -210,12 +306,19 @@ pub trait JobStore: Send + Sync + 'static {
     fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
     /// Jobs per status.
     fn counts(&self) -> StoreFuture<'_, Counts>;
+    /// Yields whenever another process may have queued a job (PostgreSQL's LISTEN/NOTIFY); `None` for
+    /// engines that cannot tell, where workers rely on in-process wake-ups and polling.
+    fn wakeups(&self) -> Option<BoxStream<'static, ()>> {
+        None
+    }
 }
 
 /// Opens the store a database URL names.
 pub async fn open(url: &str) -> Result<std::sync::Arc<dyn JobStore>, StoreError> {
     if url.starts_with("sqlite:") {
         Ok(std::sync::Arc::new(SqliteStore::open(url).await?))
+    } else if url.starts_with("postgres:") || url.starts_with("postgresql:") {
+        Ok(std::sync::Arc::new(PostgresStore::open(url).await?))
     } else {
         Err(StoreError::UnsupportedUrl(url.to_string()))
     }
@@ -229,4 +332,59 @@ pub(crate) fn now_ms() -> i64 {
 /// A stored millisecond time as a UTC time.
 pub(crate) fn from_ms(ms: i64) -> DateTime<Utc> {
     DateTime::from_timestamp_millis(ms).unwrap_or_default()
+}
+
+/// The job a fresh submission inserted, as [`JobStore::submit`] returns it (no read back needed).
+fn queued_job(new: NewJob, now: i64) -> Job {
+    Job {
+        id: new.id,
+        name: new.spec.name.clone(),
+        status: JobStatus::Queued,
+        progress: 0.0,
+        attempts: 0,
+        max_attempts: new.max_attempts,
+        cancel_requested: false,
+        created_at: from_ms(now),
+        started_at: None,
+        finished_at: None,
+        error: None,
+        spec: new.spec,
+    }
+}
+
+/// A page of at most `limit` jobs from a query that asked for `limit + 1` (the extra one says there is more).
+fn page(mut jobs: Vec<Job>, limit: u32) -> JobPage {
+    let next = if jobs.len() > limit as usize {
+        jobs.truncate(limit as usize);
+        jobs.last().map(|j| j.id)
+    } else {
+        None
+    };
+    JobPage { jobs, next }
+}
+
+/// Counts for every status from `(status, count)` rows (statuses with no job count 0).
+fn counts_from(rows: Vec<(String, i64)>) -> Counts {
+    let mut by_status: Vec<(JobStatus, u64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
+    for (s, n) in rows {
+        if let Some(entry) = by_status.iter_mut().find(|(st, _)| st.as_str() == s) {
+            entry.1 = n as u64;
+        }
+    }
+    Counts { by_status }
+}
+
+/// Decodes a stored result on a blocking thread: inflating a large result is CPU work.
+async fn decode_off_thread(meta: String, data: Vec<u8>) -> Result<Option<JobResult>, StoreError> {
+    tokio::task::spawn_blocking(move || codec::decode(&meta, &data).map(Some))
+        .await
+        .map_err(|e| StoreError::Corrupt(e.to_string()))?
+}
+
+fn parse_spec_column(spec: &str) -> Result<JobSpec, StoreError> {
+    serde_json::from_str(spec).map_err(|e| StoreError::Corrupt(format!("stored spec: {e}")))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
