@@ -46,7 +46,7 @@ fn signal(pid: u32, sig: &str) {
 }
 
 fn worker(database_url: &str) -> Child {
-    gearuq(&["worker", "--workers", "1", "--lease-secs", "4"], database_url)
+    gearuq(&["worker", "--workers", "1", "--lease-secs", "8"], database_url)
 }
 
 /// Starts the API process and `workers` worker processes on a fresh database, or says why it cannot.
