@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{free_port, wait_healthy};
-use serde_json::{json, Value};
+use serde_json::Value;
 
 fn start(db: &std::path::Path, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_gearuq"))
@@ -21,16 +21,6 @@ fn start(db: &std::path::Path, port: u16) -> Child {
         .unwrap()
 }
 
-fn spec(seed: u64) -> Value {
-    json!({
-        "name": format!("crash-{seed}"),
-        "time": { "mesh_periods": 20, "steps_per_period": 50 },
-        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
-        "solvers": [ { "method": "mc", "samples": 20000, "seed": seed } ],
-        "outputs": ["x1"]
-    })
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_loses_no_job_and_runs_none_twice() {
     let dir = tempfile::tempdir().unwrap();
@@ -42,7 +32,8 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
     wait_healthy(&client, &base).await;
     let mut ids = Vec::new();
     for seed in 0..6 {
-        let r = client.post(format!("{base}/v1/jobs")).json(&spec(seed)).send().await.unwrap();
+        let r =
+            client.post(format!("{base}/v1/jobs")).json(&common::mc_spec("crash", 20000, seed)).send().await.unwrap();
         assert_eq!(r.status(), 202);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
     }

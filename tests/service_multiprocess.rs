@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{free_port, wait_healthy};
-use serde_json::{json, Value};
+use serde_json::Value;
 
 /// The processes of one deployment, killed when the test ends however it ends.
 struct Fleet {
@@ -66,19 +66,10 @@ async fn fleet(client: &reqwest::Client, key: &str, workers: usize) -> Option<Fl
     Some(fleet)
 }
 
-fn spec(seed: u64) -> Value {
-    json!({
-        "name": format!("fleet-{seed}"),
-        "time": { "mesh_periods": 20, "steps_per_period": 50 },
-        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
-        "solvers": [ { "method": "mc", "samples": 2048, "seed": seed } ],
-        "outputs": ["x1"]
-    })
-}
-
 async fn submit_all(client: &reqwest::Client, base: &str, jobs: u64) {
     for seed in 0..jobs {
-        let r = client.post(format!("{base}/v1/jobs")).json(&spec(seed)).send().await.unwrap();
+        let r =
+            client.post(format!("{base}/v1/jobs")).json(&common::mc_spec("fleet", 2048, seed)).send().await.unwrap();
         assert_eq!(r.status(), 202, "{:?}", r.text().await);
     }
 }

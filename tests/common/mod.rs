@@ -197,6 +197,18 @@ pub fn small_spec(seed: u64) -> Value {
     })
 }
 
+/// A Monte Carlo job of `samples` samples on a 20-period grid (a second or so of work), named `{prefix}-{seed}`:
+/// the unit of the tests that kill processes while jobs run.
+pub fn mc_spec(prefix: &str, samples: u64, seed: u64) -> Value {
+    serde_json::json!({
+        "name": format!("{prefix}-{seed}"),
+        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": samples, "seed": seed } ],
+        "outputs": ["x1"]
+    })
+}
+
 /// A spec that runs for many seconds unless cancelled.
 pub fn long_spec() -> Value {
     serde_json::json!({
