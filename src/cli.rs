@@ -104,7 +104,7 @@ fn run(spec_path: PathBuf, out: Option<PathBuf>, threads: Option<usize>, quiet: 
         }
     };
     let cancel = AtomicBool::new(false);
-    let control = JobControl { on_progress: &on_progress, cancel: &cancel };
+    let control = JobControl::local(&on_progress, &cancel);
     let id = uuid::Uuid::now_v7().to_string();
     let result = jobs::run_job(&spec, &id, &control);
     if let Some(b) = &bar {

@@ -224,32 +224,35 @@ fn monte_carlo_is_bitwise_identical_whatever_the_thread_count() {
 /// A run split into sample batches (as workers of a split job run them) equals the one-process run bit for
 /// bit when every batch hands back its per-chunk moments and they are folded in chunk order.
 #[test]
-fn monte_carlo_batches_folded_in_chunk_order_equal_one_run_bit_for_bit() {
-    use gearuq::uq::monte_carlo::{chunk_moments, fold_chunks, moments, output, CHUNK};
+fn monte_carlo_blocks_folded_in_order_equal_one_run_bit_for_bit() {
+    use gearuq::uq::monte_carlo::{block_moments, blocks, fold_blocks, moments, output, BLOCK_SAMPLES};
     let s = oscillator_schedule();
     let inputs = [Distribution::Normal { mean: OMEGA0, std: SIGMA }];
     let problem = oscillator_problem(&s, &inputs);
-    let samples = 3000;
-    let one = moments(&problem, 0, samples, 99, &Unattended).unwrap();
-    // Batches of three chunks, the last one short, run (and here: computed) independently.
-    let batch = 3 * CHUNK;
-    let batches: Vec<Vec<_>> = (0..samples)
-        .step_by(batch as usize)
-        .map(|first| chunk_moments(&problem, first, batch.min(samples - first), 99, &Unattended).unwrap())
-        .collect();
-    let folded = fold_chunks(one.mean.len(), batches.iter().flatten());
+    // Two whole blocks and a short third one.
+    let samples = 2 * BLOCK_SAMPLES + 1000;
+    assert_eq!(blocks(samples), 3);
+    let one = moments(&problem, samples, 99, &Unattended).unwrap();
+    assert_eq!(one.count, samples);
+    // Each block computed on its own, as the batches of a split run are (here: last first).
+    let mut parts: Vec<_> =
+        (0..3).rev().map(|b| (b, block_moments(&problem, samples, b, 99, &Unattended).unwrap())).collect();
+    parts.sort_by_key(|&(b, _)| b);
+    let folded = fold_blocks(one.mean.len(), parts.iter().map(|(_, m)| m));
     assert_eq!(folded, one);
     let bits = |o: &gearuq::uq::SolverOutput| -> Vec<u64> {
         o.series.iter().flat_map(|s| s.mean.iter().chain(&s.std)).map(|x| x.to_bits()).collect()
     };
     let solved = solve(&problem, &Method::MonteCarlo { samples, seed: 99 }, &Unattended).unwrap();
     assert_eq!(bits(&output(&problem, &folded)), bits(&solved));
-    // Why batches hand back chunks: merging the batches' totals is another reduction, off in the last bits.
-    let mut totals = fold_chunks(one.mean.len(), &batches[0]);
-    for b in &batches[1..] {
-        totals.merge(&fold_chunks(one.mean.len(), b));
-    }
-    assert_ne!(totals, one, "merging batch totals happened to reproduce the chunk-order fold here");
+    // Why the fold order is fixed: merging the same blocks in another grouping is off in the last bits.
+    let mut tail = parts[1].1.clone();
+    tail.merge(&parts[2].1);
+    let mut regrouped = parts[0].1.clone();
+    regrouped.merge(&tail);
+    assert_ne!(regrouped, one, "another grouping of the merges happened to reproduce the block-order fold");
+    // A block past the run is refused, not silently empty.
+    assert!(block_moments(&problem, samples, 3, 99, &Unattended).is_err());
 }
 
 fn gear_problem_parts(periods: u32, std: f64) -> (GearModel, Vec<Distribution>, Schedule) {
@@ -336,7 +339,7 @@ fn job_runner_produces_finite_series_for_the_quick_example() {
     let cancel = std::sync::atomic::AtomicBool::new(false);
     let last = std::sync::Mutex::new(0.0);
     let on_progress = |f: f64| *last.lock().unwrap() = f;
-    let result = jobs::run_job(&spec, "test", &JobControl { on_progress: &on_progress, cancel: &cancel }).unwrap();
+    let result = jobs::run_job(&spec, "test", &JobControl::local(&on_progress, &cancel)).unwrap();
     assert_eq!(result.t.len(), 2001);
     assert!(result.is_finite());
     assert_eq!(*last.lock().unwrap(), 1.0);
@@ -353,6 +356,6 @@ fn cancellation_stops_a_job() {
     let body = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/quick.json")).unwrap();
     let spec = jobs::parse_spec(&body, &Limits::default()).unwrap();
     let cancel = std::sync::atomic::AtomicBool::new(true);
-    let err = jobs::run_job(&spec, "test", &JobControl { on_progress: &|_| {}, cancel: &cancel }).unwrap_err();
+    let err = jobs::run_job(&spec, "test", &JobControl::local(&|_| {}, &cancel)).unwrap_err();
     assert_eq!(err, jobs::RunError::Cancelled);
 }

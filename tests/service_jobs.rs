@@ -413,3 +413,90 @@ async fn graceful_shutdown_requeues_a_running_job_without_using_an_attempt() {
     assert_eq!(job["progress"], 0.0);
     server.stop().await;
 }
+
+/// The split run's rows of `job` in the database at `url`: (block, status, attempts, whether moments are kept).
+async fn block_rows(url: &str, job: &str) -> Vec<(i64, String, i64, bool)> {
+    let sql = "SELECT block, status, attempts, moments IS NOT NULL FROM mc_batches WHERE job_id = $1 ORDER BY block";
+    if url.starts_with("sqlite:") {
+        let pool = sqlx::SqlitePool::connect(url).await.unwrap();
+        sqlx::query_as(&sql.replace("$1", "?")).bind(job).fetch_all(&pool).await.unwrap()
+    } else {
+        let pool = sqlx::PgPool::connect(url).await.unwrap();
+        let rows: Vec<(i32, String, i32, bool)> =
+            sqlx::query_as(&sql.replace("$1", "$1::uuid")).bind(job).fetch_all(&pool).await.unwrap();
+        rows.into_iter().map(|(b, s, a, m)| (b as i64, s, a as i64, m)).collect()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn split_monte_carlo_equals_gearuq_run_bit_for_bit() {
+    use gearuq::uq::monte_carlo::BLOCK_SAMPLES;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let server = TestServer::start(config(&db)).await;
+    // Two whole blocks and a short third, after a solver that is not split.
+    let samples = 2 * BLOCK_SAMPLES + 3000;
+    let spec = json!({
+        "name": "split",
+        "time": { "mesh_periods": 4, "steps_per_period": 40 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "pc", "order": 3 }, { "method": "mc", "samples": samples, "seed": 11 } ],
+        "outputs": ["x1", "theta12"]
+    });
+    let id = server.submit_ok(&spec).await;
+    let done = server.wait_for(&id, &["succeeded", "failed"], Duration::from_secs(120)).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let (_, result) = server.get_json(&format!("/v1/jobs/{id}/result")).await;
+    assert_eq!(result["solvers"][1]["samples"], samples);
+
+    let spec_file = dir.path().join("split.json");
+    std::fs::write(&spec_file, spec.to_string()).unwrap();
+    let out = dir.path().join("cli.json");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    for (a, b) in result["solvers"].as_array().unwrap().iter().zip(cli["solvers"].as_array().unwrap()) {
+        // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
+        assert_eq!(a["series"], b["series"], "solver {}", a["label"]);
+    }
+
+    // Three blocks, each run once and done; their moments freed once the job ended.
+    let rows = block_rows(&common::database_url(&db), &id).await;
+    assert_eq!(rows.len(), 3, "{rows:?}");
+    for (i, (block, status, attempts, kept)) in rows.iter().enumerate() {
+        assert_eq!((*block, status.as_str(), *attempts, *kept), (i as i64, "done", 1, false), "{rows:?}");
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn split_monte_carlo_with_diverging_samples_fails_naming_them() {
+    use gearuq::uq::monte_carlo::BLOCK_SAMPLES;
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(config(&dir.path().join("jobs.db"))).await;
+    let samples = BLOCK_SAMPLES + 100;
+    let spec = json!({
+        "model": { "rayleigh_alpha": 0, "rayleigh_beta": 0 },
+        "time": { "mesh_periods": 100, "steps_per_period": 20 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } } ],
+        "solvers": [ { "method": "mc", "samples": samples, "seed": 1 } ],
+        "outputs": ["x1"]
+    });
+    let id = server.submit_ok(&spec).await;
+    let job = server.wait_for(&id, &["failed", "succeeded"], Duration::from_secs(120)).await;
+    assert_eq!(job["status"], "failed", "{job}");
+    let error = job["error"].as_str().unwrap();
+    assert!(error.starts_with(&format!("solver mc-{samples}:")), "{error}");
+    // The first block found failing ends the job (the others' work would be wasted); it names its samples.
+    assert!(error.contains("diverged"), "{error}");
+    assert!(
+        error.ends_with("; samples 0 to 8191") || error.ends_with(&format!("; samples 8192 to {}", samples - 1)),
+        "{error}"
+    );
+    let r = server.client.get(server.url(&format!("/v1/jobs/{id}/result"))).send().await.unwrap();
+    assert_eq!(r.status(), 409);
+    server.stop().await;
+}

@@ -1,6 +1,8 @@
 //! Many processes on one PostgreSQL: one `gearuq serve --no-workers` and three `gearuq worker` processes.
-//! 300 jobs, one worker killed with `kill -9` while it runs a job halfway through: every job succeeds, only the
-//! job the dead worker held is claimed twice, and each job has exactly one stored result.
+//! 300 jobs and a 100,000-sample Monte Carlo split into sample blocks, one worker killed with `kill -9` while
+//! it runs a job halfway through: every job succeeds, only the job the dead worker held is claimed twice, each
+//! job has exactly one stored result, and the split run's blocks, run by several processes, fold to the bits
+//! of a one-process `gearuq run`.
 //!
 //! Needs `GEARUQ_TEST_POSTGRES_URL` (scripts/postgres.sh prints one); without it the tests say they are skipped.
 
@@ -99,6 +101,17 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
     let Some(mut fleet) = fleet(&client, &dir.path().display().to_string(), 3).await else { return };
     let pool = sqlx::PgPool::connect(&fleet.database_url).await.unwrap();
     const JOBS: i64 = 300;
+    // First the large run, so every worker takes its blocks before the small jobs (claims prefer blocks).
+    let split_spec = serde_json::json!({
+        "name": "split-100000",
+        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
+        "solvers": [ { "method": "mc", "samples": 100000, "seed": 2015 } ],
+        "outputs": ["x1", "y2", "theta12"]
+    });
+    let r = client.post(format!("{}/v1/jobs", fleet.base)).json(&split_spec).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    let split: uuid::Uuid = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().parse().unwrap();
     submit_all(&client, &fleet.base, JOBS as u64).await;
 
     // Halfway, kill a worker while it holds a job (its lease owner names its pid). It is stopped first, so the
@@ -130,9 +143,9 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
     };
 
     // The survivors reclaim the dead worker's job when its lease expires and finish everything.
-    wait_all_succeeded(&pool, JOBS, Duration::from_secs(300)).await;
+    wait_all_succeeded(&pool, JOBS + 1, Duration::from_secs(300)).await;
     let results = count(&pool, "SELECT COUNT(*) FROM results").await;
-    assert_eq!(results, JOBS, "every job has exactly one result");
+    assert_eq!(results, JOBS + 1, "every job has exactly one result");
     let retried: Vec<(uuid::Uuid, i32)> =
         sqlx::query_as("SELECT id, attempts FROM jobs WHERE attempts <> 1").fetch_all(&pool).await.unwrap();
     // The dead worker's job alone ran twice: no live worker's job was taken from it, none was claimed by two.
@@ -143,6 +156,37 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
     };
     assert_eq!(status, 200);
     assert_eq!(job["status"], "succeeded", "{job}");
+
+    // The split run: 13 blocks, run by more than one process, every one done and its moments freed...
+    let blocks: Vec<(i32, String, Option<String>, bool)> = sqlx::query_as(
+        "SELECT block, status, owner, moments IS NOT NULL FROM mc_batches WHERE job_id = $1 ORDER BY block",
+    )
+    .bind(split)
+    .fetch_all(&pool)
+    .await
+    .unwrap();
+    assert_eq!(blocks.len(), 13, "{blocks:?}");
+    assert!(blocks.iter().all(|(_, status, _, kept)| status == "done" && !kept), "{blocks:?}");
+    let mut owners: Vec<&str> = blocks.iter().filter_map(|(_, _, o, _)| o.as_deref()).collect();
+    owners.sort();
+    owners.dedup();
+    assert!(owners.len() >= 2, "one process ran every block: {owners:?}");
+    eprintln!("split run: 13 blocks run by {} worker processes", owners.len());
+    // ...whose result is bit for bit that of one process running the whole spec.
+    let result: Value =
+        client.get(format!("{}/v1/jobs/{split}/result", fleet.base)).send().await.unwrap().json().await.unwrap();
+    let spec_file = dir.path().join("split.json");
+    std::fs::write(&spec_file, split_spec.to_string()).unwrap();
+    let out = dir.path().join("one-process.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
+        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let one: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(result["solvers"][0]["samples"], 100000);
+    // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
+    assert_eq!(result["solvers"][0]["series"], one["solvers"][0]["series"]);
 }
 
 /// Throughput of the same 120 jobs with 1, 2 and 3 worker processes (one job at a time each). Run with

@@ -143,3 +143,108 @@ async fn concurrent_claims_take_each_job_once() {
     ids.sort();
     assert_eq!(claimed, ids, "every job claimed once, none twice");
 }
+
+fn block_moments(tag: f64) -> gearuq::uq::statistics::Moments {
+    gearuq::uq::statistics::Moments {
+        weight: 8192.0,
+        count: 8192,
+        mean: vec![tag, -tag],
+        m2: vec![1.0, 2.0],
+        m3: vec![0.5, -0.5],
+        m4: vec![3.0, 4.0],
+    }
+}
+
+#[tokio::test]
+async fn sample_blocks_are_planned_by_the_job_attempt_claimed_in_order_and_fenced() {
+    use gearuq::store::BatchKey;
+    let (_dir, store, id) = store_with_job(2).await;
+    let job = store.claim("coordinator", LONG).await.unwrap().unwrap();
+    // Only the attempt holding the job may plan; planning again keeps what exists.
+    assert!(!store.plan_batches(id, job.attempt + 1, 0, 3).await.unwrap());
+    assert!(store.plan_batches(id, job.attempt, 0, 3).await.unwrap());
+    assert!(store.plan_batches(id, job.attempt, 0, 3).await.unwrap());
+    let s = store.batch_summary(id, 0).await.unwrap();
+    assert_eq!((s.total, s.done, s.failed, s.exhausted), (3, 0, None, None));
+
+    let b0 = store.claim_batch("a", Duration::from_millis(400), None).await.unwrap().unwrap();
+    assert_eq!((b0.key, b0.attempt), (BatchKey { job: id, solver: 0, block: 0 }, 1));
+    assert_eq!(b0.spec, job.spec);
+    let b1 = store.claim_batch("b", LONG, Some(id)).await.unwrap().unwrap();
+    assert_eq!(b1.key.block, 1);
+    // Another job's filter finds nothing.
+    assert!(store.claim_batch("c", LONG, Some(Uuid::now_v7())).await.unwrap().is_none());
+    let b2 = store.claim_batch("c", LONG, None).await.unwrap().unwrap();
+    assert_eq!(b2.key.block, 2);
+
+    // Block 0's lease expires: the next claim takes it over, and the first holder is fenced out.
+    tokio::time::sleep(Duration::from_millis(450)).await;
+    let b0_again = store.claim_batch("d", LONG, None).await.unwrap().unwrap();
+    assert_eq!((b0_again.key.block, b0_again.attempt), (0, 2));
+    assert_eq!(store.heartbeat_batch(b0.key, 1, LONG).await.unwrap(), Lease::Lost);
+    assert!(!store.complete_batch(b0.key, 1, &block_moments(9.0)).await.unwrap());
+    assert_eq!(store.heartbeat_batch(b0.key, 2, LONG).await.unwrap(), Lease::Held);
+    assert!(store.complete_batch(b0.key, 2, &block_moments(1.0)).await.unwrap());
+    assert_eq!(store.batch_moments(b0.key).await.unwrap().unwrap(), block_moments(1.0));
+    // A block not done has no moments to read.
+    assert!(store.batch_moments(b1.key).await.unwrap().is_none());
+
+    // A stopping worker gives its block back without spending the attempt.
+    assert!(store.release_batch(b1.key, 1).await.unwrap());
+    let b1_again = store.claim_batch("e", LONG, None).await.unwrap().unwrap();
+    assert_eq!((b1_again.key.block, b1_again.attempt), (1, 1));
+    assert!(store.complete_batch(b1.key, 1, &block_moments(2.0)).await.unwrap());
+    assert!(store.fail_batch(b2.key, 1, "samples diverged").await.unwrap());
+    let s = store.batch_summary(id, 0).await.unwrap();
+    assert_eq!((s.total, s.done, s.failed), (3, 2, Some((2, "samples diverged".to_string()))));
+    assert!(store.claim_batch("f", LONG, None).await.unwrap().is_none(), "done and failed blocks are not claimed");
+
+    // The job ends: its blocks' moments are freed.
+    assert!(store.complete(id, job.attempt, &tiny_result(id)).await.unwrap());
+    assert!(store.batch_moments(b0.key).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn sample_blocks_of_a_cancelled_job_stop_and_lost_blocks_run_out_of_attempts() {
+    let (_dir, store, id) = store_with_job(1).await;
+    let job = store.claim("coordinator", LONG).await.unwrap().unwrap();
+    assert!(store.plan_batches(id, job.attempt, 0, 2).await.unwrap());
+    let b0 = store.claim_batch("a", SHORT, None).await.unwrap().unwrap();
+    tokio::time::sleep(Duration::from_millis(10)).await;
+    // One attempt allowed, and block 0's worker vanished: nobody claims it again, and the summary says so.
+    let b1 = store.claim_batch("b", LONG, None).await.unwrap().unwrap();
+    assert_eq!(b1.key.block, 1);
+    assert!(store.claim_batch("c", LONG, None).await.unwrap().is_none());
+    assert_eq!(store.batch_summary(id, 0).await.unwrap().exhausted, Some((0, 1)));
+    // A cancel asked for the job: its blocks' heartbeats are lost and their results refused.
+    store.cancel(id).await.unwrap();
+    assert_eq!(store.heartbeat_batch(b1.key, 1, LONG).await.unwrap(), Lease::Lost);
+    assert!(!store.complete_batch(b1.key, 1, &block_moments(1.0)).await.unwrap());
+    assert!(store.heartbeat_batch(b0.key, 1, LONG).await.unwrap() == Lease::Lost);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_block_claims_take_each_block_once() {
+    let (_dir, store, id) = store_with_job(3).await;
+    let job = store.claim("coordinator", LONG).await.unwrap().unwrap();
+    assert!(store.plan_batches(id, job.attempt, 1, 30).await.unwrap());
+    let claimers: Vec<_> = (0..6)
+        .map(|w| {
+            let store = store.clone();
+            tokio::spawn(async move {
+                let mut got = Vec::new();
+                while let Some(b) = store.claim_batch(&format!("w{w}"), LONG, None).await.unwrap() {
+                    assert_eq!(b.attempt, 1);
+                    got.push(b.key.block);
+                }
+                got
+            })
+        })
+        .collect();
+    let mut claimed = Vec::new();
+    for c in claimers {
+        claimed.extend(c.await.unwrap());
+    }
+    claimed.sort();
+    assert_eq!(claimed, (0..30).collect::<Vec<u64>>(), "every block claimed once, none twice");
+}

@@ -7,6 +7,6 @@ pub mod spec;
 mod validate;
 
 pub use result::{JobResult, SeriesResult, SolverResult};
-pub use runner::{run_job, JobControl, RunError};
+pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
 pub use validate::{parse_spec, validate_value, FieldError};

@@ -10,7 +10,8 @@ use super::result::{
 };
 use super::spec::{DistributionSpec, JobSpec, SolverSpec};
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
-use crate::uq::{self, Control, Distribution, Method, Problem, SolveError};
+use crate::uq::statistics::Moments;
+use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
 
 /// Why a job did not produce a result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -24,6 +25,30 @@ pub enum RunError {
     /// The job was cancelled.
     #[error("cancelled")]
     Cancelled,
+    /// A split solver's sample blocks failed or could not be stored; the message says which and why.
+    #[error("{0}")]
+    Blocks(String),
+}
+
+/// Why a split Monte Carlo solver's blocks gave no moments.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BlockError {
+    /// The job was cancelled (or its attempt overtaken) while the blocks ran.
+    #[error("cancelled")]
+    Cancelled,
+    /// A block failed or was lost; the message names the solver, the block and why.
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// Spreads the sample blocks of a large Monte Carlo solver over other workers (other processes, other hosts)
+/// and folds their moments: how the service splits one run. [`crate::uq::monte_carlo::blocks`] says how many
+/// blocks a run has; each is computed by [`run_block`] wherever it is claimed.
+pub trait SampleBlocks: Sync {
+    /// The moments of the `samples`-sample run of solver `solver` (its index in the spec): every block's
+    /// moments folded in block order, as [`crate::uq::monte_carlo::moments`] folds them, so the result is bitwise
+    /// that of a one-process run.
+    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError>;
 }
 
 /// Progress and cancellation for a whole job: solvers report their own fraction, this scales it to the job.
@@ -32,6 +57,15 @@ pub struct JobControl<'a> {
     pub on_progress: &'a (dyn Fn(f64) + Sync),
     /// Set to stop the job.
     pub cancel: &'a AtomicBool,
+    /// Where Monte Carlo solvers of more than one block run their blocks; `None` runs them here.
+    pub blocks: Option<&'a dyn SampleBlocks>,
+}
+
+impl<'a> JobControl<'a> {
+    /// Progress and cancellation, every solver run in this process.
+    pub fn local(on_progress: &'a (dyn Fn(f64) + Sync), cancel: &'a AtomicBool) -> Self {
+        JobControl { on_progress, cancel, blocks: None }
+    }
 }
 
 struct SolverControl<'a> {
@@ -195,13 +229,26 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     let total: f64 = costs.iter().sum();
     let mut start = 0.0;
     let mut solvers = Vec::with_capacity(spec.solvers.len());
-    for (solver, c) in spec.solvers.iter().zip(&costs) {
+    for (index, (solver, c)) in spec.solvers.iter().zip(&costs).enumerate() {
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
-        let mut out = uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
-            SolveError::Cancelled => RunError::Cancelled,
-            source => RunError::Solver { label: solver.label().to_string(), source },
-        })?;
+        let split = match (solver, control.blocks) {
+            (&SolverSpec::Mc { samples, .. }, Some(blocks)) if monte_carlo::blocks(samples) > 1 => {
+                Some((blocks, samples))
+            }
+            _ => None,
+        };
+        let mut out = match split {
+            Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
+                Ok(moments) => monte_carlo::output(&problem, &moments),
+                Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
+                Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
+            },
+            None => uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
+                SolveError::Cancelled => RunError::Cancelled,
+                source => RunError::Solver { label: solver.label().to_string(), source },
+            })?,
+        };
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
         let (elements, adaptive, stability, stability_others) = details(out.details.take());
@@ -232,4 +279,23 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     }
     (control.on_progress)(1.0);
     Ok(JobResult { job_id: job_id.to_string(), t: prepared.schedule.times(), solvers })
+}
+
+/// The moments of block `block` of solver `solver` (a Monte Carlo solver) of a validated spec: one batch of a
+/// split run, wherever a worker claimed it. Errors name the solver as [`run_job`]'s do.
+pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Control) -> Result<Moments, RunError> {
+    let Some(&SolverSpec::Mc { samples, seed, ref label }) = spec.solvers.get(solver) else {
+        return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
+    };
+    let prepared = prepare(spec)?;
+    let problem = Problem {
+        system: &prepared.model,
+        inputs: &prepared.inputs,
+        schedule: &prepared.schedule,
+        outputs: &prepared.outputs,
+    };
+    monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|source| match source {
+        SolveError::Cancelled => RunError::Cancelled,
+        source => RunError::Solver { label: label.clone(), source },
+    })
 }

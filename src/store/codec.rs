@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::StoreError;
 use crate::jobs::{JobResult, SeriesResult, SolverResult};
+use crate::uq::statistics::Moments;
 
 #[derive(Serialize, Deserialize)]
 struct Meta {
@@ -94,6 +95,49 @@ pub fn decode(meta: &str, data: &[u8]) -> Result<JobResult, StoreError> {
     Ok(JobResult { job_id: meta.job_id, t, solvers })
 }
 
+/// The first bytes of an encoded block of moments, with the format's version.
+const MOMENTS_MAGIC: &[u8; 4] = b"GQM1";
+
+/// Encodes the moments of one Monte Carlo block (a batch's output): a header (magic, count, weight, entries)
+/// and the four arrays as little-endian f64, uncompressed (sums of noise do not compress, and the fold reads
+/// them back at once).
+pub fn encode_moments(m: &Moments) -> Vec<u8> {
+    let entries = m.mean.len();
+    let mut out = Vec::with_capacity(28 + 32 * entries);
+    out.extend_from_slice(MOMENTS_MAGIC);
+    out.extend_from_slice(&m.count.to_le_bytes());
+    out.extend_from_slice(&m.weight.to_le_bytes());
+    out.extend_from_slice(&(entries as u64).to_le_bytes());
+    for a in [&m.mean, &m.m2, &m.m3, &m.m4] {
+        for x in a {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// Decodes what [`encode_moments`] wrote.
+pub fn decode_moments(data: &[u8]) -> Result<Moments, StoreError> {
+    let corrupt = |what: &str| StoreError::Corrupt(format!("stored block moments: {what}"));
+    if data.len() < 28 || &data[..4] != MOMENTS_MAGIC {
+        return Err(corrupt("no header"));
+    }
+    let word = |at: usize| -> [u8; 8] { data[at..at + 8].try_into().expect("8 bytes") };
+    let count = u64::from_le_bytes(word(4));
+    let weight = f64::from_le_bytes(word(12));
+    let entries = u64::from_le_bytes(word(20)) as usize;
+    if data.len() != 28 + 32 * entries {
+        return Err(corrupt(&format!("{} bytes for {entries} entries", data.len())));
+    }
+    let array = |k: usize| -> Vec<f64> {
+        data[28 + 8 * entries * k..28 + 8 * entries * (k + 1)]
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect()
+    };
+    Ok(Moments { weight, count, mean: array(0), m2: array(1), m3: array(2), m4: array(3) })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,6 +183,22 @@ mod tests {
         let r = sample();
         let (meta, data) = encode(&r).unwrap();
         assert_eq!(decode(&meta, &data).unwrap(), r);
+    }
+
+    #[test]
+    fn moments_round_trip_bit_for_bit_and_refuse_a_truncated_blob() {
+        let m = Moments {
+            weight: 8192.0,
+            count: 8192,
+            mean: vec![1.5, -2.5e-300, f64::MIN_POSITIVE],
+            m2: vec![0.25, 3.0, 0.0],
+            m3: vec![-1e-20, 0.0, 7.0],
+            m4: vec![9.0, 1e300, 2.0],
+        };
+        let data = encode_moments(&m);
+        assert_eq!(decode_moments(&data).unwrap(), m);
+        assert!(matches!(decode_moments(&data[..data.len() - 8]), Err(StoreError::Corrupt(_))));
+        assert!(matches!(decode_moments(b"nope"), Err(StoreError::Corrupt(_))));
     }
 
     #[test]

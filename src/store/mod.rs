@@ -80,6 +80,66 @@ macro_rules! impl_job_store {
             fn counts(&self) -> $crate::store::StoreFuture<'_, $crate::store::Counts> {
                 Box::pin(self.count_jobs())
             }
+            fn plan_batches(
+                &self,
+                job: uuid::Uuid,
+                attempt: u32,
+                solver: u32,
+                blocks: u64,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.plan_job_batches(job, attempt, solver, blocks))
+            }
+            fn claim_batch(
+                &self,
+                owner: &str,
+                lease: std::time::Duration,
+                job: Option<uuid::Uuid>,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::store::BatchClaim>> {
+                let owner = owner.to_string();
+                Box::pin(async move { self.claim_job_batch(&owner, lease, job).await })
+            }
+            fn heartbeat_batch(
+                &self,
+                key: $crate::store::BatchKey,
+                attempt: u32,
+                lease: std::time::Duration,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::Lease> {
+                Box::pin(self.heartbeat_job_batch(key, attempt, lease))
+            }
+            fn complete_batch(
+                &self,
+                key: $crate::store::BatchKey,
+                attempt: u32,
+                moments: &$crate::uq::statistics::Moments,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let moments = moments.clone();
+                Box::pin(async move { self.complete_job_batch(key, attempt, &moments).await })
+            }
+            fn fail_batch(
+                &self,
+                key: $crate::store::BatchKey,
+                attempt: u32,
+                error: &str,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let error = error.to_string();
+                Box::pin(async move { self.fail_job_batch(key, attempt, &error).await })
+            }
+            fn release_batch(&self, key: $crate::store::BatchKey, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.release_job_batch(key, attempt))
+            }
+            fn batch_summary(
+                &self,
+                job: uuid::Uuid,
+                solver: u32,
+            ) -> $crate::store::StoreFuture<'_, $crate::store::BatchSummary> {
+                Box::pin(self.summarize_batches(job, solver))
+            }
+            fn batch_moments(
+                &self,
+                key: $crate::store::BatchKey,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::statistics::Moments>> {
+                Box::pin(self.load_batch_moments(key))
+            }
             $($extra)*
         }
     };
@@ -96,6 +156,7 @@ use serde::Serialize;
 use uuid::Uuid;
 
 use crate::jobs::{JobResult, JobSpec};
+use crate::uq::statistics::Moments;
 
 pub use postgres::PostgresStore;
 pub use sqlite::SqliteStore;
@@ -261,6 +322,74 @@ pub struct Counts {
     pub by_status: Vec<(JobStatus, u64)>,
 }
 
+/// One sample block of a split Monte Carlo solver: solver `solver` (its index in the spec) of job `job`,
+/// samples `[block * BLOCK_SAMPLES, (block + 1) * BLOCK_SAMPLES)` of its run (`uq::monte_carlo::block_range`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct BatchKey {
+    /// The job.
+    pub job: Uuid,
+    /// The solver's index in the job's spec.
+    pub solver: u32,
+    /// The block's index.
+    pub block: u64,
+}
+
+/// A block claimed by a worker: run it and report back fenced on `attempt`.
+#[derive(Debug, Clone)]
+pub struct BatchClaim {
+    /// Which block.
+    pub key: BatchKey,
+    /// The block's attempt number this claim holds.
+    pub attempt: u32,
+    /// The job's spec (the block's problem and seed).
+    pub spec: JobSpec,
+}
+
+/// Where the blocks of one solver stand.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct BatchSummary {
+    /// Blocks planned.
+    pub total: u64,
+    /// Blocks done.
+    pub done: u64,
+    /// The first failed block and why (its samples diverged).
+    pub failed: Option<(u64, String)>,
+    /// A block nobody will claim again: its workers stopped before finishing `max_attempts` times.
+    pub exhausted: Option<(u64, u32)>,
+}
+
+/// A block's row as [`summarize`] reads it.
+struct BatchRow {
+    block: u64,
+    status: String,
+    attempts: u32,
+    lease_expires_at: Option<i64>,
+    error: Option<String>,
+    max_attempts: u32,
+}
+
+/// The summary of a solver's block rows at time `now` (ms).
+fn summarize(rows: &[BatchRow], now: i64) -> BatchSummary {
+    let mut s = BatchSummary { total: rows.len() as u64, ..BatchSummary::default() };
+    for r in rows {
+        match r.status.as_str() {
+            "done" => s.done += 1,
+            "failed" => {
+                if s.failed.as_ref().is_none_or(|(b, _)| r.block < *b) {
+                    s.failed = Some((r.block, r.error.clone().unwrap_or_default()));
+                }
+            }
+            _ => {
+                let claimable = r.status == "queued" || r.lease_expires_at.is_none_or(|t| t < now);
+                if claimable && r.attempts >= r.max_attempts && s.exhausted.is_none_or(|(b, _)| r.block < b) {
+                    s.exhausted = Some((r.block, r.attempts));
+                }
+            }
+        }
+    }
+    s
+}
+
 /// The database engine behind a store.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
@@ -306,6 +435,30 @@ pub trait JobStore: Send + Sync + 'static {
     fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
     /// Jobs per status.
     fn counts(&self) -> StoreFuture<'_, Counts>;
+    /// Plans the sample blocks `0..blocks` of solver `solver` of a running job (a split Monte Carlo run):
+    /// inserts the missing ones as queued and keeps those an earlier attempt planned or finished. False when the
+    /// attempt was fenced out.
+    fn plan_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> StoreFuture<'_, bool>;
+    /// Claims a queued block (or one whose lease expired) of a running, not cancelled job, of `job` only when
+    /// given, oldest job and lowest block first.
+    fn claim_batch(
+        &self,
+        owner: &str,
+        lease: std::time::Duration,
+        job: Option<Uuid>,
+    ) -> StoreFuture<'_, Option<BatchClaim>>;
+    /// Renews a block's lease; `Lost` when the claim was overtaken or the job ended or was cancelled.
+    fn heartbeat_batch(&self, key: BatchKey, attempt: u32, lease: std::time::Duration) -> StoreFuture<'_, Lease>;
+    /// Stores a block's moments and marks it done; false when fenced out or the job no longer runs.
+    fn complete_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> StoreFuture<'_, bool>;
+    /// Marks a block failed (its samples diverged); the job's worker fails the job with `error`.
+    fn fail_batch(&self, key: BatchKey, attempt: u32, error: &str) -> StoreFuture<'_, bool>;
+    /// Gives a block back without counting the attempt (its worker is stopping).
+    fn release_batch(&self, key: BatchKey, attempt: u32) -> StoreFuture<'_, bool>;
+    /// Where the blocks of one solver of a job stand.
+    fn batch_summary(&self, job: Uuid, solver: u32) -> StoreFuture<'_, BatchSummary>;
+    /// The stored moments of a done block.
+    fn batch_moments(&self, key: BatchKey) -> StoreFuture<'_, Option<Moments>>;
     /// Yields whenever another process may have queued a job (PostgreSQL's LISTEN/NOTIFY); `None` for
     /// engines that cannot tell, where workers rely on in-process wake-ups and polling.
     fn wakeups(&self) -> Option<BoxStream<'static, ()>> {

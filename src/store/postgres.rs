@@ -15,10 +15,11 @@ use sqlx::Row;
 use uuid::Uuid;
 
 use super::{
-    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, Lease, NewJob,
-    StoreError, Submitted,
+    codec, from_ms, hex, now_ms, parse_spec_column, Backend, BatchClaim, BatchKey, BatchRow, BatchSummary, Claim,
+    Counts, Job, JobPage, JobStatus, Lease, NewJob, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
+use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -34,6 +35,18 @@ const INSERT_JOB: &str =
     "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
      SELECT $1, $2, $3, 'queued', $4, $5, $6, $7, $8
      WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9";
+
+/// The block `($1, $2, $3)` held at attempt `$4`; the statements bind their own values from `$5`.
+const BATCH_HELD: &str = "job_id = $1 AND solver = $2 AND block = $3 AND attempts = $4 AND status = 'running'";
+/// The block's job still runs and wants its blocks.
+const BATCH_JOB_RUNS: &str =
+    "EXISTS (SELECT 1 FROM jobs j WHERE j.id = mc_batches.job_id AND j.status = 'running' AND NOT j.cancel_requested)";
+
+/// Frees the stored block moments of job `$1` once it has ended (the rows stay: who ran which block).
+const DROP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE job_id = $1 AND moments IS NOT NULL";
+/// Frees the block moments of every ended job (jobs cancelled while queued, or given up by a reclaim).
+const SWEEP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE moments IS NOT NULL
+     AND job_id IN (SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled'))";
 
 /// A job store on one PostgreSQL database.
 #[derive(Clone)]
@@ -244,6 +257,7 @@ impl PostgresStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
+        sqlx::query(DROP_BATCH_MOMENTS).bind(id).execute(&mut *tx).await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -266,6 +280,9 @@ impl PostgresStore {
         .bind(attempt as i32)
         .execute(&self.pool)
         .await?;
+        if done.rows_affected() == 1 {
+            sqlx::query(DROP_BATCH_MOMENTS).bind(id).execute(&self.pool).await?;
+        }
         Ok(done.rows_affected() == 1)
     }
 
@@ -314,6 +331,16 @@ impl PostgresStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
+        // Blocks: claims take expired ones directly; at start-up (`all`) nothing of this store's runs.
+        sqlx::query(
+            "UPDATE mc_batches SET status = 'queued', owner = NULL, lease_expires_at = NULL
+             WHERE status = 'running' AND ($1 OR lease_expires_at < $2)",
+        )
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(SWEEP_BATCH_MOMENTS).execute(&mut *tx).await?;
         tx.commit().await?;
         Ok(cancelled.rows_affected() + failed.rows_affected() + requeued.rows_affected())
     }
@@ -332,6 +359,167 @@ impl PostgresStore {
             .map(|r| Ok((r.try_get::<String, _>(0)?, r.try_get::<i64, _>(1)?)))
             .collect::<Result<Vec<_>, sqlx::Error>>()?;
         Ok(super::counts_from(pairs))
+    }
+
+    async fn plan_job_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let ours = sqlx::query("SELECT 1 FROM jobs WHERE id = $1 AND attempts = $2 AND status = 'running' FOR SHARE")
+            .bind(job)
+            .bind(attempt as i32)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if ours.is_none() {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query(
+            "INSERT INTO mc_batches (job_id, solver, block, status)
+             SELECT $1, $2, g, 'queued' FROM generate_series(0, $3 - 1) AS g
+             ON CONFLICT (job_id, solver, block) DO NOTHING",
+        )
+        .bind(job)
+        .bind(solver as i32)
+        .bind(blocks as i32)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn claim_job_batch(
+        &self,
+        owner: &str,
+        lease: Duration,
+        job: Option<Uuid>,
+    ) -> Result<Option<BatchClaim>, StoreError> {
+        let now = now_ms();
+        // As claim_job: SKIP LOCKED passes over a block another worker is claiming; the outer condition
+        // re-checks the row after the lock.
+        let row = sqlx::query(
+            "UPDATE mc_batches SET status = 'running', attempts = attempts + 1, owner = $1, lease_expires_at = $2,
+                 error = NULL
+             WHERE (job_id, solver, block) = (
+                 SELECT b.job_id, b.solver, b.block FROM mc_batches b JOIN jobs j ON j.id = b.job_id
+                 WHERE (b.status = 'queued' OR (b.status = 'running' AND b.lease_expires_at < $3))
+                     AND j.status = 'running' AND NOT j.cancel_requested AND b.attempts < j.max_attempts
+                     AND ($4::uuid IS NULL OR b.job_id = $4)
+                 ORDER BY b.job_id, b.solver, b.block LIMIT 1 FOR UPDATE OF b SKIP LOCKED)
+                 AND (status = 'queued' OR (status = 'running' AND lease_expires_at < $3))
+             RETURNING job_id, solver, block, attempts",
+        )
+        .bind(owner)
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .bind(job)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else { return Ok(None) };
+        let key = BatchKey {
+            job: row.try_get(0)?,
+            solver: row.try_get::<i32, _>(1)? as u32,
+            block: row.try_get::<i32, _>(2)? as u64,
+        };
+        let spec: String =
+            sqlx::query_scalar("SELECT spec FROM jobs WHERE id = $1").bind(key.job).fetch_one(&self.pool).await?;
+        Ok(Some(BatchClaim { key, attempt: row.try_get::<i32, _>(3)? as u32, spec: parse_spec_column(&spec)? }))
+    }
+
+    async fn heartbeat_job_batch(&self, key: BatchKey, attempt: u32, lease: Duration) -> Result<Lease, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET lease_expires_at = $5 WHERE {BATCH_HELD} AND {BATCH_JOB_RUNS}"
+        ))
+        .bind(key.job)
+        .bind(key.solver as i32)
+        .bind(key.block as i32)
+        .bind(attempt as i32)
+        .bind(now_ms() + lease.as_millis() as i64)
+        .execute(&self.pool)
+        .await?;
+        Ok(if done.rows_affected() == 1 { Lease::Held } else { Lease::Lost })
+    }
+
+    async fn complete_job_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> Result<bool, StoreError> {
+        let data = codec::encode_moments(moments);
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'done', moments = $5, finished_at = $6, lease_expires_at = NULL
+             WHERE {BATCH_HELD} AND {BATCH_JOB_RUNS}"
+        ))
+        .bind(key.job)
+        .bind(key.solver as i32)
+        .bind(key.block as i32)
+        .bind(attempt as i32)
+        .bind(data)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn fail_job_batch(&self, key: BatchKey, attempt: u32, error: &str) -> Result<bool, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'failed', error = $5, finished_at = $6, lease_expires_at = NULL
+             WHERE {BATCH_HELD}"
+        ))
+        .bind(key.job)
+        .bind(key.solver as i32)
+        .bind(key.block as i32)
+        .bind(attempt as i32)
+        .bind(error)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn release_job_batch(&self, key: BatchKey, attempt: u32) -> Result<bool, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'queued', attempts = attempts - 1, owner = NULL, lease_expires_at = NULL
+             WHERE {BATCH_HELD}"
+        ))
+        .bind(key.job)
+        .bind(key.solver as i32)
+        .bind(key.block as i32)
+        .bind(attempt as i32)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn summarize_batches(&self, job: Uuid, solver: u32) -> Result<BatchSummary, StoreError> {
+        let rows = sqlx::query(
+            "SELECT b.block, b.status, b.attempts, b.lease_expires_at, b.error, j.max_attempts
+             FROM mc_batches b JOIN jobs j ON j.id = b.job_id WHERE b.job_id = $1 AND b.solver = $2",
+        )
+        .bind(job)
+        .bind(solver as i32)
+        .fetch_all(&self.pool)
+        .await?;
+        let rows = rows
+            .iter()
+            .map(|r| {
+                Ok(BatchRow {
+                    block: r.try_get::<i32, _>(0)? as u64,
+                    status: r.try_get(1)?,
+                    attempts: r.try_get::<i32, _>(2)? as u32,
+                    lease_expires_at: r.try_get(3)?,
+                    error: r.try_get(4)?,
+                    max_attempts: r.try_get::<i32, _>(5)? as u32,
+                })
+            })
+            .collect::<Result<Vec<_>, sqlx::Error>>()?;
+        Ok(super::summarize(&rows, now_ms()))
+    }
+
+    async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
+        let data: Option<Option<Vec<u8>>> = sqlx::query_scalar(
+            "SELECT moments FROM mc_batches WHERE job_id = $1 AND solver = $2 AND block = $3 AND status = 'done'",
+        )
+        .bind(key.job)
+        .bind(key.solver as i32)
+        .bind(key.block as i32)
+        .fetch_optional(&self.pool)
+        .await?;
+        data.flatten().map(|d| codec::decode_moments(&d)).transpose()
     }
 
     /// A stream that yields whenever a job enters the queue, from any process. On a lost connection it yields

@@ -12,10 +12,11 @@ use sqlx::Row;
 use uuid::Uuid;
 
 use super::{
-    codec, from_ms, hex, now_ms, parse_spec_column, Backend, Claim, Counts, Job, JobPage, JobStatus, Lease, NewJob,
-    StoreError, Submitted,
+    codec, from_ms, hex, now_ms, parse_spec_column, Backend, BatchClaim, BatchKey, BatchRow, BatchSummary, Claim,
+    Counts, Job, JobPage, JobStatus, Lease, NewJob, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
+use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -25,6 +26,17 @@ const JOB_COLUMNS: &str =
 const INSERT_JOB: &str =
     "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
      SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8";
+
+/// The block `(?1, ?2, ?3)` held at attempt `?4`; the statements bind their own values from `?5`.
+const BATCH_HELD: &str = "job_id = ?1 AND solver = ?2 AND block = ?3 AND attempts = ?4 AND status = 'running'";
+/// The block's job still runs and wants its blocks.
+const BATCH_JOB_RUNS: &str =
+    "EXISTS (SELECT 1 FROM jobs j WHERE j.id = mc_batches.job_id AND j.status = 'running' AND j.cancel_requested = 0)";
+/// Frees the stored block moments of job `?1` once it has ended (the rows stay: who ran which block).
+const DROP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE job_id = ?1 AND moments IS NOT NULL";
+/// Frees the block moments of every ended job (jobs cancelled while queued, or given up by a reclaim).
+const SWEEP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE moments IS NOT NULL
+     AND job_id IN (SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled'))";
 
 /// A job store on one SQLite file.
 #[derive(Clone)]
@@ -247,6 +259,7 @@ impl SqliteStore {
             .bind(now)
             .execute(&mut *tx)
             .await?;
+        sqlx::query(DROP_BATCH_MOMENTS).bind(&key).execute(&mut *tx).await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -269,6 +282,9 @@ impl SqliteStore {
         .bind(attempt as i64)
         .execute(&self.writer)
         .await?;
+        if done.rows_affected() == 1 {
+            sqlx::query(DROP_BATCH_MOMENTS).bind(id.to_string()).execute(&self.writer).await?;
+        }
         Ok(done.rows_affected() == 1)
     }
 
@@ -317,8 +333,185 @@ impl SqliteStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
+        // Blocks: claims take expired ones directly; at start-up (`all`) nothing of this store's runs.
+        sqlx::query(
+            "UPDATE mc_batches SET status = 'queued', owner = NULL, lease_expires_at = NULL
+             WHERE status = 'running' AND (?1 OR lease_expires_at < ?2)",
+        )
+        .bind(all)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(SWEEP_BATCH_MOMENTS).execute(&mut *tx).await?;
         tx.commit().await?;
         Ok(cancelled.rows_affected() + failed.rows_affected() + requeued.rows_affected())
+    }
+
+    async fn plan_job_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> Result<bool, StoreError> {
+        let key = job.to_string();
+        let mut tx = self.writer.begin().await?;
+        let ours = sqlx::query("SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'")
+            .bind(&key)
+            .bind(attempt as i64)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if ours.is_none() {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query(
+            "WITH RECURSIVE g(block) AS (SELECT 0 UNION ALL SELECT block + 1 FROM g WHERE block + 1 < ?3)
+             INSERT OR IGNORE INTO mc_batches (job_id, solver, block, status) SELECT ?1, ?2, block, 'queued' FROM g",
+        )
+        .bind(&key)
+        .bind(solver as i64)
+        .bind(blocks as i64)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn claim_job_batch(
+        &self,
+        owner: &str,
+        lease: Duration,
+        job: Option<Uuid>,
+    ) -> Result<Option<BatchClaim>, StoreError> {
+        // Most claims find no block: asking the readers first keeps them off the single writer.
+        let open: Option<i64> =
+            sqlx::query_scalar("SELECT 1 FROM mc_batches WHERE status IN ('queued', 'running') LIMIT 1")
+                .fetch_optional(&self.reader)
+                .await?;
+        if open.is_none() {
+            return Ok(None);
+        }
+        let now = now_ms();
+        let row = sqlx::query(
+            "UPDATE mc_batches SET status = 'running', attempts = attempts + 1, owner = ?1, lease_expires_at = ?2,
+                 error = NULL
+             WHERE rowid = (
+                 SELECT b.rowid FROM mc_batches b JOIN jobs j ON j.id = b.job_id
+                 WHERE (b.status = 'queued' OR (b.status = 'running' AND b.lease_expires_at < ?3))
+                     AND j.status = 'running' AND j.cancel_requested = 0 AND b.attempts < j.max_attempts
+                     AND (?4 IS NULL OR b.job_id = ?4)
+                 ORDER BY b.job_id, b.solver, b.block LIMIT 1)
+             RETURNING job_id, solver, block, attempts",
+        )
+        .bind(owner)
+        .bind(now + lease.as_millis() as i64)
+        .bind(now)
+        .bind(job.map(|j| j.to_string()))
+        .fetch_optional(&self.writer)
+        .await?;
+        let Some(row) = row else { return Ok(None) };
+        let job: String = row.try_get(0)?;
+        let key = BatchKey {
+            job: Uuid::parse_str(&job).map_err(|e| StoreError::Corrupt(e.to_string()))?,
+            solver: row.try_get::<i64, _>(1)? as u32,
+            block: row.try_get::<i64, _>(2)? as u64,
+        };
+        let spec: String =
+            sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?").bind(&job).fetch_one(&self.reader).await?;
+        Ok(Some(BatchClaim { key, attempt: row.try_get::<i64, _>(3)? as u32, spec: parse_spec_column(&spec)? }))
+    }
+
+    async fn heartbeat_job_batch(&self, key: BatchKey, attempt: u32, lease: Duration) -> Result<Lease, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET lease_expires_at = ?5 WHERE {BATCH_HELD} AND {BATCH_JOB_RUNS}"
+        ))
+        .bind(key.job.to_string())
+        .bind(key.solver as i64)
+        .bind(key.block as i64)
+        .bind(attempt as i64)
+        .bind(now_ms() + lease.as_millis() as i64)
+        .execute(&self.writer)
+        .await?;
+        Ok(if done.rows_affected() == 1 { Lease::Held } else { Lease::Lost })
+    }
+
+    async fn complete_job_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> Result<bool, StoreError> {
+        let data = codec::encode_moments(moments);
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'done', moments = ?5, finished_at = ?6, lease_expires_at = NULL
+             WHERE {BATCH_HELD} AND {BATCH_JOB_RUNS}"
+        ))
+        .bind(key.job.to_string())
+        .bind(key.solver as i64)
+        .bind(key.block as i64)
+        .bind(attempt as i64)
+        .bind(data)
+        .bind(now_ms())
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn fail_job_batch(&self, key: BatchKey, attempt: u32, error: &str) -> Result<bool, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'failed', error = ?5, finished_at = ?6, lease_expires_at = NULL
+             WHERE {BATCH_HELD}"
+        ))
+        .bind(key.job.to_string())
+        .bind(key.solver as i64)
+        .bind(key.block as i64)
+        .bind(attempt as i64)
+        .bind(error)
+        .bind(now_ms())
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn release_job_batch(&self, key: BatchKey, attempt: u32) -> Result<bool, StoreError> {
+        let done = sqlx::query(&format!(
+            "UPDATE mc_batches SET status = 'queued', attempts = attempts - 1, owner = NULL, lease_expires_at = NULL
+             WHERE {BATCH_HELD}"
+        ))
+        .bind(key.job.to_string())
+        .bind(key.solver as i64)
+        .bind(key.block as i64)
+        .bind(attempt as i64)
+        .execute(&self.writer)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn summarize_batches(&self, job: Uuid, solver: u32) -> Result<BatchSummary, StoreError> {
+        let rows = sqlx::query(
+            "SELECT b.block, b.status, b.attempts, b.lease_expires_at, b.error, j.max_attempts
+             FROM mc_batches b JOIN jobs j ON j.id = b.job_id WHERE b.job_id = ?1 AND b.solver = ?2",
+        )
+        .bind(job.to_string())
+        .bind(solver as i64)
+        .fetch_all(&self.reader)
+        .await?;
+        let rows = rows
+            .iter()
+            .map(|r| {
+                Ok(BatchRow {
+                    block: r.try_get::<i64, _>(0)? as u64,
+                    status: r.try_get(1)?,
+                    attempts: r.try_get::<i64, _>(2)? as u32,
+                    lease_expires_at: r.try_get(3)?,
+                    error: r.try_get(4)?,
+                    max_attempts: r.try_get::<i64, _>(5)? as u32,
+                })
+            })
+            .collect::<Result<Vec<_>, sqlx::Error>>()?;
+        Ok(super::summarize(&rows, now_ms()))
+    }
+
+    async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
+        let data: Option<Option<Vec<u8>>> = sqlx::query_scalar(
+            "SELECT moments FROM mc_batches WHERE job_id = ?1 AND solver = ?2 AND block = ?3 AND status = 'done'",
+        )
+        .bind(key.job.to_string())
+        .bind(key.solver as i64)
+        .bind(key.block as i64)
+        .fetch_optional(&self.reader)
+        .await?;
+        data.flatten().map(|d| codec::decode_moments(&d)).transpose()
     }
 
     async fn load_result(&self, id: Uuid) -> Result<Option<JobResult>, StoreError> {

@@ -200,86 +200,133 @@ pub fn solve(problem: &Problem, samples: u64, seed: u64, control: &dyn Control) 
     if samples < 2 {
         return Err(SolveError::Invalid("Monte Carlo needs at least 2 samples".into()));
     }
-    let moments = moments(problem, 0, samples, seed, control)?;
+    let moments = moments(problem, samples, seed, control)?;
     Ok(output(problem, &moments))
 }
 
-/// The merged moments of samples `[first, first + count)`, reduced as one run reduces them: chunk by chunk,
-/// each merged into the running total in chunk order.
+/// Chunks per block. A block is the unit a run can be split into (one batch of a split run per block); its
+/// moments are what a batch hands back. Changing it changes results in the last bits, as [`CHUNK`] does.
+pub const BLOCK_CHUNKS: u64 = 32;
+/// Samples per block.
+pub const BLOCK_SAMPLES: u64 = CHUNK * BLOCK_CHUNKS;
+
+/// Number of blocks of a run of `samples` (the last one may be short).
+pub fn blocks(samples: u64) -> u64 {
+    samples.div_ceil(BLOCK_SAMPLES)
+}
+
+/// The samples `[first, end)` of block `block` of a run of `samples`.
+pub fn block_range(samples: u64, block: u64) -> (u64, u64) {
+    let first = block * BLOCK_SAMPLES;
+    (first.min(samples), (first + BLOCK_SAMPLES).min(samples))
+}
+
+/// The merged moments of a run of `samples`, reduced in the one order every run uses: within a block, chunk
+/// by chunk in index order; then block by block in index order.
 ///
-/// Merging the totals of two sample ranges is *not* the same reduction: floating-point merges do not
-/// associate, so `(c0 + c1) + (c2 + c3)` differs in the last bits from `((c0 + c1) + c2) + c3`. A run split
-/// into batches reproduces a one-process run bit for bit only by keeping each batch's per-chunk moments
-/// ([`chunk_moments`]) and folding every chunk in index order ([`fold_chunks`]).
-pub fn moments(
+/// Floating-point merges do not associate (`(a + b) + c` differs from `a + (b + c)` in the last bits), so a
+/// run split into batches reproduces this bit for bit only because its batches are whole blocks: each batch
+/// hands back its block's moments ([`block_moments`]) and the merge folds the blocks in index order
+/// ([`fold_blocks`]). Failures of every block are reported together once all ran.
+pub fn moments(problem: &Problem, samples: u64, seed: u64, control: &dyn Control) -> Result<Moments, SolveError> {
+    let sampler = Sampler::new(problem, seed)?;
+    let total_chunks = samples.div_ceil(CHUNK);
+    let mut blocks_moments = Vec::new();
+    let mut failures = Vec::new();
+    for block in 0..blocks(samples) {
+        let (first, end) = block_range(samples, block);
+        let (m, f) = sampler.run(first, end, control, (first / CHUNK, total_chunks))?;
+        blocks_moments.push(m);
+        failures.extend(f);
+    }
+    if !failures.is_empty() {
+        return Err(SolveError::Diverged(describe_failures(problem, &failures, samples, "sample")));
+    }
+    Ok(fold_blocks(sampler.entries(), &blocks_moments))
+}
+
+/// The moments of block `block` of a run of `samples`: what one batch of a split run computes. Fails with the
+/// block's diverged samples (their indices are the run's).
+pub fn block_moments(
     problem: &Problem,
-    first: u64,
-    count: u64,
+    samples: u64,
+    block: u64,
     seed: u64,
     control: &dyn Control,
 ) -> Result<Moments, SolveError> {
-    let mut total = Moments::empty(problem.schedule.points() * problem.system.dof());
-    for_each_chunk(problem, first, count, seed, control, |m| total.merge(&m))?;
-    Ok(total)
+    let (first, end) = block_range(samples, block);
+    if first >= end {
+        return Err(SolveError::Invalid(format!("block {block} is past the run's {samples} samples")));
+    }
+    let sampler = Sampler::new(problem, seed)?;
+    let (m, failures) = sampler.run(first, end, control, (0, (end - first).div_ceil(CHUNK)))?;
+    if !failures.is_empty() {
+        let what =
+            format!("{}; samples {first} to {}", describe_failures(problem, &failures, end - first, "sample"), end - 1);
+        return Err(SolveError::Diverged(what));
+    }
+    Ok(m)
 }
 
-/// The moments of every chunk of samples `[first, first + count)`, unmerged, in chunk order: what a batch of a
-/// split run hands back. `first` must be a multiple of [`CHUNK`] so its chunks are the one-process run's.
-pub fn chunk_moments(
-    problem: &Problem,
-    first: u64,
-    count: u64,
-    seed: u64,
-    control: &dyn Control,
-) -> Result<Vec<Moments>, SolveError> {
-    debug_assert_eq!(first % CHUNK, 0, "a batch must start on a chunk boundary");
-    let mut chunks = Vec::new();
-    for_each_chunk(problem, first, count, seed, control, |m| chunks.push(m))?;
-    Ok(chunks)
-}
-
-/// Folds chunk moments in the order given, as one run does: with every chunk of samples `0..n` in index order,
-/// the result equals [`moments`]`(problem, 0, n, ...)` bit for bit.
-pub fn fold_chunks<'a>(entries: usize, chunks: impl IntoIterator<Item = &'a Moments>) -> Moments {
+/// Folds block moments in the order given, as one run does: with every block of a run in index order, the
+/// result equals [`moments`] of that run bit for bit.
+pub fn fold_blocks<'a>(entries: usize, blocks: impl IntoIterator<Item = &'a Moments>) -> Moments {
     let mut total = Moments::empty(entries);
-    for m in chunks {
+    for m in blocks {
         total.merge(m);
     }
     total
 }
 
-/// Runs the chunks of samples `[first, first + count)` in parallel waves and hands each chunk's moments to
-/// `take` in chunk order; fails with every diverged sample once all ran.
-fn for_each_chunk(
-    problem: &Problem,
-    first: u64,
-    count: u64,
+/// What every chunk of a run shares: the fast runner and the nominal trajectory the power sums are taken
+/// about.
+struct Sampler<'a> {
+    problem: &'a Problem<'a>,
+    runner: Runner<'a>,
+    reference: Vec<f64>,
     seed: u64,
-    control: &dyn Control,
-    mut take: impl FnMut(Moments),
-) -> Result<(), SolveError> {
-    let n = problem.system.dof();
-    let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
-    let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
-    let reference = nominal_reference(problem);
-    let end = first + count;
-    let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
-    let wave = rayon::current_num_threads().max(1) * 2;
-    let mut failures = Vec::new();
-    for (w, group) in chunks.chunks(wave).enumerate() {
-        let results: Vec<_> =
-            group.par_iter().map(|&(s, e)| run_chunk(problem, &runner, &reference, seed, s, e, control)).collect();
-        for r in results {
-            let (m, f) = r?;
-            take(m);
-            failures.extend(f);
+}
+
+impl<'a> Sampler<'a> {
+    fn new(problem: &'a Problem<'a>, seed: u64) -> Result<Self, SolveError> {
+        let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+        let runner = Runner::new(problem.schedule, nominal.stiffness.len(), problem.system.dof());
+        Ok(Sampler { problem, runner, reference: nominal_reference(problem), seed })
+    }
+
+    fn entries(&self) -> usize {
+        self.problem.schedule.points() * self.problem.system.dof()
+    }
+
+    /// Runs the chunks of samples `[first, end)` in parallel waves and folds their moments in chunk order;
+    /// returns them with the samples that failed. Progress is reported as `done_before` plus the chunks done
+    /// here, out of `total_chunks`.
+    fn run(
+        &self,
+        first: u64,
+        end: u64,
+        control: &dyn Control,
+        (done_before, total_chunks): (u64, u64),
+    ) -> Result<(Moments, Vec<Failure>), SolveError> {
+        let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
+        let wave = rayon::current_num_threads().max(1) * 2;
+        let mut total = Moments::empty(self.entries());
+        let mut failures = Vec::new();
+        for (w, group) in chunks.chunks(wave).enumerate() {
+            let results: Vec<_> = group
+                .par_iter()
+                .map(|&(s, e)| run_chunk(self.problem, &self.runner, &self.reference, self.seed, s, e, control))
+                .collect();
+            for r in results {
+                let (m, f) = r?;
+                total.merge(&m);
+                failures.extend(f);
+            }
+            let done = done_before + ((w + 1) * wave).min(chunks.len()) as u64;
+            control.report(done as f64 / total_chunks.max(1) as f64);
         }
-        control.report(((w + 1) * wave).min(chunks.len()) as f64 / chunks.len() as f64);
+        Ok((total, failures))
     }
-    if !failures.is_empty() {
-        return Err(SolveError::Diverged(describe_failures(problem, &failures, count, "sample")));
-    }
-    Ok(())
 }
 
 /// The Monte Carlo output of merged moments.
