@@ -31,8 +31,13 @@ impl Drop for Fleet {
     }
 }
 
+/// The binary under test: `GEARUQ_BIN` when set (a release build, for the measurements), else the test build.
+fn binary() -> String {
+    std::env::var("GEARUQ_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_gearuq").to_string())
+}
+
 fn gearuq(args: &[&str], database_url: &str) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_gearuq"))
+    Command::new(binary())
         .args(args)
         .args(["--database-url", database_url])
         .env("GEARUQ_LOG", "warn")
@@ -210,5 +215,50 @@ async fn throughput_with_one_two_and_three_workers() {
     eprintln!("workers  seconds  jobs/s");
     for (workers, elapsed, rate) in table {
         eprintln!("{workers:>7}  {:>7.2}  {rate:>6.1}", elapsed.as_secs_f64());
+    }
+}
+
+/// Wall time of the paper case's 100,000-sample Monte Carlo (`examples/paper-sigma10.json`'s model and grid)
+/// split over 1, 2 and 3 worker processes, against `gearuq run` in one process. Run with
+/// `GEARUQ_BIN=target/release/gearuq cargo test --test service_multiprocess split -- --ignored --nocapture`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a measurement, not a check: prints the split run's wall time for 1, 2 and 3 workers"]
+async fn split_paper_run_with_one_two_and_three_workers() {
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
+    let spec = serde_json::json!({
+        "name": "paper mc-100000",
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } } ],
+        "solvers": [ { "method": "mc", "samples": 100000, "seed": 2015 } ]
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let spec_file = dir.path().join("paper-mc.json");
+    std::fs::write(&spec_file, spec.to_string()).unwrap();
+    let out = dir.path().join("one.json");
+    let began = Instant::now();
+    let run = Command::new(binary())
+        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let mut table = vec![("gearuq run".to_string(), began.elapsed())];
+    let one: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    for workers in 1..=3 {
+        let key = format!("{}-{workers}", dir.path().display());
+        let Some(mut fleet) = fleet(&client, &key, 0).await else { return };
+        let pool = sqlx::PgPool::connect(&fleet.database_url).await.unwrap();
+        let r = client.post(format!("{}/v1/jobs", fleet.base)).json(&spec).send().await.unwrap();
+        assert_eq!(r.status(), 202);
+        let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+        let began = Instant::now();
+        fleet.workers = (0..workers).map(|_| worker(&fleet.database_url)).collect();
+        wait_all_succeeded(&pool, 1, Duration::from_secs(600)).await;
+        table.push((format!("{workers} worker process(es)"), began.elapsed()));
+        let result: Value =
+            client.get(format!("{}/v1/jobs/{id}/result", fleet.base)).send().await.unwrap().json().await.unwrap();
+        assert_eq!(result["solvers"][0]["series"], one["solvers"][0]["series"], "the split run's bits differ");
+    }
+    eprintln!("paper case, mc 100,000 samples (13 blocks), same bits in every row");
+    for (what, elapsed) in table {
+        eprintln!("{what:>22}  {:>6.2} s", elapsed.as_secs_f64());
     }
 }
