@@ -95,6 +95,13 @@ pub struct Prepared {
     pub outputs: Vec<usize>,
 }
 
+impl Prepared {
+    /// The problem the solvers take.
+    pub fn problem(&self) -> Problem<'_> {
+        Problem { system: &self.model, inputs: &self.inputs, schedule: &self.schedule, outputs: &self.outputs }
+    }
+}
+
 /// Builds the model, distributions, schedule and outputs of a validated spec.
 pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     let mut base = ParameterSet::guerine2015();
@@ -219,12 +226,7 @@ fn details(d: Option<uq::Details>) -> DetailFields {
 /// Runs every solver of a validated spec, in order.
 pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<JobResult, RunError> {
     let prepared = prepare(spec)?;
-    let problem = Problem {
-        system: &prepared.model,
-        inputs: &prepared.inputs,
-        schedule: &prepared.schedule,
-        outputs: &prepared.outputs,
-    };
+    let problem = prepared.problem();
     let costs: Vec<f64> = spec.solvers.iter().map(|s| cost(s, prepared.inputs.len())).collect();
     let total: f64 = costs.iter().sum();
     let mut start = 0.0;
@@ -288,12 +290,7 @@ pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Contro
         return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
     };
     let prepared = prepare(spec)?;
-    let problem = Problem {
-        system: &prepared.model,
-        inputs: &prepared.inputs,
-        schedule: &prepared.schedule,
-        outputs: &prepared.outputs,
-    };
+    let problem = prepared.problem();
     monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|source| match source {
         SolveError::Cancelled => RunError::Cancelled,
         source => RunError::Solver { label: label.clone(), source },

@@ -113,7 +113,7 @@ macro_rules! impl_job_store {
                 moments: &$crate::uq::statistics::Moments,
             ) -> $crate::store::StoreFuture<'_, bool> {
                 let moments = moments.clone();
-                Box::pin(async move { self.complete_job_batch(key, attempt, &moments).await })
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&moments)).await })
             }
             fn fail_batch(
                 &self,
@@ -122,7 +122,7 @@ macro_rules! impl_job_store {
                 error: &str,
             ) -> $crate::store::StoreFuture<'_, bool> {
                 let error = error.to_string();
-                Box::pin(async move { self.fail_job_batch(key, attempt, &error).await })
+                Box::pin(async move { self.finish_job_batch(key, attempt, Err(&error)).await })
             }
             fn release_batch(&self, key: $crate::store::BatchKey, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
                 Box::pin(self.release_job_batch(key, attempt))

@@ -430,32 +430,27 @@ impl SqliteStore {
         Ok(if done.rows_affected() == 1 { Lease::Held } else { Lease::Lost })
     }
 
-    async fn complete_job_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> Result<bool, StoreError> {
-        let data = codec::encode_moments(moments);
+    async fn finish_job_batch(
+        &self,
+        key: BatchKey,
+        attempt: u32,
+        outcome: Result<&Moments, &str>,
+    ) -> Result<bool, StoreError> {
+        let (status, data, error) = match outcome {
+            Ok(moments) => ("done", Some(codec::encode_moments(moments)), None),
+            Err(error) => ("failed", None, Some(error)),
+        };
+        // Moments only while the job runs (nobody would fold them); a failure is kept, as it says why.
         let done = sqlx::query(&format!(
-            "UPDATE mc_batches SET status = 'done', moments = ?5, finished_at = ?6, lease_expires_at = NULL
-             WHERE {BATCH_HELD} AND {BATCH_JOB_RUNS}"
+            "UPDATE mc_batches SET status = ?5, moments = ?6, error = ?7, finished_at = ?8, lease_expires_at = NULL
+             WHERE {BATCH_HELD} AND (?5 = 'failed' OR {BATCH_JOB_RUNS})"
         ))
         .bind(key.job.to_string())
         .bind(key.solver as i64)
         .bind(key.block as i64)
         .bind(attempt as i64)
+        .bind(status)
         .bind(data)
-        .bind(now_ms())
-        .execute(&self.writer)
-        .await?;
-        Ok(done.rows_affected() == 1)
-    }
-
-    async fn fail_job_batch(&self, key: BatchKey, attempt: u32, error: &str) -> Result<bool, StoreError> {
-        let done = sqlx::query(&format!(
-            "UPDATE mc_batches SET status = 'failed', error = ?5, finished_at = ?6, lease_expires_at = NULL
-             WHERE {BATCH_HELD}"
-        ))
-        .bind(key.job.to_string())
-        .bind(key.solver as i64)
-        .bind(key.block as i64)
-        .bind(attempt as i64)
         .bind(error)
         .bind(now_ms())
         .execute(&self.writer)
