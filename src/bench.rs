@@ -1,9 +1,10 @@
 //! `gearuq bench`: the numerics' benchmark table on the paper case (`examples/paper-sigma10.json`'s model and
 //! time grid: 10,001 points, 8 coordinates).
 //!
-//! Flop counts are per sample-step of the batch kernel: two 8x8 matrix-vector products (128 fused multiply-adds,
-//! 256 flops), the velocity update (24) and the four power sums (80): 360. For PC, one step of the coupled
-//! system of n unknowns is two n x n products: 4 n^2 flops.
+//! Flop counts are per sample-step of the batch kernel in the split form the gear takes (see
+//! `dynamics::batch`): two dot products with the mesh direction (30), the block-diagonal and rank-one terms
+//! (104), the velocity update (24) and the four power sums (80): 238. (The dense form, for systems without the
+//! split, costs 360.) For PC, one step of the coupled system of n unknowns is two n x n products: 4 n^2 flops.
 
 use std::time::Instant;
 
@@ -13,7 +14,7 @@ use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
 use crate::uq::{self, Problem, Unattended};
 
 /// Flops of one sample-step of the batch kernel (see the module doc).
-pub const FLOPS_PER_SAMPLE_STEP: f64 = 360.0;
+pub const FLOPS_PER_SAMPLE_STEP: f64 = 238.0;
 
 /// Options of `gearuq bench`.
 #[derive(Debug, Clone, Args)]

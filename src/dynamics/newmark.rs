@@ -146,7 +146,7 @@ pub fn integrate(system: &LinearSystem, schedule: &Schedule) -> Result<Vec<DVect
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn oscillator(omega: f64, zeta: f64) -> LinearSystem {
@@ -163,7 +163,7 @@ mod tests {
     }
 
     /// The textbook effective-stiffness Newmark step, with the acceleration carried: the scheme MODEL.md names.
-    fn textbook(system: &LinearSystem, schedule: &Schedule) -> Vec<DVector<f64>> {
+    pub(crate) fn textbook(system: &LinearSystem, schedule: &Schedule) -> Vec<DVector<f64>> {
         let c = NewmarkConstants::new(schedule.dt);
         let dt = schedule.dt;
         let mut u = system.initial_displacement.clone();
