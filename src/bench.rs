@@ -2,9 +2,10 @@
 //! time grid: 10,001 points, 8 coordinates).
 //!
 //! Flop counts are per sample-step of the batch kernel in the split form the gear takes (see
-//! `dynamics::batch`): two dot products with the mesh direction (30), the block-diagonal and rank-one terms
-//! (104), the velocity update (24) and the four power sums (80): 238. (The dense form, for systems without the
-//! split, costs 360.) For PC, one step of the coupled system of n unknowns is two n x n products: 4 n^2 flops.
+//! `dynamics::batch`): the two dot products `L . u` and `a . u + b . v` (47), the increment's six fused
+//! multiply-adds per coordinate (96), the state update (24) and the four power sums (80): 247. (The dense form,
+//! for systems without the split, costs 360.) For PC, one step of the coupled system of n unknowns is two
+//! n x n products: 4 n^2 flops.
 
 use std::time::Instant;
 
@@ -14,7 +15,7 @@ use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
 use crate::uq::{self, Problem, Unattended};
 
 /// Flops of one sample-step of the batch kernel (see the module doc).
-pub const FLOPS_PER_SAMPLE_STEP: f64 = 238.0;
+pub const FLOPS_PER_SAMPLE_STEP: f64 = 247.0;
 
 /// Options of `gearuq bench`.
 #[derive(Debug, Clone, Args)]

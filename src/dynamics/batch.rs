@@ -11,11 +11,11 @@
 //! `du = z - c_l' (L . z)`, `u' = u + du`, `v' = (2/dt) du - v`
 //!
 //! (`Khat_l' du = y`: the effective-stiffness equation minus `Khat_l' u`; Sherman-Morrison gives
-//! `c_l' = mu_l' S^-1 L / (1 + mu_l' L^T S^-1 L)`). About 5 N fused multiply-adds instead of 2 N^2, a tenth of
-//! the operator data, and more accurate than `P u`: the large `a0 M u` never forms, so rounding is relative to
-//! the increment, not to u. [`Stepper::new`] finds the split from the matrices alone (checking it reproduces
-//! them to round-off, and the dense operators to 1e-10) and falls back to the dense form for any system
-//! without it.
+//! `c_l' = mu_l' S^-1 L / (1 + mu_l' L^T S^-1 L)`); the kernels run it folded ([`Fused`]). About 8 N fused
+//! multiply-adds instead of 2 N^2, a third of the operator data, and more accurate than `P u`: the large
+//! `a0 M u` never forms, so rounding is relative to the increment, not to u. [`Stepper::new`] finds the split
+//! from the matrices alone (checking it reproduces them to round-off, and the dense operators to 1e-10) and
+//! falls back to the dense form for any system without it.
 //!
 //! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector; the hot loops are compiled for
 //! AVX-512 when the processor has it (checked at run time), so the binary runs on any x86-64.
@@ -32,7 +32,7 @@ pub struct Stepper<const N: usize> {
     /// `forcing[pair]`.
     forcing: Vec<[f64; N]>,
     /// The split form of the step, when the system has one.
-    split: Option<Split<N>>,
+    split: Option<Fused<N>>,
     initial_displacement: [f64; N],
     initial_velocity: [f64; N],
     half_a2: f64,
@@ -59,6 +59,66 @@ struct Split<const N: usize> {
     correction: Vec<[f64; N]>,
     /// `load[pair] = g_l + g_l'` (the dynamic loads of the two levels).
     load: Vec<[f64; N]>,
+}
+
+/// The split step with its two stages folded into one, the form the kernels run:
+///
+/// `du = f + W u + V v + lambda s - c_l' t`, `s = L . u`, `t = a . u + b . v + e`
+///
+/// (`W = S^-1 (-2 Kb)`, `V = S^-1 a2 M`, `f = S^-1 g`, `lambda = S^-1 mesh`; `t = L . z` expanded in u and v).
+/// Both dot products depend only on the state, not on each other, which shortens the dependent chain of a
+/// step from five stages to three.
+#[derive(Clone)]
+struct Fused<const N: usize> {
+    /// W, diagonal and partner entries of each row.
+    position_diag: [f64; N],
+    position_pair: [f64; N],
+    /// V, likewise.
+    velocity_diag: [f64; N],
+    velocity_pair: [f64; N],
+    /// L.
+    line: [f64; N],
+    /// b.
+    velocity_dot: [f64; N],
+    /// Per level pair: f, lambda, a, e.
+    shift: Vec<[f64; N]>,
+    mesh: Vec<[f64; N]>,
+    position_dot: Vec<[f64; N]>,
+    offset: Vec<f64>,
+    /// Per destination level: c.
+    correction: Vec<[f64; N]>,
+}
+
+impl<const N: usize> Split<N> {
+    /// The folded coefficients (see [`Fused`]).
+    fn fuse(&self) -> Fused<N> {
+        let (sd, sp) = (&self.solve_diag, &self.solve_pair);
+        let (kd, kp, m) = (&self.stiffness_diag, &self.stiffness_pair, &self.momentum);
+        let solve = |x: &[f64; N]| -> [f64; N] { std::array::from_fn(|i| sd[i] * x[i] + sp[i] * x[i ^ 1]) };
+        // r = S^-T L, so that L . (S^-1 y) = r . y.
+        let r: [f64; N] = std::array::from_fn(|k| self.line[k] * sd[k] + self.line[k ^ 1] * sp[k ^ 1]);
+        let dot = |a: &[f64; N], b: &[f64; N]| (0..N).map(|i| a[i] * b[i]).sum::<f64>();
+        Fused {
+            position_diag: std::array::from_fn(|i| sd[i] * kd[i] + sp[i] * kp[i ^ 1]),
+            position_pair: std::array::from_fn(|i| sd[i] * kp[i] + sp[i] * kd[i ^ 1]),
+            velocity_diag: std::array::from_fn(|i| sd[i] * m[i]),
+            velocity_pair: std::array::from_fn(|i| sp[i] * m[i ^ 1]),
+            line: self.line,
+            velocity_dot: std::array::from_fn(|j| r[j] * m[j]),
+            shift: self.load.iter().map(solve).collect(),
+            mesh: self.mesh.iter().map(solve).collect(),
+            position_dot: self
+                .mesh
+                .iter()
+                .map(|rho| {
+                    let along = dot(&r, rho);
+                    std::array::from_fn(|j| r[j] * kd[j] + r[j ^ 1] * kp[j ^ 1] + along * self.line[j])
+                })
+                .collect(),
+            offset: self.load.iter().map(|g| dot(&r, g)).collect(),
+            correction: self.correction.clone(),
+        }
+    }
 }
 
 /// How far a matrix may be from the split form, relative to its largest entry: a few roundings of the
@@ -184,24 +244,25 @@ impl<const N: usize> Split<N> {
         }
         Some(out)
     }
+}
 
+impl<const N: usize> Fused<N> {
     /// The increment `u' - u` of one step from level `from` to level `to` (for the check; plain arithmetic,
     /// which is exact enough for it and, unlike `mul_add` without a hardware FMA in the build, cheap).
     fn step(&self, from: usize, to: usize, u: &[f64; N], v: &[f64; N], load: bool) -> [f64; N] {
         let pair = from * self.correction.len() + to;
-        let dot = |x: &[f64; N]| (0..N).map(|i| self.line[i] * x[i]).sum::<f64>();
-        let s = dot(u);
-        let g = if load { self.load[pair] } else { [0.0; N] };
-        let y: [f64; N] = std::array::from_fn(|i| {
-            self.momentum[i] * v[i]
-                + g[i]
-                + self.stiffness_diag[i] * u[i]
-                + self.stiffness_pair[i] * u[i ^ 1]
+        let dot = |a: &[f64; N], x: &[f64; N]| (0..N).map(|i| a[i] * x[i]).sum::<f64>();
+        let s = dot(&self.line, u);
+        let (f, e) = if load { (self.shift[pair], self.offset[pair]) } else { ([0.0; N], 0.0) };
+        let t = dot(&self.position_dot[pair], u) + dot(&self.velocity_dot, v) + e;
+        std::array::from_fn(|i| {
+            f[i] + self.position_diag[i] * u[i]
+                + self.position_pair[i] * u[i ^ 1]
+                + self.velocity_diag[i] * v[i]
+                + self.velocity_pair[i] * v[i ^ 1]
                 + self.mesh[pair][i] * s
-        });
-        let z: [f64; N] = std::array::from_fn(|i| self.solve_pair[i] * y[i ^ 1] + self.solve_diag[i] * y[i]);
-        let t = dot(&z);
-        std::array::from_fn(|i| z[i] - self.correction[to][i] * t)
+                - self.correction[to][i] * t
+        })
     }
 
     /// Whether this split reproduces the dense operators (`P`, `R` column by column and `f`) to [`SPLIT_CHECK`].
@@ -304,17 +365,19 @@ struct Dense<const N: usize> {
     forcing: Vec<Coords<N>>,
 }
 
-/// The split operators of a group ([`Split`]'s fields), lane-interleaved.
+/// The split operators of a group ([`Fused`]'s fields), lane-interleaved.
 struct SplitLanes<const N: usize> {
-    stiffness_diag: Coords<N>,
-    stiffness_pair: Coords<N>,
-    solve_diag: Coords<N>,
-    solve_pair: Coords<N>,
-    momentum: Coords<N>,
+    position_diag: Coords<N>,
+    position_pair: Coords<N>,
+    velocity_diag: Coords<N>,
+    velocity_pair: Coords<N>,
     line: Coords<N>,
+    velocity_dot: Coords<N>,
+    shift: Vec<Coords<N>>,
     mesh: Vec<Coords<N>>,
+    position_dot: Vec<Coords<N>>,
+    offset: Vec<Aligned<Lanes>>,
     correction: Vec<Coords<N>>,
-    load: Vec<Coords<N>>,
 }
 
 enum Ops<const N: usize> {
@@ -367,22 +430,27 @@ impl<const N: usize> Group<N> {
             Aligned(out)
         };
         let ops = if split {
-            fn sp<const N: usize>(s: &Stepper<N>) -> &Split<N> {
+            fn sp<const N: usize>(s: &Stepper<N>) -> &Fused<N> {
                 s.split.as_ref().expect("every stepper of a split batch has one")
             }
-            let lists = |pick: &dyn Fn(&Split<N>) -> &Vec<[f64; N]>| -> Vec<Coords<N>> {
+            let lists = |pick: &dyn Fn(&Fused<N>) -> &Vec<[f64; N]>| -> Vec<Coords<N>> {
                 (0..pick(sp(&steppers[0])).len()).map(|m| vectors(&|s| pick(sp(s))[m])).collect()
             };
+            let offset = (0..sp(&steppers[0]).offset.len())
+                .map(|m| Aligned(std::array::from_fn(|l| sp(&steppers[lane(l)]).offset[m])))
+                .collect();
             Ops::Split(SplitLanes {
-                stiffness_diag: vectors(&|s| sp(s).stiffness_diag),
-                stiffness_pair: vectors(&|s| sp(s).stiffness_pair),
-                solve_diag: vectors(&|s| sp(s).solve_diag),
-                solve_pair: vectors(&|s| sp(s).solve_pair),
-                momentum: vectors(&|s| sp(s).momentum),
+                position_diag: vectors(&|s| sp(s).position_diag),
+                position_pair: vectors(&|s| sp(s).position_pair),
+                velocity_diag: vectors(&|s| sp(s).velocity_diag),
+                velocity_pair: vectors(&|s| sp(s).velocity_pair),
                 line: vectors(&|s| sp(s).line),
+                velocity_dot: vectors(&|s| sp(s).velocity_dot),
+                shift: lists(&|s| &s.shift),
                 mesh: lists(&|s| &s.mesh),
+                position_dot: lists(&|s| &s.position_dot),
+                offset,
                 correction: lists(&|s| &s.correction),
-                load: lists(&|s| &s.load),
             })
         } else {
             Ops::Dense(Dense {
@@ -699,33 +767,40 @@ mod avx512 {
                 break;
             }
             let (a, b) = (seg.start.max(start), seg.end.min(end));
-            let mesh = &ops.mesh[seg.pair as usize];
-            let correction = &ops.correction[seg.to as usize];
-            let load = &ops.load[seg.pair as usize];
+            let pair = seg.pair as usize;
+            let (shift, mesh, position_dot) = (&ops.shift[pair], &ops.mesh[pair], &ops.position_dot[pair]);
+            let (offset, correction) = (&ops.offset[pair], &ops.correction[seg.to as usize]);
             for j in a..b {
-                // Opaque per step, so LLVM cannot hoist the ~60 invariant operator loads out of the loop: it
+                // Opaque per step, so LLVM cannot hoist the ~70 invariant operator loads out of the loop: it
                 // would spill them to the stack and the state with them (a store-load round trip on the
                 // critical path every step). Loading them from `ops` where they are used costs the same.
                 let ops = std::hint::black_box(ops);
-                let (mesh, correction, load) = std::hint::black_box((mesh, correction, load));
+                let (shift, mesh, position_dot) = std::hint::black_box((shift, mesh, position_dot));
+                let (offset, correction) = std::hint::black_box((offset, correction));
                 let s = dot(&ops.line, &u);
-                let mut y = [_mm512_setzero_pd(); 8];
-                for i in 0..8 {
-                    y[i] = _mm512_fmadd_pd(load!(&ops.momentum[i]), v[i], load!(&load[i]));
-                    y[i] = _mm512_fmadd_pd(load!(&ops.stiffness_diag[i]), u[i], y[i]);
-                    y[i] = _mm512_fmadd_pd(load!(&ops.stiffness_pair[i]), u[i ^ 1], y[i]);
-                    y[i] = _mm512_fmadd_pd(load!(&mesh[i]), s, y[i]);
+                let mut part = [_mm512_setzero_pd(); 4];
+                for (m, x) in part.iter_mut().enumerate() {
+                    let (a, b) = (2 * m, 2 * m + 1);
+                    *x = _mm512_mul_pd(load!(&position_dot[a]), u[a]);
+                    *x = _mm512_fmadd_pd(load!(&position_dot[b]), u[b], *x);
+                    *x = _mm512_fmadd_pd(load!(&ops.velocity_dot[a]), v[a], *x);
+                    *x = _mm512_fmadd_pd(load!(&ops.velocity_dot[b]), v[b], *x);
                 }
-                let mut z = [_mm512_setzero_pd(); 8];
+                let t = _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]));
+                let t = _mm512_add_pd(t, load!(offset));
+                // Rows read the partner's old state: the state is updated once every increment is known.
+                let mut increment = [_mm512_setzero_pd(); 8];
                 for i in 0..8 {
-                    let diag = _mm512_mul_pd(load!(&ops.solve_diag[i]), y[i]);
-                    z[i] = _mm512_fmadd_pd(load!(&ops.solve_pair[i]), y[i ^ 1], diag);
+                    let mut du = _mm512_fmadd_pd(load!(&ops.position_diag[i]), u[i], load!(&shift[i]));
+                    du = _mm512_fmadd_pd(load!(&ops.position_pair[i]), u[i ^ 1], du);
+                    du = _mm512_fmadd_pd(load!(&ops.velocity_diag[i]), v[i], du);
+                    du = _mm512_fmadd_pd(load!(&ops.velocity_pair[i]), v[i ^ 1], du);
+                    du = _mm512_fmadd_pd(load!(&mesh[i]), s, du);
+                    increment[i] = _mm512_fnmadd_pd(load!(&correction[i]), t, du);
                 }
-                let t = dot(&ops.line, &z);
                 for i in 0..8 {
-                    let du = _mm512_fnmadd_pd(load!(&correction[i]), t, z[i]);
-                    v[i] = _mm512_fmsub_pd(h2, du, v[i]);
-                    u[i] = _mm512_add_pd(u[i], du);
+                    v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
+                    u[i] = _mm512_add_pd(u[i], increment[i]);
                 }
                 add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
             }
@@ -841,31 +916,36 @@ fn dot<const N: usize>(line: &[Lanes; N], x: &[Lanes; N]) -> Lanes {
 /// One split step of a group (the module doc's formula; [`Split::step`] per lane).
 #[inline(always)]
 fn split_step<const N: usize>(s: &SplitLanes<N>, seg: &Segment, u: &mut [Lanes; N], v: &mut [Lanes; N], half_a2: f64) {
-    let mesh = &s.mesh[seg.pair as usize];
-    let correction = &s.correction[seg.to as usize];
-    let load = &s.load[seg.pair as usize];
+    let pair = seg.pair as usize;
+    let (shift, mesh, position_dot) = (&s.shift[pair], &s.mesh[pair], &s.position_dot[pair]);
+    let (offset, correction) = (&s.offset[pair], &s.correction[seg.to as usize]);
     let sum = dot(&s.line, u);
-    let mut y = [[0.0; LANES]; N];
+    let t: Lanes = std::array::from_fn(|l| {
+        let mut parts = [0.0; N];
+        for (m, part) in parts.iter_mut().enumerate().take(N / 2) {
+            let (a, b) = (2 * m, 2 * m + 1);
+            let x = position_dot[a][l] * u[a][l];
+            let x = position_dot[b][l].mul_add(u[b][l], x);
+            let x = s.velocity_dot[a][l].mul_add(v[a][l], x);
+            *part = s.velocity_dot[b][l].mul_add(v[b][l], x);
+        }
+        tree_sum(&parts[..N / 2]) + offset[l]
+    });
+    let mut increment = [[0.0; LANES]; N];
     for i in 0..N {
         for l in 0..LANES {
-            let x = s.momentum[i][l].mul_add(v[i][l], load[i][l]);
-            let x = s.stiffness_diag[i][l].mul_add(u[i][l], x);
-            let x = s.stiffness_pair[i][l].mul_add(u[i ^ 1][l], x);
-            y[i][l] = mesh[i][l].mul_add(sum[l], x);
+            let du = s.position_diag[i][l].mul_add(u[i][l], shift[i][l]);
+            let du = s.position_pair[i][l].mul_add(u[i ^ 1][l], du);
+            let du = s.velocity_diag[i][l].mul_add(v[i][l], du);
+            let du = s.velocity_pair[i][l].mul_add(v[i ^ 1][l], du);
+            let du = mesh[i][l].mul_add(sum[l], du);
+            increment[i][l] = (-correction[i][l]).mul_add(t[l], du);
         }
     }
-    let mut z = [[0.0; LANES]; N];
     for i in 0..N {
         for l in 0..LANES {
-            z[i][l] = s.solve_pair[i][l].mul_add(y[i ^ 1][l], s.solve_diag[i][l] * y[i][l]);
-        }
-    }
-    let t = dot(&s.line, &z);
-    for i in 0..N {
-        for l in 0..LANES {
-            let du = (-correction[i][l]).mul_add(t[l], z[i][l]);
-            v[i][l] = half_a2.mul_add(du, -v[i][l]);
-            u[i][l] += du;
+            v[i][l] = half_a2.mul_add(increment[i][l], -v[i][l]);
+            u[i][l] += increment[i][l];
         }
     }
 }
@@ -895,7 +975,9 @@ impl<const N: usize> Stepper<N> {
         let transition: Vec<[[f64; N]; N]> = parts.transition.iter().map(columns).collect();
         let velocity_gain: Vec<[[f64; N]; N]> = parts.velocity_gain.iter().map(columns).collect();
         let forcing: Vec<[f64; N]> = parts.forcing.iter().map(vector).collect();
-        let split = Split::new(system, schedule.dt).filter(|s| s.agrees_with(&transition, &velocity_gain, &forcing));
+        let split = Split::new(system, schedule.dt)
+            .map(|s| s.fuse())
+            .filter(|s| s.agrees_with(&transition, &velocity_gain, &forcing));
         Ok(Stepper {
             transition,
             velocity_gain,
