@@ -30,6 +30,16 @@ pub enum RunError {
     Blocks(String),
 }
 
+impl RunError {
+    /// The job's error for a solver's: a cancel stays a cancel, anything else is named after the solver.
+    fn of_solver(label: &str, source: SolveError) -> RunError {
+        match source {
+            SolveError::Cancelled => RunError::Cancelled,
+            source => RunError::Solver { label: label.to_string(), source },
+        }
+    }
+}
+
 /// Why a split Monte Carlo solver's blocks gave no moments.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BlockError {
@@ -246,10 +256,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
-            None => uq::solve(&problem, &method(solver), &ctl).map_err(|source| match source {
-                SolveError::Cancelled => RunError::Cancelled,
-                source => RunError::Solver { label: solver.label().to_string(), source },
-            })?,
+            None => uq::solve(&problem, &method(solver), &ctl).map_err(|e| RunError::of_solver(solver.label(), e))?,
         };
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
@@ -291,8 +298,5 @@ pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Contro
     };
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
-    monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|source| match source {
-        SolveError::Cancelled => RunError::Cancelled,
-        source => RunError::Solver { label: label.clone(), source },
-    })
+    monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|e| RunError::of_solver(label, e))
 }
