@@ -1,17 +1,18 @@
-//! gearuq: how uncertainty in a spur gear's parameters spreads into its vibration.
+//! gearuq: how uncertainty in a spur gear's parameters spreads into its vibration, as a CLI and a job service.
 //!
-//! - [`model`]: the gear of MODEL.md, named parameters to matrices.
-//! - [`dynamics`]: Newmark time integration, generic over the system's size.
-//! - [`uq`]: distributions, polynomial bases, quadrature, and the solvers (PC, Monte Carlo, collocation).
-//!
-//! The numerics above do no I/O. The service layers call them through [`uq::solve`] only.
+//! The numerics live in the `gearuq-numerics` crate (re-exported here as [`model`], [`dynamics`] and [`uq`]);
+//! this crate adds the layers around them:
+//! - [`jobs`]: the job spec, its validation, the result document, and the runner that calls [`uq::solve`];
+//! - [`store`]: the job store (SQLite or PostgreSQL);
+//! - [`worker`]: the worker pool that claims and runs jobs;
+//! - [`api`]: the HTTP service and its dashboard;
+//! - [`config`], [`cli`], [`bench`]: flags, subcommands, the speed table.
+
+pub use gearuq_numerics::{dynamics, model, uq};
 
 pub mod api;
 pub mod bench;
 pub mod cli;
 pub mod config;
-pub mod dynamics;
 pub mod jobs;
-pub mod model;
 pub mod store;
-pub mod uq;

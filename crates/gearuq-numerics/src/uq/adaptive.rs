@@ -890,8 +890,10 @@ mod tests {
         let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
         let outputs = [0, 1, 5];
         let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
-        let truth = super::reference::statistics(&problem, &super::reference::composite(&inputs[0], 8.0, 160, 8));
-        let finer = super::reference::statistics(&problem, &super::reference::composite(&inputs[0], 8.0, 320, 8));
+        let truth =
+            crate::uq::reference::statistics(&problem, &crate::uq::reference::composite(&inputs[0], 8.0, 160, 8));
+        let finer =
+            crate::uq::reference::statistics(&problem, &crate::uq::reference::composite(&inputs[0], 8.0, 320, 8));
         assert!(crate::uq::relative_l2(&truth, &finer) < 1e-9);
         let out = solve(&problem, Settings { tolerance: 1e-3, max_runs: 20_000 }, &crate::uq::Unattended).unwrap();
         let error = crate::uq::relative_l2(&out.series, &finer);
@@ -906,80 +908,5 @@ mod tests {
         let total: f64 = cuts.windows(2).map(|w| germ_probability(&d, w[0], w[1])).sum();
         assert!((total - (1.0 - erfc(8.0 / std::f64::consts::SQRT_2))).abs() < 1e-15);
         assert!((germ_probability(&d, -1.0, 1.0) - 0.682_689_492_137_085_9).abs() < 1e-14);
-    }
-}
-
-/// Reference solutions for measurements: composite Gauss-Legendre in the germ, through the collocation code path
-/// (batch stepper and mergeable moments), independent of the adaptive solver's bookkeeping.
-#[cfg(test)]
-pub(crate) mod reference {
-    use super::*;
-    use crate::uq::basis::Family;
-    use crate::uq::quadrature::{gauss, TensorRule};
-
-    /// The composite rule on `[-half, half]` (normal) or `[-1, 1]` (uniform): `elements` equal elements of
-    /// `nodes` Gauss-Legendre nodes each, weighted by the exact density (weights sum to the covered mass).
-    pub(crate) fn composite(d: &Distribution, half: f64, elements: usize, nodes: usize) -> TensorRule {
-        let gl = gauss(Family::Legendre, nodes);
-        let (a, b) = match d {
-            Distribution::Normal { .. } => (-half, half),
-            Distribution::Uniform { .. } => (-1.0, 1.0),
-        };
-        let h = (b - a) / elements as f64;
-        let mut rule = TensorRule { nodes: Vec::new(), weights: Vec::new() };
-        for e in 0..elements {
-            let c = a + h * (e as f64 + 0.5);
-            for (x, w) in gl.nodes.iter().zip(&gl.weights) {
-                let xi = c + 0.5 * h * x;
-                let density = match d {
-                    Distribution::Normal { .. } => (-0.5 * xi * xi).exp() / (2.0 * std::f64::consts::PI).sqrt(),
-                    Distribution::Uniform { .. } => 0.5,
-                };
-                rule.nodes.push(vec![xi]);
-                rule.weights.push(w * h * density);
-            }
-        }
-        rule
-    }
-
-    /// Mean and std series by the composite rule.
-    pub(crate) fn statistics(problem: &Problem, rule: &TensorRule) -> Vec<Series> {
-        crate::uq::collocation::rule_statistics(problem, rule, &crate::uq::Unattended, (0.0, 1.0)).unwrap().0
-    }
-}
-
-#[cfg(test)]
-mod truth {
-    use super::*;
-    use crate::jobs::runner::prepare;
-    use crate::jobs::{parse_spec, Limits};
-
-    /// Writes the converged reference of a one-germ job spec (env TRUTH_SPEC) to TRUTH_OUT, after checking two
-    /// composite resolutions agree: `cargo test --release --lib truth -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn write_truth() {
-        let spec_path = std::env::var("TRUTH_SPEC").unwrap();
-        let out = std::env::var("TRUTH_OUT").unwrap();
-        let elements: usize = std::env::var("TRUTH_ELEMENTS").ok().and_then(|s| s.parse().ok()).unwrap_or(400);
-        let spec = parse_spec(&std::fs::read(spec_path).unwrap(), &Limits::default()).unwrap();
-        let prepared = prepare(&spec).unwrap();
-        let problem = Problem {
-            system: &prepared.model,
-            inputs: &prepared.inputs,
-            schedule: &prepared.schedule,
-            outputs: &prepared.outputs,
-        };
-        let t = std::time::Instant::now();
-        let coarse = reference::statistics(&problem, &reference::composite(&prepared.inputs[0], 8.0, elements, 8));
-        let fine = reference::statistics(&problem, &reference::composite(&prepared.inputs[0], 8.0, 2 * elements, 8));
-        eprintln!("coarse vs fine: {:.3e} ({:?})", crate::uq::relative_l2(&coarse, &fine), t.elapsed());
-        let series: serde_json::Map<String, serde_json::Value> = spec
-            .outputs
-            .iter()
-            .zip(&fine)
-            .map(|(name, s)| (name.clone(), serde_json::json!({ "mean": s.mean, "std": s.std })))
-            .collect();
-        std::fs::write(out, serde_json::to_vec(&serde_json::json!({ "series": series })).unwrap()).unwrap();
     }
 }

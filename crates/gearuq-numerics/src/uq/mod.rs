@@ -12,6 +12,7 @@ pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
 pub mod quadrature;
+pub mod reference;
 pub mod stability;
 pub mod statistics;
 

@@ -16,7 +16,7 @@ use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 pub const NEGLIGIBLE_WEIGHT: f64 = 1e-9;
 
 /// Weighted mean and std series from a tensor rule, and warnings about far-tail nodes.
-pub(crate) fn rule_statistics(
+pub fn rule_statistics(
     problem: &Problem,
     rule: &TensorRule,
     control: &dyn Control,
