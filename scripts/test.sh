@@ -9,9 +9,8 @@ if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
   # The suites that go through the store, again on PostgreSQL (service_multiprocess, PostgreSQL-only, ran
   # above). Each TestServer gets a fresh database on the server the URL names.
   echo "== the store and service suites on PostgreSQL"
-  GEARUQ_TEST_BACKEND=postgres cargo test --locked --test store_contract --test service_jobs \
-    --test service_bad_input --test service_crash --test service_lease --test service_load \
-    --test service_storage_faults --test spec_fuzz
+  GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- store_contract:: service_jobs:: \
+    service_bad_input:: service_crash:: service_lease:: service_load:: service_storage_faults:: spec_fuzz::
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
 fi

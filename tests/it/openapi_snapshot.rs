@@ -1,5 +1,5 @@
 //! `openapi/openapi.json` is the generated document, checked in so reviewers see API changes in diffs.
-//! Regenerate with `UPDATE_OPENAPI=1 cargo test --test openapi_snapshot`.
+//! Regenerate with `UPDATE_OPENAPI=1 cargo test --test it openapi_snapshot`.
 
 #[test]
 fn checked_in_openapi_document_matches_the_router() {
@@ -12,5 +12,5 @@ fn checked_in_openapi_document_matches_the_router() {
         std::fs::write(&path, &json).unwrap();
     }
     let stored = std::fs::read_to_string(&path).expect("openapi/openapi.json exists (UPDATE_OPENAPI=1 to write it)");
-    assert!(stored == json, "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test openapi_snapshot");
+    assert!(stored == json, "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test it openapi_snapshot");
 }

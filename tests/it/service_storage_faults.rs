@@ -5,11 +5,10 @@
 //! `RAISE EXCEPTION` under `GEARUQ_TEST_BACKEND=postgres`), which fail exactly the writes a full disk or
 //! read-only file would.
 
-mod common;
 
 use std::time::Duration;
 
-use common::{config, small_spec, TestServer};
+use crate::common::{config, small_spec, TestServer};
 use serde_json::Value;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -112,7 +111,7 @@ impl Drop for Unmount {
 /// Mounting needs root (as in CI); elsewhere the test says it is skipped.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_really_full_disk_fails_the_job_and_the_service_keeps_serving() {
-    if common::postgres() {
+    if crate::common::postgres() {
         eprintln!("skipped: the database file on a tmpfs is SQLite's; PostgreSQL's disk is its server's");
         return;
     }

@@ -1,6 +1,10 @@
 //! A real server on 127.0.0.1:0 with a temporary SQLite file (or, with `GEARUQ_TEST_BACKEND=postgres`, a
 //! fresh database on the PostgreSQL server `GEARUQ_TEST_POSTGRES_URL` names), and small helpers to talk to it.
-#![allow(dead_code)]
+mod oscillator;
+mod process;
+
+pub use oscillator::Oscillator;
+pub use process::{binary, gearuq, run_cli, run_cli_file, serve, signal};
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

@@ -1,10 +1,9 @@
 //! The life of a job over real HTTP: submit, follow, fetch, cancel, restart, idempotency, limits.
 
-mod common;
 
 use std::time::Duration;
 
-use common::{config, example, example_json, long_spec, small_spec, TestServer};
+use crate::common::{config, example, example_json, long_spec, run_cli, run_cli_file, small_spec, TestServer};
 use serde_json::{json, Value};
 
 fn problem_type(r: &reqwest::Response) -> String {
@@ -40,13 +39,7 @@ async fn quick_job_result_equals_gearuq_run() {
     assert_eq!(result["job_id"], id.as_str());
 
     // The CLI on the same spec gives the same numbers.
-    let out = dir.path().join("cli.json");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["run", example("quick.json").to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let cli = run_cli_file(&example("quick.json"), dir.path());
     assert_eq!(result["t"], cli["t"]);
     assert_eq!(result["solvers"].as_array().unwrap().len(), 3);
     for (a, b) in result["solvers"].as_array().unwrap().iter().zip(cli["solvers"].as_array().unwrap()) {
@@ -286,7 +279,7 @@ async fn diverging_undamped_job_fails_with_a_clear_error_and_no_result() {
     assert_eq!(r.status(), 409);
     server.stop().await;
     // Nothing was stored for it.
-    assert_eq!(common::stored_results(&common::database_url(&dir.path().join("jobs.db"))).await, 0);
+    assert_eq!(crate::common::stored_results(&crate::common::database_url(&dir.path().join("jobs.db"))).await, 0);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -449,22 +442,14 @@ async fn split_monte_carlo_equals_gearuq_run_bit_for_bit() {
     let (_, result) = server.get_json(&format!("/v1/jobs/{id}/result")).await;
     assert_eq!(result["solvers"][1]["samples"], samples);
 
-    let spec_file = dir.path().join("split.json");
-    std::fs::write(&spec_file, spec.to_string()).unwrap();
-    let out = dir.path().join("cli.json");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let cli = run_cli(&spec, dir.path());
     for (a, b) in result["solvers"].as_array().unwrap().iter().zip(cli["solvers"].as_array().unwrap()) {
         // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
         assert_eq!(a["series"], b["series"], "solver {}", a["label"]);
     }
 
     // Three blocks, each run once and done; their moments freed once the job ended.
-    let rows = block_rows(&common::database_url(&db), &id).await;
+    let rows = block_rows(&crate::common::database_url(&db), &id).await;
     assert_eq!(rows.len(), 3, "{rows:?}");
     for (i, (block, status, attempts, kept)) in rows.iter().enumerate() {
         assert_eq!((*block, status.as_str(), *attempts, *kept), (i as i64, "done", 1, false), "{rows:?}");

@@ -1,25 +1,11 @@
 //! kill -9 the real binary while jobs are queued and running; the next start finishes every job once, with
 //! the same result as an uninterrupted run.
 
-mod common;
 
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{free_port, wait_healthy};
+use crate::common::{free_port, run_cli, serve, wait_healthy};
 use serde_json::Value;
-
-fn start(db: &std::path::Path, port: u16) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "2", "--lease-secs", "4"])
-        .arg("--database-url")
-        .arg(common::database_url(db))
-        .env("GEARUQ_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_loses_no_job_and_runs_none_twice() {
@@ -28,12 +14,12 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
     let client = reqwest::Client::new();
     let port = free_port();
     let base = format!("http://127.0.0.1:{port}");
-    let mut server = start(&db, port);
+    let mut server = serve(&db, port, 2, 4);
     wait_healthy(&client, &base).await;
     let mut ids = Vec::new();
     for seed in 0..6 {
         let r =
-            client.post(format!("{base}/v1/jobs")).json(&common::mc_spec("crash", 20000, seed)).send().await.unwrap();
+            client.post(format!("{base}/v1/jobs")).json(&crate::common::mc_spec("crash", 20000, seed)).send().await.unwrap();
         assert_eq!(r.status(), 202);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
     }
@@ -53,7 +39,7 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
 
     let port = free_port();
     let base = format!("http://127.0.0.1:{port}");
-    let mut server = start(&db, port);
+    let mut server = serve(&db, port, 2, 4);
     wait_healthy(&client, &base).await;
     let deadline = Instant::now() + Duration::from_secs(240);
     let mut jobs = Vec::new();
@@ -83,15 +69,7 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
         .json()
         .await
         .unwrap();
-    let spec_path = dir.path().join("spec.json");
-    std::fs::write(&spec_path, serde_json::to_vec(&job["spec"]).unwrap()).unwrap();
-    let out = dir.path().join("cli.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["run", spec_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let cli = run_cli(&job["spec"], dir.path());
     assert_eq!(result["t"], cli["t"]);
     assert_eq!(result["solvers"][0]["series"], cli["solvers"][0]["series"]);
 

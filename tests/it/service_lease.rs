@@ -1,30 +1,11 @@
 //! A stalled worker process (SIGSTOP) loses its lease to a second process; when it wakes (SIGCONT) it can
 //! overwrite nothing: the job ends succeeded once, on attempt 2, with the result of an uninterrupted run.
 
-mod common;
 
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{free_port, wait_healthy};
+use crate::common::{free_port, run_cli, serve, signal, wait_healthy};
 use serde_json::{json, Value};
-
-fn start(db: &std::path::Path, port: u16) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--workers", "1", "--lease-secs", "2"])
-        .arg("--database-url")
-        .arg(common::database_url(db))
-        .env("GEARUQ_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
-}
-
-fn signal(child: &Child, sig: &str) {
-    let ok = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success();
-    assert!(ok, "kill {sig} failed");
-}
 
 async fn job(client: &reqwest::Client, base: &str, id: &str) -> Value {
     client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap()
@@ -37,7 +18,7 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
     let client = reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
     let (port_a, port_b) = (free_port(), free_port());
     let (base_a, base_b) = (format!("http://127.0.0.1:{port_a}"), format!("http://127.0.0.1:{port_b}"));
-    let mut a = start(&db, port_a);
+    let mut a = serve(&db, port_a, 1, 2);
     wait_healthy(&client, &base_a).await;
     let spec = json!({
         "time": { "mesh_periods": 20, "steps_per_period": 50 },
@@ -53,9 +34,9 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
         assert!(Instant::now() < deadline, "the job never started");
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    signal(&a, "-STOP");
+    signal(a.id(), "-STOP");
 
-    let mut b = start(&db, port_b);
+    let mut b = serve(&db, port_b, 1, 2);
     wait_healthy(&client, &base_b).await;
     let deadline = Instant::now() + Duration::from_secs(120);
     let done = loop {
@@ -72,7 +53,7 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
         client.get(format!("{base_b}/v1/jobs/{id}/result")).send().await.unwrap().json().await.unwrap();
 
     // Wake the stale worker and give it time to try to write.
-    signal(&a, "-CONT");
+    signal(a.id(), "-CONT");
     tokio::time::sleep(Duration::from_secs(4)).await;
     let after = job(&client, &base_b, &id).await;
     assert_eq!(after["status"], "succeeded");
@@ -82,15 +63,7 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
         client.get(format!("{base_b}/v1/jobs/{id}/result")).send().await.unwrap().json().await.unwrap();
     assert_eq!(result_after, result_b);
     // And the result is the seed's, as an uninterrupted run gives it.
-    let spec_path = dir.path().join("spec.json");
-    std::fs::write(&spec_path, serde_json::to_vec(&done["spec"]).unwrap()).unwrap();
-    let out = dir.path().join("cli.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["run", spec_path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success());
-    let cli: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let cli = run_cli(&done["spec"], dir.path());
     assert_eq!(result_b["solvers"][0]["series"], cli["solvers"][0]["series"]);
     for child in [&mut a, &mut b] {
         child.kill().unwrap();

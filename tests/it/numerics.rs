@@ -10,34 +10,7 @@ use gearuq::uq::{
 };
 use nalgebra::{DMatrix, DVector};
 
-/// x'' + w^2 x = 0, x(0) = 1, with the frequency w as the uncertain input.
-struct Oscillator;
-
-impl ParametricSystem for Oscillator {
-    fn dimension(&self) -> usize {
-        1
-    }
-    fn dof(&self) -> usize {
-        1
-    }
-    fn system_at(&self, v: &[f64]) -> Result<LinearSystem, String> {
-        Ok(LinearSystem {
-            mass: DMatrix::from_element(1, 1, 1.0),
-            damping: DMatrix::zeros(1, 1),
-            stiffness: vec![DMatrix::from_element(1, 1, v[0] * v[0])],
-            load: DVector::zeros(1),
-            reference: DVector::zeros(1),
-            initial_displacement: DVector::from_element(1, 1.0),
-            initial_velocity: DVector::zeros(1),
-        })
-    }
-    fn smoothness(&self, _: usize) -> Smoothness {
-        Smoothness { matrices: Some(2), reference: Some(0) }
-    }
-    fn input_name(&self, _: usize) -> String {
-        "omega".into()
-    }
-}
+use crate::common::Oscillator;
 
 /// u'' = x^3 from rest: u(t) = x^3 t^2 / 2 exactly (average acceleration is exact for constant acceleration).
 struct CubicLoad;
@@ -95,7 +68,7 @@ fn discrete_exact_mean_and_std(s: &Schedule) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn oscillator_problem<'a>(s: &'a Schedule, inputs: &'a [Distribution]) -> Problem<'a> {
-    Problem { system: &Oscillator, inputs, schedule: s, outputs: &[0] }
+    Problem { system: &Oscillator { inputs: 1 }, inputs, schedule: s, outputs: &[0] }
 }
 
 #[test]

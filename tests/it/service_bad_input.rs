@@ -1,8 +1,7 @@
 //! A table of malformed requests: each gets a 4xx problem+json naming the field, and the server keeps serving.
 
-mod common;
 
-use common::{config, small_spec, TestServer};
+use crate::common::{config, small_spec, TestServer};
 use serde_json::{json, Value};
 
 /// One malformed request and what it must get.

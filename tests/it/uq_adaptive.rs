@@ -7,37 +7,7 @@ use gearuq::uq::stability::{integrated_growth, max_multiplier, newmark_monodromy
 use gearuq::uq::{self, Details, Distribution, Method, ParametricSystem, Problem, Series, Smoothness, Unattended};
 use nalgebra::{DMatrix, DVector};
 
-/// `q'' + w^2 q = 0`, `q(0) = 1`, `q'(0) = 0`, with `w` the product of the inputs.
-struct Oscillator {
-    inputs: usize,
-}
-
-impl ParametricSystem for Oscillator {
-    fn dimension(&self) -> usize {
-        self.inputs
-    }
-    fn dof(&self) -> usize {
-        1
-    }
-    fn system_at(&self, values: &[f64]) -> Result<LinearSystem, String> {
-        let w: f64 = values.iter().product();
-        Ok(LinearSystem {
-            mass: DMatrix::from_element(1, 1, 1.0),
-            damping: DMatrix::zeros(1, 1),
-            stiffness: vec![DMatrix::from_element(1, 1, w * w)],
-            load: DVector::zeros(1),
-            reference: DVector::zeros(1),
-            initial_displacement: DVector::from_element(1, 1.0),
-            initial_velocity: DVector::zeros(1),
-        })
-    }
-    fn smoothness(&self, _: usize) -> Smoothness {
-        Smoothness { matrices: Some(2), reference: Some(0) }
-    }
-    fn input_name(&self, i: usize) -> String {
-        format!("w{i}")
-    }
-}
+use crate::common::Oscillator;
 
 /// Newmark's average acceleration is the trapezoidal rule: the undamped oscillator turns by exactly
 /// `2 atan(w dt / 2)` per step, so `q_j = cos(j theta)`.

@@ -2,7 +2,6 @@
 //! PostgreSQL with `GEARUQ_TEST_BACKEND=postgres`): fencing on the attempt, bounded attempts, leases,
 //! shutdown requeues and non-finite results, the same on both adapters.
 
-mod common;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -22,7 +21,7 @@ fn spec() -> JobSpec {
 
 async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, Arc<dyn JobStore>, Uuid) {
     let dir = tempfile::tempdir().unwrap();
-    let store = gearuq::store::open(&common::database_url(&dir.path().join("t.db"))).await.unwrap();
+    let store = gearuq::store::open(&crate::common::database_url(&dir.path().join("t.db"))).await.unwrap();
     let id = Uuid::now_v7();
     let new = NewJob { id, spec: spec(), max_attempts, idempotency: None, max_queue_depth: 100 };
     store.submit(new).await.unwrap();

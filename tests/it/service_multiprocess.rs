@@ -6,12 +6,11 @@
 //!
 //! Needs `GEARUQ_TEST_POSTGRES_URL` (scripts/postgres.sh prints one); without it the tests say they are skipped.
 
-mod common;
 
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
-use common::{free_port, wait_healthy};
+use crate::common::{free_port, gearuq, run_cli, signal, wait_healthy};
 use serde_json::Value;
 
 /// The processes of one deployment, killed when the test ends however it ends.
@@ -31,38 +30,17 @@ impl Drop for Fleet {
     }
 }
 
-/// The binary under test: `GEARUQ_BIN` when set (a release build, for the measurements), else the test build.
-fn binary() -> String {
-    std::env::var("GEARUQ_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_gearuq").to_string())
-}
-
-fn gearuq(args: &[&str], database_url: &str) -> Child {
-    Command::new(binary())
-        .args(args)
-        .args(["--database-url", database_url])
-        .env("GEARUQ_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap()
-}
-
-fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill").args([sig, &pid.to_string()]).status().unwrap().success();
-    assert!(ok, "kill {sig} failed");
-}
-
 fn worker(database_url: &str) -> Child {
     gearuq(&["worker", "--workers", "1", "--lease-secs", "8"], database_url)
 }
 
 /// Starts the API process and `workers` worker processes on a fresh database, or says why it cannot.
 async fn fleet(client: &reqwest::Client, key: &str, workers: usize) -> Option<Fleet> {
-    let Some(server) = common::postgres_server_url() else {
+    let Some(server) = crate::common::postgres_server_url() else {
         eprintln!("skipped: set GEARUQ_TEST_POSTGRES_URL (scripts/postgres.sh starts a server and prints it)");
         return None;
     };
-    let database_url = common::fresh_postgres_database(&server, key);
+    let database_url = crate::common::fresh_postgres_database(&server, key);
     let port = free_port();
     let api = gearuq(&["serve", "--no-workers", "--addr", &format!("127.0.0.1:{port}")], &database_url);
     let base = format!("http://127.0.0.1:{port}");
@@ -76,7 +54,7 @@ async fn fleet(client: &reqwest::Client, key: &str, workers: usize) -> Option<Fl
 async fn submit_all(client: &reqwest::Client, base: &str, jobs: u64) {
     for seed in 0..jobs {
         let r =
-            client.post(format!("{base}/v1/jobs")).json(&common::mc_spec("fleet", 2048, seed)).send().await.unwrap();
+            client.post(format!("{base}/v1/jobs")).json(&crate::common::mc_spec("fleet", 2048, seed)).send().await.unwrap();
         assert_eq!(r.status(), 202, "{:?}", r.text().await);
     }
 }
@@ -180,22 +158,14 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
     // ...whose result is bit for bit that of one process running the whole spec.
     let result: Value =
         client.get(format!("{}/v1/jobs/{split}/result", fleet.base)).send().await.unwrap().json().await.unwrap();
-    let spec_file = dir.path().join("split.json");
-    std::fs::write(&spec_file, split_spec.to_string()).unwrap();
-    let out = dir.path().join("one-process.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_gearuq"))
-        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let one: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let one = run_cli(&split_spec, dir.path());
     assert_eq!(result["solvers"][0]["samples"], 100000);
     // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
     assert_eq!(result["solvers"][0]["series"], one["solvers"][0]["series"]);
 }
 
 /// Throughput of the same 120 jobs with 1, 2 and 3 worker processes (one job at a time each). Run with
-/// `cargo test --test service_multiprocess -- --ignored --nocapture` (the test profile is optimised).
+/// `cargo test --test it service_multiprocess:: -- --ignored --nocapture` (the test profile is optimised).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "a measurement, not a check: prints jobs per second for 1, 2 and 3 workers"]
 async fn throughput_with_one_two_and_three_workers() {
@@ -231,17 +201,9 @@ async fn split_paper_run_with_one_two_and_three_workers() {
         "solvers": [ { "method": "mc", "samples": 100000, "seed": 2015 } ]
     });
     let dir = tempfile::tempdir().unwrap();
-    let spec_file = dir.path().join("paper-mc.json");
-    std::fs::write(&spec_file, spec.to_string()).unwrap();
-    let out = dir.path().join("one.json");
     let began = Instant::now();
-    let run = Command::new(binary())
-        .args(["run", spec_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let one = run_cli(&spec, dir.path());
     let mut table = vec![("gearuq run".to_string(), began.elapsed())];
-    let one: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     for workers in 1..=3 {
         let key = format!("{}-{workers}", dir.path().display());
         let Some(mut fleet) = fleet(&client, &key, 0).await else { return };

@@ -1,10 +1,9 @@
 //! 1,000 concurrent submissions of small jobs on loopback: all stored, all succeed, none sees a database error.
 
-mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{config, TestServer};
+use crate::common::{config, TestServer};
 use serde_json::{json, Value};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

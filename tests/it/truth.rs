@@ -5,7 +5,7 @@ use gearuq::jobs::{parse_spec, Limits};
 use gearuq::uq::{self, reference, Problem};
 
 /// Writes the converged reference of a one-germ job spec (env TRUTH_SPEC) to TRUTH_OUT, after checking two
-/// composite resolutions agree: `cargo test --release --test truth -- --ignored --nocapture`.
+/// composite resolutions agree: `cargo test --release --test it truth:: -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn write_truth() {

@@ -1,0 +1,20 @@
+//! Every integration suite in one test binary, so the crate is linked once instead of once per suite.
+//! A module per suite; `common` holds what several suites share (a test server, processes, fixtures).
+//!
+//! Run one suite with a filter: `cargo test --test it service_jobs::`.
+
+mod common;
+
+mod numerics;
+mod openapi_snapshot;
+mod service_bad_input;
+mod service_crash;
+mod service_jobs;
+mod service_lease;
+mod service_load;
+mod service_multiprocess;
+mod service_storage_faults;
+mod spec_fuzz;
+mod store_contract;
+mod truth;
+mod uq_adaptive;
