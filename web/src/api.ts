@@ -1,4 +1,4 @@
-// The service's HTTP contract (docs/API.md), as the dashboard uses it.
+// The service's HTTP contract (../../docs/API.md), as the dashboard uses it.
 
 export type Status = 'queued' | 'running' | 'succeeded' | 'failed' | 'cancelled';
 

@@ -1,4 +1,4 @@
-// Coordinates of MODEL.md, their units, and number formatting.
+// Coordinates of ../../docs/MODEL.md, their units, and number formatting.
 
 export const COORDS = ['x1', 'y1', 'x2', 'y2', 'theta11', 'theta12', 'theta21', 'theta22'] as const;
 
