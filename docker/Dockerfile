@@ -1,7 +1,10 @@
 # Build: docker build -f docker/Dockerfile -t gearuq .
-FROM rust:1.85-bookworm AS build
+# The Rust version is at least the crates' `rust-version` (Cargo.toml); tests/toolchain.rs checks it.
+FROM rust:1.89-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock rustfmt.toml ./
+# The workspace member (the numerics) must be present for the workspace to resolve.
+COPY crates crates
 COPY src src
 COPY migrations migrations
 COPY examples examples
