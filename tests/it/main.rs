@@ -16,5 +16,6 @@ mod service_multiprocess;
 mod service_storage_faults;
 mod spec_fuzz;
 mod store_contract;
+mod toolchain;
 mod truth;
 mod uq_adaptive;
