@@ -1,0 +1,228 @@
+//! The accumulation driver: the stepping plan of a schedule ([`StepPlan`]), the time tiles, the groups of a
+//! batch, and the choice of kernel for each tile (AVX-512 when this CPU has it, the portable one otherwise).
+
+use super::lanes::{Aligned, Group, Lanes, LANES};
+use super::{portable, Stepper};
+use crate::dynamics::{DynamicsError, Schedule};
+use std::ops::Range;
+
+/// Which operators each step uses, precomputed once per schedule.
+#[derive(Debug, Clone)]
+pub struct StepPlan {
+    /// `pair[j]`: the level pair of the step from point j to j + 1 (`from * levels + to`).
+    pub pair: Vec<u16>,
+    /// `to[j]`: the level at point j + 1.
+    pub to: Vec<u16>,
+    /// Maximal runs of steps with the same level pair: their operators stay in registers.
+    segments: Vec<Segment>,
+}
+
+/// Steps `start..end` all use level pair `pair` (destination level `to`).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Segment {
+    pub(super) start: usize,
+    pub(super) end: usize,
+    pub(super) pair: u16,
+    pub(super) to: u16,
+}
+
+/// One time tile, as the kernels see it: steps `start..end` (their points go to `lane_sums[0..]`, point
+/// `start + 1` first), the plan's segments from the one holding step `start` on, the reference trajectory by
+/// point, and `a2 / 2`.
+#[derive(Clone, Copy)]
+pub(super) struct Tile<'a, const N: usize> {
+    pub(super) segments: &'a [Segment],
+    pub(super) start: usize,
+    pub(super) end: usize,
+    pub(super) reference: &'a [[f64; N]],
+    pub(super) half_a2: f64,
+}
+
+impl<'a, const N: usize> Tile<'a, N> {
+    /// Each segment that crosses the tile, with its steps inside the tile.
+    pub(super) fn runs(self) -> impl Iterator<Item = (&'a Segment, Range<usize>)> {
+        let Tile { segments, start, end, .. } = self;
+        segments
+            .iter()
+            .take_while(move |seg| seg.start < end)
+            .map(move |seg| (seg, seg.start.max(start)..seg.end.min(end)))
+    }
+}
+
+impl StepPlan {
+    /// The plan of `schedule` for systems with `levels` stiffness levels.
+    pub fn new(schedule: &Schedule, levels: usize) -> Self {
+        let pair: Vec<u16> =
+            (0..schedule.steps).map(|j| (schedule.level(j) * levels + schedule.level(j + 1)) as u16).collect();
+        let to: Vec<u16> = (0..schedule.steps).map(|j| schedule.level(j + 1) as u16).collect();
+        let mut segments: Vec<Segment> = Vec::new();
+        for j in 0..schedule.steps {
+            match segments.last_mut() {
+                Some(seg) if seg.pair == pair[j] => seg.end = j + 1,
+                _ => segments.push(Segment { start: j, end: j + 1, pair: pair[j], to: to[j] }),
+            }
+        }
+        StepPlan { pair, to, segments }
+    }
+
+    /// Number of steps.
+    pub fn steps(&self) -> usize {
+        self.pair.len()
+    }
+}
+
+/// Steps per time tile: every group of a batch crosses one tile before the next, so the tile's per-lane power
+/// sums (16 points x 4 powers x N x 8 lanes) stay in cache instead of streaming megabytes per system.
+const TILE_STEPS: usize = 16;
+
+/// Which form of the step a batch uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum Form {
+    /// The split form when every system of the batch has one, the dense form otherwise.
+    Best,
+    /// Always the dense form (tests).
+    #[cfg_attr(not(test), allow(dead_code))]
+    Dense,
+}
+
+/// Integrates every system of a batch over the whole schedule, adding `w_s (q_s - reference)^k` into `sums`
+/// (layout of [`crate::uq::statistics::PowerSums`]), and returns each system's outcome.
+///
+/// Systems are packed [`LANES`] to a group; each lane accumulates on its own within a time tile and the lanes
+/// are added in lane order at the tile's end. The sums thus depend only on the batch (its systems and their
+/// order), never on threads; and since every multiply-add is an explicit fused one, not on the instruction set.
+/// A system that diverges has added a partial, meaningless contribution: the caller fails the whole run.
+pub fn accumulate_batch<const N: usize>(
+    steppers: &[Stepper<N>],
+    weights: &[f64],
+    plan: &StepPlan,
+    reference: &[f64],
+    sums: &mut [f64],
+) -> Vec<Result<(), DynamicsError>> {
+    accumulate_batch_with(steppers, weights, plan, reference, sums, true, Form::Best)
+}
+
+/// [`accumulate_batch`], with the vector path allowed or not and the form chosen (tests compare them).
+pub(super) fn accumulate_batch_with<const N: usize>(
+    steppers: &[Stepper<N>],
+    weights: &[f64],
+    plan: &StepPlan,
+    reference: &[f64],
+    sums: &mut [f64],
+    simd: bool,
+    form: Form,
+) -> Vec<Result<(), DynamicsError>> {
+    let steps = plan.steps();
+    let points = steps + 1;
+    assert!(reference.len() == points * N && sums.len() == points * 4 * N, "buffers do not fit the schedule");
+    assert_eq!(steppers.len(), weights.len());
+    if steppers.is_empty() {
+        return Vec::new();
+    }
+    let half_a2 = steppers[0].half_a2;
+    // One form for the whole batch: the sums of a batch must not depend on which other systems it holds.
+    let split = form == Form::Best && steppers.iter().all(|s| s.split.is_some());
+    let (reference, _) = reference.as_chunks::<N>();
+    let (rows, _) = sums.as_chunks_mut::<N>();
+    let mut groups: Vec<Group<N>> =
+        steppers.chunks(LANES).zip(weights.chunks(LANES)).map(|(s, w)| Group::new(s, w, split)).collect();
+    for (s, &w) in steppers.iter().zip(weights) {
+        let block: &mut [[f64; N]] = &mut rows[..4];
+        for i in 0..N {
+            let d = s.initial_displacement[i] - reference[0][i];
+            block[0][i] += w * d;
+            block[1][i] += w * d * d;
+            block[2][i] += w * d * d * d;
+            block[3][i] += w * d * d * d * d;
+        }
+    }
+    let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); TILE_STEPS];
+    let mut tile_start = 0;
+    while tile_start < steps {
+        let tile_end = (tile_start + TILE_STEPS).min(steps);
+        let first = plan.segments.partition_point(|seg| seg.end <= tile_start);
+        let segments = &plan.segments[first..];
+        let tile = Tile { segments, start: tile_start, end: tile_end, reference, half_a2 };
+        for block in lane_sums.iter_mut() {
+            **block = [[[0.0; LANES]; N]; 4];
+        }
+        for group in groups.iter_mut() {
+            match (group as &mut dyn std::any::Any).downcast_mut::<Group<8>>() {
+                // The gear's size gets the hot loop compiled per instruction set; other sizes the portable build.
+                Some(eight) => {
+                    let (ref8, _) = reference.as_flattened().as_chunks::<8>();
+                    let lanes8 = (&mut lane_sums as &mut dyn std::any::Any)
+                        .downcast_mut::<Vec<Aligned<[[Lanes; 8]; 4]>>>()
+                        .expect("same N");
+                    tile_eight(
+                        eight,
+                        Tile { segments, start: tile_start, end: tile_end, reference: ref8, half_a2 },
+                        lanes8,
+                        simd,
+                    )
+                }
+                None => portable::tile(group, tile, &mut lane_sums),
+            }
+        }
+        for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
+            let point = tile_start + 1 + offset;
+            for (power, row) in block.iter().enumerate() {
+                let target = &mut rows[4 * point + power];
+                for i in 0..N {
+                    target[i] += row[i].iter().sum::<f64>();
+                }
+            }
+        }
+        tile_start = tile_end;
+    }
+    let mut outcomes = Vec::with_capacity(steppers.len());
+    for (g, group) in groups.iter().enumerate() {
+        let state = &group.state;
+        for l in 0..group.used {
+            let bound = steppers[g * LANES + l].bound;
+            let mut worst = (0..N).map(|i| state.peak[i][l]).fold(0.0_f64, f64::max);
+            // The running peak skips NaN, so a NaN that appeared along the way is caught through the final state.
+            if (0..N).any(|i| !state.u[i][l].is_finite() || !state.v[i][l].is_finite()) {
+                worst = f64::NAN;
+            }
+            outcomes.push(if worst.is_finite() && worst <= bound {
+                Ok(())
+            } else {
+                Err(DynamicsError::Diverged { step: steps, magnitude: worst, bound })
+            });
+        }
+    }
+    outcomes
+}
+
+/// Whether the AVX-512 kernels can run on this CPU (checked at run time: the binary runs on any x86-64).
+pub(super) fn avx512_detected() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`portable::tile`] for N = 8, in AVX-512 when `simd` allows it and the CPU has it.
+fn tile_eight(g: &mut Group<8>, tile: Tile<'_, 8>, lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>], simd: bool) {
+    if simd && avx512_detected() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use super::{avx512, lanes::Ops};
+            let Group { ops, state, .. } = g;
+            match ops {
+                // SAFETY: `avx512::dense` needs nothing but AVX-512F, and `avx512_detected` has just found it on
+                // this CPU.
+                Ops::Dense(d) => unsafe { avx512::dense(d, state, tile, lane_sums) },
+                // SAFETY: `avx512::split` needs nothing but AVX-512F, found on this CPU just above.
+                Ops::Split(s) => unsafe { avx512::split(s, state, tile, lane_sums) },
+            }
+            return;
+        }
+    }
+    portable::tile(g, tile, lane_sums)
+}

@@ -1,0 +1,155 @@
+//! The lane layout: up to [`LANES`] systems side by side in structure-of-arrays form, every array
+//! cache-line aligned ([`Aligned`]), and a [`Group`] built from the systems' [`Stepper`]s.
+
+use super::split::Fused;
+use super::Stepper;
+
+/// Systems integrated side by side: lane l of every array belongs to system l of the group.
+pub(super) const LANES: usize = 8;
+/// One coordinate of a group: its value in each lane.
+pub(super) type Lanes = [f64; LANES];
+
+/// A cache-line-aligned value: every 64-byte vector load of the kernel then touches one cache line, not two
+/// (an 8-byte-aligned `[f64; 8]` straddles lines almost always, which halves load throughput and more).
+/// The speed depends on it, correctness does not: the AVX-512 kernels load and store with the unaligned
+/// instructions, which cost the same as the aligned ones on an aligned address (see `avx512`).
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+pub(super) struct Aligned<T>(pub(super) T);
+
+impl<T> std::ops::Deref for Aligned<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+impl<T> std::ops::DerefMut for Aligned<T> {
+    fn deref_mut(&mut self) -> &mut T {
+        &mut self.0
+    }
+}
+
+/// One coordinate-indexed vector of a group: entry i, lane l.
+pub(super) type Coords<const N: usize> = Aligned<[Lanes; N]>;
+
+/// The dense operators of a group, lane-interleaved.
+pub(super) struct Dense<const N: usize> {
+    pub(super) transition: Vec<Aligned<[[Lanes; N]; N]>>,
+    pub(super) velocity_gain: Vec<Aligned<[[Lanes; N]; N]>>,
+    pub(super) forcing: Vec<Coords<N>>,
+}
+
+/// The split operators of a group ([`Fused`]'s fields), lane-interleaved.
+pub(super) struct SplitLanes<const N: usize> {
+    pub(super) position_diag: Coords<N>,
+    pub(super) position_pair: Coords<N>,
+    pub(super) velocity_diag: Coords<N>,
+    pub(super) velocity_pair: Coords<N>,
+    pub(super) line: Coords<N>,
+    pub(super) velocity_dot: Coords<N>,
+    pub(super) shift: Vec<Coords<N>>,
+    pub(super) mesh: Vec<Coords<N>>,
+    pub(super) position_dot: Vec<Coords<N>>,
+    pub(super) offset: Vec<Aligned<Lanes>>,
+    pub(super) correction: Vec<Coords<N>>,
+}
+
+/// The operators of a group, in the form the whole batch uses.
+pub(super) enum Ops<const N: usize> {
+    /// `u' = P u + R v + f`.
+    Dense(Dense<N>),
+    /// The folded split step.
+    Split(SplitLanes<N>),
+}
+
+/// The running state of a group.
+pub(super) struct State<const N: usize> {
+    pub(super) weight: Aligned<Lanes>,
+    pub(super) u: Coords<N>,
+    pub(super) v: Coords<N>,
+    pub(super) peak: Coords<N>,
+}
+
+/// Up to [`LANES`] systems in structure-of-arrays form: a step for all of them is vertical fused
+/// multiply-adds with no shuffles, which is what makes the batch fast.
+pub(super) struct Group<const N: usize> {
+    pub(super) ops: Ops<N>,
+    pub(super) state: State<N>,
+    /// How many lanes hold real systems (the rest repeat lane 0 with weight 0).
+    pub(super) used: usize,
+}
+
+impl<const N: usize> Group<N> {
+    /// The group of `steppers` (at most [`LANES`]) with their `weights`, in the split form if `split` (then
+    /// every stepper has one) and the dense form otherwise.
+    pub(super) fn new(steppers: &[Stepper<N>], weights: &[f64], split: bool) -> Self {
+        let lane = |l: usize| if l < steppers.len() { l } else { 0 };
+        let matrices = |pick: &dyn Fn(&Stepper<N>) -> &Vec<[[f64; N]; N]>| -> Vec<Aligned<[[Lanes; N]; N]>> {
+            (0..pick(&steppers[0]).len())
+                .map(|m| {
+                    let mut out = [[[0.0; LANES]; N]; N];
+                    for (k, col) in out.iter_mut().enumerate() {
+                        for (i, x) in col.iter_mut().enumerate() {
+                            for (l, y) in x.iter_mut().enumerate() {
+                                *y = pick(&steppers[lane(l)])[m][k][i];
+                            }
+                        }
+                    }
+                    Aligned(out)
+                })
+                .collect()
+        };
+        let vectors = |pick: &dyn Fn(&Stepper<N>) -> [f64; N]| -> Coords<N> {
+            let mut out = [[0.0; LANES]; N];
+            for (i, x) in out.iter_mut().enumerate() {
+                for (l, y) in x.iter_mut().enumerate() {
+                    *y = pick(&steppers[lane(l)])[i];
+                }
+            }
+            Aligned(out)
+        };
+        let ops = if split {
+            fn sp<const N: usize>(s: &Stepper<N>) -> &Fused<N> {
+                s.split.as_ref().expect("every stepper of a split batch has one")
+            }
+            let lists = |pick: &dyn Fn(&Fused<N>) -> &Vec<[f64; N]>| -> Vec<Coords<N>> {
+                (0..pick(sp(&steppers[0])).len()).map(|m| vectors(&|s| pick(sp(s))[m])).collect()
+            };
+            let offset = (0..sp(&steppers[0]).offset.len())
+                .map(|m| Aligned(std::array::from_fn(|l| sp(&steppers[lane(l)]).offset[m])))
+                .collect();
+            Ops::Split(SplitLanes {
+                position_diag: vectors(&|s| sp(s).position_diag),
+                position_pair: vectors(&|s| sp(s).position_pair),
+                velocity_diag: vectors(&|s| sp(s).velocity_diag),
+                velocity_pair: vectors(&|s| sp(s).velocity_pair),
+                line: vectors(&|s| sp(s).line),
+                velocity_dot: vectors(&|s| sp(s).velocity_dot),
+                shift: lists(&|s| &s.shift),
+                mesh: lists(&|s| &s.mesh),
+                position_dot: lists(&|s| &s.position_dot),
+                offset,
+                correction: lists(&|s| &s.correction),
+            })
+        } else {
+            Ops::Dense(Dense {
+                transition: matrices(&|s| &s.transition),
+                velocity_gain: matrices(&|s| &s.velocity_gain),
+                forcing: (0..steppers[0].forcing.len()).map(|m| vectors(&|s| s.forcing[m])).collect(),
+            })
+        };
+        let mut weight = [0.0; LANES];
+        weight[..weights.len()].copy_from_slice(weights);
+        Group {
+            ops,
+            state: State {
+                weight: Aligned(weight),
+                u: vectors(&|s| s.initial_displacement),
+                v: vectors(&|s| s.initial_velocity),
+                peak: Aligned([[0.0; LANES]; N]),
+            },
+            used: steppers.len(),
+        }
+    }
+}

@@ -1,0 +1,111 @@
+//! The Newmark step of [`super::newmark`] for many small systems, one after another, accumulating the
+//! power sums of their trajectories as it goes (Monte Carlo and collocation never store a path).
+//!
+//! Two forms of the same step. The dense form applies the precomputed operators of [`super::Integrator`]:
+//! `u' = P u + R v + f`, two N x N products. The split form is for systems like the gear, whose matrices are
+//! 2x2-block-diagonal except for one rank-one term that switches with the level (the mesh, `k_l L L^T`):
+//! with `K_l = Kb + kappa_l L L^T`, `Khat_l = S + mu_l L L^T` (Kb, S 2x2-block-diagonal) and M diagonal, the
+//! step from level l to l' in increment form is
+//!
+//! `y = a2 M v + g_l + g_l' - 2 Kb u - (kappa_l + kappa_l') L (L . u)`, `z = S^-1 y`,
+//! `du = z - c_l' (L . z)`, `u' = u + du`, `v' = (2/dt) du - v`
+//!
+//! (`Khat_l' du = y`: the effective-stiffness equation minus `Khat_l' u`; Sherman-Morrison gives
+//! `c_l' = mu_l' S^-1 L / (1 + mu_l' L^T S^-1 L)`); the kernels run it folded ([`Fused`](split::Fused)).
+//! About 8 N fused multiply-adds instead of 2 N^2, a third of the operator data, and more accurate than
+//! `P u`: the large `a0 M u` never forms, so rounding is relative to the increment, not to u.
+//! [`Stepper::new`] finds the split from the matrices alone (checking it reproduces them to round-off, and
+//! the dense operators to 1e-10) and falls back to the dense form for any system without it.
+//!
+//! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector; the hot loops are compiled for
+//! AVX-512 when the processor has it (checked at run time), so the binary runs on any x86-64.
+//!
+//! What lives where:
+//! - `split.rs`: finding the split form from the matrices (the 2x2 blocks and the rank-one term, the block
+//!   solve, the Sherman-Morrison correction), folding it, and checking it against the dense operators;
+//! - `lanes.rs`: the lane layout, eight systems side by side in cache-line-aligned structure-of-arrays form;
+//! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the choice of
+//!   kernel (AVX-512 only where the CPU has it, checked at run time);
+//! - `avx512.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
+//! - this file: [`Stepper`], a system's operators in both forms; `tests.rs`: the tests of them all.
+
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+mod driver;
+mod lanes;
+mod portable;
+mod split;
+#[cfg(test)]
+mod tests;
+
+pub use driver::{accumulate_batch, StepPlan};
+
+use super::{DynamicsError, Integrator, LinearSystem, Schedule};
+use split::Fused;
+
+/// Step operators of one N-DOF system, column-major fixed-size arrays.
+#[derive(Clone)]
+pub struct Stepper<const N: usize> {
+    /// `transition[pair][k]`: column k of P for the level pair.
+    transition: Vec<[[f64; N]; N]>,
+    /// `velocity_gain[level][k]`: column k of R for the destination level.
+    velocity_gain: Vec<[[f64; N]; N]>,
+    /// `forcing[pair]`.
+    forcing: Vec<[f64; N]>,
+    /// The split form of the step, when the system has one.
+    split: Option<Fused<N>>,
+    initial_displacement: [f64; N],
+    initial_velocity: [f64; N],
+    half_a2: f64,
+    bound: f64,
+}
+
+impl<const N: usize> Stepper<N> {
+    /// Builds the step operators (the same ones the reference integrator uses).
+    pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
+        if system.dof() != N {
+            return Err(DynamicsError::Shape(format!("a {N}-DOF stepper for a {}-DOF system", system.dof())));
+        }
+        let integrator = Integrator::new(system, schedule)?;
+        let parts = integrator.parts();
+        let columns = |m: &nalgebra::DMatrix<f64>| {
+            let mut out = [[0.0; N]; N];
+            for (k, col) in out.iter_mut().enumerate() {
+                for (i, x) in col.iter_mut().enumerate() {
+                    *x = m[(i, k)];
+                }
+            }
+            out
+        };
+        let vector = |v: &nalgebra::DVector<f64>| {
+            let mut out = [0.0; N];
+            out.copy_from_slice(v.as_slice());
+            out
+        };
+        let transition: Vec<[[f64; N]; N]> = parts.transition.iter().map(columns).collect();
+        let velocity_gain: Vec<[[f64; N]; N]> = parts.velocity_gain.iter().map(columns).collect();
+        let forcing: Vec<[f64; N]> = parts.forcing.iter().map(vector).collect();
+        let split = split::find(system, schedule.dt, &transition, &velocity_gain, &forcing);
+        Ok(Stepper {
+            transition,
+            velocity_gain,
+            forcing,
+            split,
+            initial_displacement: vector(parts.initial_displacement),
+            initial_velocity: vector(parts.initial_velocity),
+            half_a2: parts.half_a2,
+            bound: parts.bound,
+        })
+    }
+
+    /// Integrates this one system and adds its power sums (see [`accumulate_batch`]).
+    pub fn accumulate(
+        &self,
+        plan: &StepPlan,
+        reference: &[f64],
+        weight: f64,
+        sums: &mut [f64],
+    ) -> Result<(), DynamicsError> {
+        accumulate_batch(std::slice::from_ref(self), &[weight], plan, reference, sums).pop().expect("one outcome")
+    }
+}

@@ -1,0 +1,147 @@
+//! The portable kernels: a group's steps as plain loops over coordinates and lanes, for every N and for
+//! CPUs without AVX-512. Every multiply-add that the AVX-512 kernels fuse is an explicit `mul_add` here, and
+//! every sum runs in the same order, so both give the same bits.
+
+use super::driver::{Segment, Tile};
+use super::lanes::{Aligned, Dense, Group, Lanes, Ops, SplitLanes, LANES};
+
+/// One tile of one group, segment by segment.
+#[inline(always)]
+pub(super) fn tile<const N: usize>(g: &mut Group<N>, tile: Tile<'_, N>, lane_sums: &mut [Aligned<[[Lanes; N]; 4]>]) {
+    let Group { ops, state, .. } = g;
+    let (mut u, mut v) = (state.u.0, state.v.0);
+    let w = state.weight.0;
+    let Tile { start, reference, half_a2, .. } = tile;
+    for (seg, steps) in tile.runs() {
+        let refs = &reference[steps.start + 1..steps.end + 1];
+        let acc = &mut lane_sums[steps.start - start..steps.end - start];
+        for (rf, block) in refs.iter().zip(acc.iter_mut()) {
+            match ops {
+                Ops::Dense(d) => dense_step(d, seg, &mut u, &mut v, half_a2),
+                Ops::Split(s) => split_step(s, seg, &mut u, &mut v, half_a2),
+            }
+            add_powers(&u, &w, rf, block);
+        }
+    }
+    // Divergence is judged on |u| at tile ends: exponential growth cannot pass the bound and fall back within
+    // a tile, and checking every step would cost a register file the step loop needs.
+    for (peak, row) in state.peak.iter_mut().zip(&u) {
+        for (p, x) in peak.iter_mut().zip(row) {
+            let a = x.abs();
+            *p = if a > *p { a } else { *p };
+        }
+    }
+    (state.u.0, state.v.0) = (u, v);
+}
+
+/// Adds one point's weighted powers of `u - reference` into its block of the tile.
+#[inline(always)]
+fn add_powers<const N: usize>(u: &[Lanes; N], w: &Lanes, rf: &[f64; N], block: &mut Aligned<[[Lanes; N]; 4]>) {
+    let [s1, s2, s3, s4] = &mut block.0;
+    for i in 0..N {
+        for l in 0..LANES {
+            let d = u[i][l] - rf[i];
+            let wd = w[l] * d;
+            let wd2 = wd * d;
+            s1[i][l] += wd;
+            s2[i][l] += wd2;
+            s3[i][l] = wd2.mul_add(d, s3[i][l]);
+            s4[i][l] = (wd2 * d).mul_add(d, s4[i][l]);
+        }
+    }
+}
+
+/// One dense step of a group: `u' = P u + R v + f`, the position and velocity terms in separate chains.
+#[inline(always)]
+fn dense_step<const N: usize>(d: &Dense<N>, seg: &Segment, u: &mut [Lanes; N], v: &mut [Lanes; N], half_a2: f64) {
+    let p = &d.transition[seg.pair as usize];
+    let r = &d.velocity_gain[seg.to as usize];
+    let mut next = d.forcing[seg.pair as usize].0;
+    let mut from_velocity = [[0.0; LANES]; N];
+    for i in 0..N {
+        for l in 0..LANES {
+            from_velocity[i][l] = r[0][i][l] * v[0][l];
+        }
+    }
+    for k in 0..N {
+        for i in 0..N {
+            for l in 0..LANES {
+                next[i][l] = p[k][i][l].mul_add(u[k][l], next[i][l]);
+                if k > 0 {
+                    from_velocity[i][l] = r[k][i][l].mul_add(v[k][l], from_velocity[i][l]);
+                }
+            }
+        }
+    }
+    for i in 0..N {
+        for l in 0..LANES {
+            next[i][l] += from_velocity[i][l];
+        }
+    }
+    for i in 0..N {
+        for l in 0..LANES {
+            v[i][l] = half_a2 * (next[i][l] - u[i][l]) - v[i][l];
+        }
+    }
+    *u = next;
+}
+
+/// `L . x` per lane: the N/2 partial products `L_2m x_2m + L_2m+1 x_2m+1`, added in [`tree_sum`]'s order.
+#[inline(always)]
+fn dot<const N: usize>(line: &[Lanes; N], x: &[Lanes; N]) -> Lanes {
+    std::array::from_fn(|l| {
+        let mut parts = [0.0; N];
+        for m in 0..N / 2 {
+            parts[m] = line[2 * m + 1][l].mul_add(x[2 * m + 1][l], line[2 * m][l] * x[2 * m][l]);
+        }
+        tree_sum(&parts[..N / 2])
+    })
+}
+
+/// One split step of a group: the [module doc](super)'s formula, [`Fused::step`](super::split::Fused::step)
+/// lane by lane.
+#[inline(always)]
+fn split_step<const N: usize>(s: &SplitLanes<N>, seg: &Segment, u: &mut [Lanes; N], v: &mut [Lanes; N], half_a2: f64) {
+    let pair = seg.pair as usize;
+    let (shift, mesh, position_dot) = (&s.shift[pair], &s.mesh[pair], &s.position_dot[pair]);
+    let (offset, correction) = (&s.offset[pair], &s.correction[seg.to as usize]);
+    let sum = dot(&s.line, u);
+    let t: Lanes = std::array::from_fn(|l| {
+        let mut parts = [0.0; N];
+        for (m, part) in parts.iter_mut().enumerate().take(N / 2) {
+            let (a, b) = (2 * m, 2 * m + 1);
+            let x = position_dot[a][l] * u[a][l];
+            let x = position_dot[b][l].mul_add(u[b][l], x);
+            let x = s.velocity_dot[a][l].mul_add(v[a][l], x);
+            *part = s.velocity_dot[b][l].mul_add(v[b][l], x);
+        }
+        tree_sum(&parts[..N / 2]) + offset[l]
+    });
+    let mut increment = [[0.0; LANES]; N];
+    for i in 0..N {
+        for l in 0..LANES {
+            let du = s.position_diag[i][l].mul_add(u[i][l], shift[i][l]);
+            let du = s.position_pair[i][l].mul_add(u[i ^ 1][l], du);
+            let du = s.velocity_diag[i][l].mul_add(v[i][l], du);
+            let du = s.velocity_pair[i][l].mul_add(v[i ^ 1][l], du);
+            let du = mesh[i][l].mul_add(sum[l], du);
+            increment[i][l] = (-correction[i][l]).mul_add(t[l], du);
+        }
+    }
+    for i in 0..N {
+        for l in 0..LANES {
+            v[i][l] = half_a2.mul_add(increment[i][l], -v[i][l]);
+            u[i][l] += increment[i][l];
+        }
+    }
+}
+
+/// The pairwise sum of N/2 partial dot products, in a fixed tree (both kernels add in this order).
+#[inline(always)]
+fn tree_sum(parts: &[f64]) -> f64 {
+    match parts.len() {
+        0 => 0.0,
+        1 => parts[0],
+        n => tree_sum(&parts[..n / 2]) + tree_sum(&parts[n / 2..]),
+    }
+}

@@ -1,0 +1,254 @@
+//! The split form of one system's step (see the [module doc](super)): finding it from the matrices (the 2x2
+//! blocks, the rank-one mesh term, the block solve and the Sherman-Morrison correction), folding it into the
+//! coefficients the kernels run ([`Fused`]), and checking it against the dense operators before it is used.
+
+use crate::dynamics::{LinearSystem, NewmarkConstants};
+
+/// The split form of `system`'s step of `dt`, folded, if the system has one and it reproduces the dense
+/// operators (`P`, `R` column-major, `f`; see [`Fused::agrees_with`]); `None` means the dense form.
+pub(super) fn find<const N: usize>(
+    system: &LinearSystem,
+    dt: f64,
+    transition: &[[[f64; N]; N]],
+    velocity_gain: &[[[f64; N]; N]],
+    forcing: &[[f64; N]],
+) -> Option<Fused<N>> {
+    Split::new(system, dt).map(|s| s.fuse()).filter(|s| s.agrees_with(transition, velocity_gain, forcing))
+}
+
+/// The split step of one system (see the [module doc](super)). Coordinates pair up as `(2m, 2m + 1)`: row i of a
+/// 2x2-block-diagonal matrix is its diagonal entry and the entry at the partner `i ^ 1`.
+#[derive(Clone)]
+struct Split<const N: usize> {
+    /// `-2 Kb`, diagonal and partner entries of each row.
+    stiffness_diag: [f64; N],
+    stiffness_pair: [f64; N],
+    /// S^-1, likewise.
+    solve_diag: [f64; N],
+    solve_pair: [f64; N],
+    /// `a2 M` (diagonal).
+    momentum: [f64; N],
+    /// The rank-one direction L.
+    line: [f64; N],
+    /// `mesh[pair] = -(kappa_l + kappa_l') L` for a step from level l to l'.
+    mesh: Vec<[f64; N]>,
+    /// `correction[l'] = c_l'` for a step into level l'.
+    correction: Vec<[f64; N]>,
+    /// `load[pair] = g_l + g_l'` (the dynamic loads of the two levels).
+    load: Vec<[f64; N]>,
+}
+
+/// The split step with its two stages folded into one, the form the kernels run:
+///
+/// `du = f + W u + V v + lambda s - c_l' t`, `s = L . u`, `t = a . u + b . v + e`
+///
+/// (`W = S^-1 (-2 Kb)`, `V = S^-1 a2 M`, `f = S^-1 g`, `lambda = S^-1 mesh`; `t = L . z` expanded in u and v).
+/// Both dot products depend only on the state, not on each other, which shortens the dependent chain of a
+/// step from five stages to three.
+#[derive(Clone)]
+pub(super) struct Fused<const N: usize> {
+    /// W, diagonal and partner entries of each row.
+    pub(super) position_diag: [f64; N],
+    pub(super) position_pair: [f64; N],
+    /// V, likewise.
+    pub(super) velocity_diag: [f64; N],
+    pub(super) velocity_pair: [f64; N],
+    /// L.
+    pub(super) line: [f64; N],
+    /// b.
+    pub(super) velocity_dot: [f64; N],
+    /// Per level pair: f, lambda, a, e.
+    pub(super) shift: Vec<[f64; N]>,
+    pub(super) mesh: Vec<[f64; N]>,
+    pub(super) position_dot: Vec<[f64; N]>,
+    pub(super) offset: Vec<f64>,
+    /// Per destination level: c.
+    pub(super) correction: Vec<[f64; N]>,
+}
+
+impl<const N: usize> Split<N> {
+    /// The folded coefficients (see [`Fused`]).
+    fn fuse(&self) -> Fused<N> {
+        let (sd, sp) = (&self.solve_diag, &self.solve_pair);
+        let (kd, kp, m) = (&self.stiffness_diag, &self.stiffness_pair, &self.momentum);
+        let solve = |x: &[f64; N]| -> [f64; N] { std::array::from_fn(|i| sd[i] * x[i] + sp[i] * x[i ^ 1]) };
+        // r = S^-T L, so that L . (S^-1 y) = r . y.
+        let r: [f64; N] = std::array::from_fn(|k| self.line[k] * sd[k] + self.line[k ^ 1] * sp[k ^ 1]);
+        let dot = |a: &[f64; N], b: &[f64; N]| (0..N).map(|i| a[i] * b[i]).sum::<f64>();
+        Fused {
+            position_diag: std::array::from_fn(|i| sd[i] * kd[i] + sp[i] * kp[i ^ 1]),
+            position_pair: std::array::from_fn(|i| sd[i] * kp[i] + sp[i] * kd[i ^ 1]),
+            velocity_diag: std::array::from_fn(|i| sd[i] * m[i]),
+            velocity_pair: std::array::from_fn(|i| sp[i] * m[i ^ 1]),
+            line: self.line,
+            velocity_dot: std::array::from_fn(|j| r[j] * m[j]),
+            shift: self.load.iter().map(solve).collect(),
+            mesh: self.mesh.iter().map(solve).collect(),
+            position_dot: self
+                .mesh
+                .iter()
+                .map(|rho| {
+                    let along = dot(&r, rho);
+                    std::array::from_fn(|j| r[j] * kd[j] + r[j ^ 1] * kp[j ^ 1] + along * self.line[j])
+                })
+                .collect(),
+            offset: self.load.iter().map(|g| dot(&r, g)).collect(),
+            correction: self.correction.clone(),
+        }
+    }
+}
+
+/// How far a matrix may be from the split form, relative to its largest entry: a few roundings of the
+/// arithmetic that built it. Dropping a remainder this small perturbs the step at round-off.
+const SPLIT_TOLERANCE: f64 = 1e-13;
+
+/// How closely the split step must reproduce the dense operators (relative to their largest entry) for the
+/// split to be used: far looser than its round-off (1e-15), far tighter than any mistake.
+const SPLIT_CHECK: f64 = 1e-10;
+
+impl<const N: usize> Split<N> {
+    /// The split form of `system`'s step of `dt`, if its matrices have it (see the [module doc](super)).
+    fn new(system: &LinearSystem, dt: f64) -> Option<Self> {
+        use nalgebra::{DMatrix, DVector};
+        if !N.is_multiple_of(2) || system.dof() != N {
+            return None;
+        }
+        let off_block = |i: usize, j: usize| i / 2 != j / 2;
+        let mass = &system.mass;
+        if (0..N).any(|i| (0..N).any(|j| i != j && mass[(i, j)] != 0.0)) {
+            return None;
+        }
+        let c = NewmarkConstants::new(dt);
+        let levels = system.stiffness.len();
+        let k0 = &system.stiffness[0];
+        // The switching term: every level differs from level 0 by a multiple of one L L^T.
+        let diffs: Vec<DMatrix<f64>> = system.stiffness.iter().map(|k| k - k0).collect();
+        let widest = diffs.iter().max_by(|a, b| a.amax().total_cmp(&b.amax())).expect("at least one level");
+        let mut line = DVector::<f64>::zeros(N);
+        let mut delta = vec![0.0; levels];
+        if widest.amax() > 0.0 {
+            let j = (0..N).max_by(|&a, &b| widest[(a, a)].abs().total_cmp(&widest[(b, b)].abs())).expect("N > 0");
+            if widest[(j, j)] == 0.0 {
+                return None;
+            }
+            line = widest.column(j) / widest[(j, j)].abs().sqrt();
+            let llt = &line * line.transpose();
+            for (d, diff) in delta.iter_mut().zip(&diffs) {
+                *d = diff[(j, j)] / llt[(j, j)];
+                if (diff - &llt * *d).amax() > SPLIT_TOLERANCE * widest.amax() {
+                    return None;
+                }
+            }
+        }
+        let llt = &line * line.transpose();
+        // X = (its 2x2 blocks) + coefficient L L^T, the coefficient fitted on the entries off the blocks.
+        let split = |x: &DMatrix<f64>| -> Option<(f64, DMatrix<f64>)> {
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 0..N {
+                for j in (0..N).filter(|&j| off_block(i, j)) {
+                    num += x[(i, j)] * llt[(i, j)];
+                    den += llt[(i, j)] * llt[(i, j)];
+                }
+            }
+            let coefficient = if den > 0.0 { num / den } else { 0.0 };
+            let rest = x - &llt * coefficient;
+            let worst = (0..N).flat_map(|i| (0..N).map(move |j| (i, j))).filter(|&(i, j)| off_block(i, j));
+            if worst.map(|(i, j)| rest[(i, j)].abs()).fold(0.0, f64::max) > SPLIT_TOLERANCE * x.amax() {
+                return None;
+            }
+            Some((coefficient, rest))
+        };
+        let inertial = mass * c.a0 + &system.damping * c.a1;
+        let (mu0, s) = split(&(&inertial + k0))?;
+        let (kappa0, kb) = split(k0)?;
+        let mut out = Split {
+            stiffness_diag: [0.0; N],
+            stiffness_pair: [0.0; N],
+            solve_diag: [0.0; N],
+            solve_pair: [0.0; N],
+            momentum: [0.0; N],
+            line: [0.0; N],
+            mesh: Vec::with_capacity(levels * levels),
+            correction: Vec::with_capacity(levels),
+            load: Vec::with_capacity(levels * levels),
+        };
+        for b in (0..N).step_by(2) {
+            let (a, ab, ba, d) = (s[(b, b)], s[(b, b + 1)], s[(b + 1, b)], s[(b + 1, b + 1)]);
+            let det = a * d - ab * ba;
+            if !(det.is_finite() && det != 0.0) {
+                return None;
+            }
+            (out.solve_diag[b], out.solve_pair[b]) = (d / det, -ab / det);
+            (out.solve_diag[b + 1], out.solve_pair[b + 1]) = (a / det, -ba / det);
+        }
+        for i in 0..N {
+            (out.stiffness_diag[i], out.stiffness_pair[i]) = (-2.0 * kb[(i, i)], -2.0 * kb[(i, i ^ 1)]);
+            out.momentum[i] = c.a2 * mass[(i, i)];
+            out.line[i] = line[i];
+        }
+        let solved_line: [f64; N] =
+            std::array::from_fn(|i| out.solve_diag[i] * out.line[i] + out.solve_pair[i] * out.line[i ^ 1]);
+        let reach: f64 = (0..N).map(|i| out.line[i] * solved_line[i]).sum();
+        for &d in &delta {
+            let mu = mu0 + d;
+            let denominator = 1.0 + mu * reach;
+            if !(denominator.is_finite() && denominator != 0.0) {
+                return None;
+            }
+            out.correction.push(std::array::from_fn(|i| mu / denominator * solved_line[i]));
+        }
+        for &from in &delta {
+            for &to in &delta {
+                let kappa = (kappa0 + from) + (kappa0 + to);
+                out.mesh.push(std::array::from_fn(|i| -kappa * out.line[i]));
+            }
+        }
+        let loads: Vec<DVector<f64>> = (0..levels).map(|l| system.dynamic_load(l)).collect();
+        for from in &loads {
+            for to in &loads {
+                out.load.push(std::array::from_fn(|i| from[i] + to[i]));
+            }
+        }
+        Some(out)
+    }
+}
+
+impl<const N: usize> Fused<N> {
+    /// The increment `u' - u` of one step from level `from` to level `to` (for the check; plain arithmetic,
+    /// which is exact enough for it and, unlike `mul_add` without a hardware FMA in the build, cheap).
+    fn step(&self, from: usize, to: usize, u: &[f64; N], v: &[f64; N], load: bool) -> [f64; N] {
+        let pair = from * self.correction.len() + to;
+        let dot = |a: &[f64; N], x: &[f64; N]| (0..N).map(|i| a[i] * x[i]).sum::<f64>();
+        let s = dot(&self.line, u);
+        let (f, e) = if load { (self.shift[pair], self.offset[pair]) } else { ([0.0; N], 0.0) };
+        let t = dot(&self.position_dot[pair], u) + dot(&self.velocity_dot, v) + e;
+        std::array::from_fn(|i| {
+            f[i] + self.position_diag[i] * u[i]
+                + self.position_pair[i] * u[i ^ 1]
+                + self.velocity_diag[i] * v[i]
+                + self.velocity_pair[i] * v[i ^ 1]
+                + self.mesh[pair][i] * s
+                - self.correction[to][i] * t
+        })
+    }
+
+    /// Whether this split reproduces the dense operators (`P`, `R` column by column and `f`) to [`SPLIT_CHECK`].
+    fn agrees_with(&self, transition: &[[[f64; N]; N]], velocity_gain: &[[[f64; N]; N]], forcing: &[[f64; N]]) -> bool {
+        let levels = self.correction.len();
+        let amax = |x: &[f64]| x.iter().fold(0.0_f64, |m, y| m.max(y.abs()));
+        let close = |a: &[f64; N], b: &[f64; N], tolerance: f64| (0..N).all(|i| (a[i] - b[i]).abs() <= tolerance);
+        let zero = [0.0; N];
+        (0..levels * levels).all(|pair| {
+            let (from, to) = (pair / levels, pair % levels);
+            let (p, r) = (&transition[pair], &velocity_gain[to]);
+            let (p_tol, r_tol) = (SPLIT_CHECK * amax(p.as_flattened()), SPLIT_CHECK * amax(r.as_flattened()));
+            close(&self.step(from, to, &zero, &zero, true), &forcing[pair], SPLIT_CHECK * amax(&forcing[pair]))
+                && (0..N).all(|k| {
+                    let e: [f64; N] = std::array::from_fn(|i| if i == k { 1.0 } else { 0.0 });
+                    let column = self.step(from, to, &e, &zero, false);
+                    close(&std::array::from_fn(|i| e[i] + column[i]), &p[k], p_tol)
+                        && close(&self.step(from, to, &zero, &e, false), &r[k], r_tol)
+                })
+        })
+    }
+}
