@@ -16,10 +16,20 @@ pub use system::{LinearSystem, Schedule};
 pub enum DynamicsError {
     /// The effective stiffness of a level could not be factorised.
     #[error("the effective stiffness matrix of level {level} is singular")]
-    Singular { level: usize },
+    Singular {
+        /// The stiffness level whose effective stiffness is singular.
+        level: usize,
+    },
     /// The response became non-finite or grew past the divergence bound.
     #[error("the response diverged at step {step} (|q| = {magnitude:e}, bound {bound:e})")]
-    Diverged { step: usize, magnitude: f64, bound: f64 },
+    Diverged {
+        /// The step at which it was detected.
+        step: usize,
+        /// The largest |q| seen (NaN if non-finite).
+        magnitude: f64,
+        /// The divergence bound it passed.
+        bound: f64,
+    },
     /// The matrices do not fit together.
     #[error("inconsistent system: {0}")]
     Shape(String),

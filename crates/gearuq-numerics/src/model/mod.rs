@@ -11,7 +11,14 @@ pub use params::{Domain, Parameter, ParameterSet, Variability};
 pub enum ModelError {
     /// A parameter lies outside its domain.
     #[error("{parameter} = {value}: {reason}")]
-    OutOfDomain { parameter: Parameter, value: f64, reason: String },
+    OutOfDomain {
+        /// The parameter.
+        parameter: Parameter,
+        /// Its value.
+        value: f64,
+        /// Why it is outside.
+        reason: String,
+    },
     /// The static problem has no unique solution.
     #[error("the static stiffness matrix is singular beyond its rigid-body mode")]
     SingularStatics,

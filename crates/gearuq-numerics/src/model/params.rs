@@ -22,7 +22,12 @@ pub enum Variability {
     Fixed(&'static str),
     /// May be uncertain. `matrices`: polynomial degree of M, C, K, F in this parameter (None: not polynomial);
     /// `static_state`: the same for the static deflection Qs.
-    Uncertain { matrices: Option<u32>, static_state: Option<u32> },
+    Uncertain {
+        /// Polynomial degree of M, C, K, F in the parameter (None: not polynomial).
+        matrices: Option<u32>,
+        /// Polynomial degree of the static deflection Qs (None: not polynomial).
+        static_state: Option<u32>,
+    },
 }
 
 macro_rules! parameters {

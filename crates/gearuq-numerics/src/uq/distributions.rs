@@ -8,9 +8,19 @@ use super::basis::Family;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Distribution {
     /// Gaussian with the given mean and standard deviation.
-    Normal { mean: f64, std: f64 },
+    Normal {
+        /// The mean.
+        mean: f64,
+        /// The standard deviation.
+        std: f64,
+    },
     /// Uniform on `[low, high]`.
-    Uniform { low: f64, high: f64 },
+    Uniform {
+        /// The lower end of the support.
+        low: f64,
+        /// The upper end of the support.
+        high: f64,
+    },
 }
 
 impl Distribution {

@@ -67,16 +67,39 @@ impl Control for Unattended {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Method {
     /// Intrusive Galerkin polynomial chaos of total order `order`.
-    Pc { order: usize },
+    Pc {
+        /// The total order of the basis.
+        order: usize,
+    },
     /// Monte Carlo with `samples` samples from the seeded generator.
-    MonteCarlo { samples: u64, seed: u64 },
+    MonteCarlo {
+        /// How many samples.
+        samples: u64,
+        /// The seed of the generator.
+        seed: u64,
+    },
     /// Tensor Gauss collocation with `nodes` nodes per germ.
-    Collocation { nodes: usize },
+    Collocation {
+        /// Gauss nodes per germ.
+        nodes: usize,
+    },
     /// Adaptive multi-element collocation to a relative L2 `tolerance`, within `max_runs` deterministic runs.
-    Adaptive { tolerance: f64, max_runs: u64 },
+    Adaptive {
+        /// The relative L2 tolerance.
+        tolerance: f64,
+        /// The most deterministic runs it may spend.
+        max_runs: u64,
+    },
     /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support;
     /// the exact period map, or the Newmark scheme's when `newmark`.
-    Stability { points: usize, sigmas: f64, newmark: bool },
+    Stability {
+        /// Grid values per parameter.
+        points: usize,
+        /// Half-width of the grid in standard deviations (normal inputs; uniform ones span their support).
+        sigmas: f64,
+        /// The Newmark scheme's period map instead of the exact one.
+        newmark: bool,
+    },
 }
 
 /// What to solve: the system, its inputs' distributions, the time grid and the coordinates to report.
@@ -154,7 +177,12 @@ pub enum Details {
 pub enum SolveError {
     /// The system could not be built at some input value.
     #[error("the model cannot be built at {at}: {reason}")]
-    Model { at: String, reason: String },
+    Model {
+        /// The inputs, as `name = value` pairs.
+        at: String,
+        /// Why the model could not be built.
+        reason: String,
+    },
     /// The response diverged.
     #[error("{0}")]
     Diverged(String),
