@@ -4,7 +4,7 @@
 # in headless Chromium (which installs Debian's chromium and its npm packages if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --locked
+cargo test --locked --workspace
 if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
   # The suites that go through the store, again on PostgreSQL (service_multiprocess, PostgreSQL-only, ran
   # above). Each TestServer gets a fresh database on the server the URL names.

@@ -12,5 +12,8 @@ fn checked_in_openapi_document_matches_the_router() {
         std::fs::write(&path, &json).unwrap();
     }
     let stored = std::fs::read_to_string(&path).expect("openapi/openapi.json exists (UPDATE_OPENAPI=1 to write it)");
-    assert!(stored == json, "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test it openapi_snapshot");
+    assert!(
+        stored == json,
+        "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test it openapi_snapshot"
+    );
 }

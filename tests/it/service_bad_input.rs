@@ -1,6 +1,5 @@
 //! A table of malformed requests: each gets a 4xx problem+json naming the field, and the server keeps serving.
 
-
 use crate::common::{config, small_spec, TestServer};
 use serde_json::{json, Value};
 

@@ -1,7 +1,6 @@
 //! kill -9 the real binary while jobs are queued and running; the next start finishes every job once, with
 //! the same result as an uninterrupted run.
 
-
 use std::time::{Duration, Instant};
 
 use crate::common::{free_port, run_cli, serve, wait_healthy};
@@ -18,8 +17,12 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
     wait_healthy(&client, &base).await;
     let mut ids = Vec::new();
     for seed in 0..6 {
-        let r =
-            client.post(format!("{base}/v1/jobs")).json(&crate::common::mc_spec("crash", 20000, seed)).send().await.unwrap();
+        let r = client
+            .post(format!("{base}/v1/jobs"))
+            .json(&crate::common::mc_spec("crash", 20000, seed))
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), 202);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
     }

@@ -1,6 +1,5 @@
 //! The life of a job over real HTTP: submit, follow, fetch, cancel, restart, idempotency, limits.
 
-
 use std::time::Duration;
 
 use crate::common::{config, example, example_json, long_spec, run_cli, run_cli_file, small_spec, TestServer};

@@ -1,7 +1,6 @@
 //! A stalled worker process (SIGSTOP) loses its lease to a second process; when it wakes (SIGCONT) it can
 //! overwrite nothing: the job ends succeeded once, on attempt 2, with the result of an uninterrupted run.
 
-
 use std::time::{Duration, Instant};
 
 use crate::common::{free_port, run_cli, serve, signal, wait_healthy};

@@ -1,6 +1,5 @@
 //! 1,000 concurrent submissions of small jobs on loopback: all stored, all succeed, none sees a database error.
 
-
 use std::time::{Duration, Instant};
 
 use crate::common::{config, TestServer};

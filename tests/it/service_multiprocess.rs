@@ -6,7 +6,6 @@
 //!
 //! Needs `GEARUQ_TEST_POSTGRES_URL` (scripts/postgres.sh prints one); without it the tests say they are skipped.
 
-
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -53,8 +52,12 @@ async fn fleet(client: &reqwest::Client, key: &str, workers: usize) -> Option<Fl
 
 async fn submit_all(client: &reqwest::Client, base: &str, jobs: u64) {
     for seed in 0..jobs {
-        let r =
-            client.post(format!("{base}/v1/jobs")).json(&crate::common::mc_spec("fleet", 2048, seed)).send().await.unwrap();
+        let r = client
+            .post(format!("{base}/v1/jobs"))
+            .json(&crate::common::mc_spec("fleet", 2048, seed))
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), 202, "{:?}", r.text().await);
     }
 }

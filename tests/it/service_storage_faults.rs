@@ -5,7 +5,6 @@
 //! `RAISE EXCEPTION` under `GEARUQ_TEST_BACKEND=postgres`), which fail exactly the writes a full disk or
 //! read-only file would.
 
-
 use std::time::Duration;
 
 use crate::common::{config, small_spec, TestServer};

@@ -2,7 +2,6 @@
 //! PostgreSQL with `GEARUQ_TEST_BACKEND=postgres`): fencing on the attempt, bounded attempts, leases,
 //! shutdown requeues and non-finite results, the same on both adapters.
 
-
 use std::sync::Arc;
 use std::time::Duration;
 

@@ -4,8 +4,7 @@
 use gearuq::dynamics::{LinearSystem, Schedule};
 use gearuq::model::{gear_system, schedule, GearModel, Parameter, ParameterSet, TimeGrid};
 use gearuq::uq::stability::{integrated_growth, max_multiplier, newmark_monodromy, reduced_system, spectral_radius};
-use gearuq::uq::{self, Details, Distribution, Method, ParametricSystem, Problem, Series, Smoothness, Unattended};
-use nalgebra::{DMatrix, DVector};
+use gearuq::uq::{self, Details, Distribution, Method, Problem, Series, Unattended};
 
 use crate::common::Oscillator;
 

@@ -25,10 +25,7 @@ pub fn gearuq(args: &[&str], database_url: &str) -> Child {
 /// `gearuq serve` on `127.0.0.1:PORT` over the SQLite file `db`, with `workers` workers and `lease_secs` leases.
 pub fn serve(db: &Path, port: u16, workers: u32, lease_secs: u32) -> Child {
     let (addr, workers, lease) = (format!("127.0.0.1:{port}"), workers.to_string(), lease_secs.to_string());
-    gearuq(
-        &["serve", "--addr", &addr, "--workers", &workers, "--lease-secs", &lease],
-        &super::database_url(db),
-    )
+    gearuq(&["serve", "--addr", &addr, "--workers", &workers, "--lease-secs", &lease], &super::database_url(db))
 }
 
 /// Sends `sig` (`-STOP`, `-CONT`, `-9`, ...) to process `pid`.
