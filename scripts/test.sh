@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every test: the Rust suites (unit, numerics, service integration through real HTTP), the store and service
-# suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, and the dashboard's end-to-end test
-# in headless Chromium (which installs Debian's chromium and its npm packages if missing).
+# suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, the Python client's tests against
+# the built service (in clients/python/.venv, made and filled from PyPI if missing), and the dashboard's
+# end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --locked
@@ -15,4 +16,6 @@ if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
 fi
+echo "== the Python client against the service"
+GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash clients/python/test.sh
 GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash tests/e2e/run.sh

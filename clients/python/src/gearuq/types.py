@@ -1,0 +1,314 @@
+"""The JSON shapes of the gearuq API as TypedDicts, named after the schemas of ``openapi/openapi.json``.
+
+``tests/test_types.py`` checks every class here against that document (property names, which are
+required, their JSON types), so the two cannot drift apart.
+
+Spec types (:class:`JobSpec` and what it holds) describe what a submission may contain: the service fills
+in defaults, so only the fields it insists on are required here (a solver's ``method`` and its size, a
+distribution's parameters). A job's ``spec`` comes back normalised, with every field present.
+
+Response types (:class:`JobData`, :class:`JobResult`, ...) are what the service answers; their required
+keys are exactly the schema's. ``JobData`` is the schema ``Job`` (the name :class:`gearuq.Job` is taken by
+the client's job object).
+"""
+
+from typing import Dict, List, Literal, Optional, TypedDict, Union
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+"""Where a job is in its life; the last three are final."""
+
+StabilityScheme = Literal["exact", "newmark"]
+"""Which period map a stability scan uses."""
+
+TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
+"""Statuses a job never leaves."""
+
+
+# --- the job spec (what a client submits) ---------------------------------------------------------------
+
+
+class TimeSpec(TypedDict, total=False):
+    """The time grid: whole mesh periods, a whole number of steps in each."""
+
+    mesh_periods: int
+    steps_per_period: int
+
+
+class NormalDistribution(TypedDict):
+    """A Gaussian distribution."""
+
+    kind: Literal["normal"]
+    mean: float
+    std: float
+
+
+class UniformDistribution(TypedDict):
+    """A uniform distribution on [low, high]."""
+
+    kind: Literal["uniform"]
+    low: float
+    high: float
+
+
+DistributionSpec = Union[NormalDistribution, UniformDistribution]
+"""A distribution of an uncertain parameter, tagged by ``kind``."""
+
+
+class UncertainSpec(TypedDict):
+    """One uncertain parameter: its API name and its distribution, in its own units."""
+
+    parameter: str
+    distribution: DistributionSpec
+
+
+class _PcRequired(TypedDict):
+    method: Literal["pc"]
+    order: int
+
+
+class PcSolver(_PcRequired, total=False):
+    """Intrusive Galerkin polynomial chaos of some order."""
+
+    label: str
+
+
+class _McRequired(TypedDict):
+    method: Literal["mc"]
+    samples: int
+
+
+class McSolver(_McRequired, total=False):
+    """Monte Carlo with some samples (seed 0 unless given)."""
+
+    seed: int
+    label: str
+
+
+class _CollocationRequired(TypedDict):
+    method: Literal["collocation"]
+    nodes: int
+
+
+class CollocationSolver(_CollocationRequired, total=False):
+    """Tensor Gauss collocation with some nodes per parameter."""
+
+    label: str
+
+
+class _AdaptiveRequired(TypedDict):
+    method: Literal["adaptive"]
+
+
+class AdaptiveSolver(_AdaptiveRequired, total=False):
+    """Adaptive multi-element collocation to a relative L2 tolerance, within a run budget."""
+
+    tolerance: float
+    max_runs: int
+    label: str
+
+
+class _StabilityRequired(TypedDict):
+    method: Literal["stability"]
+
+
+class StabilitySolver(_StabilityRequired, total=False):
+    """Floquet stability scan of each uncertain parameter (no series)."""
+
+    points: int
+    sigmas: float
+    scheme: StabilityScheme
+    label: str
+
+
+SolverSpec = Union[PcSolver, McSolver, CollocationSolver, AdaptiveSolver, StabilitySolver]
+"""A solver with its settings, tagged by ``method``."""
+
+
+class JobSpec(TypedDict, total=False):
+    """A job spec: the gear (a preset and overrides), the uncertain parameters, the solvers, the outputs."""
+
+    name: Optional[str]
+    preset: str
+    model: Dict[str, float]
+    time: TimeSpec
+    uncertain: List[UncertainSpec]
+    solvers: List[SolverSpec]
+    outputs: List[str]
+
+
+# --- jobs and events -------------------------------------------------------------------------------------
+
+
+class _JobDataRequired(TypedDict):
+    id: str
+    status: JobStatus
+    progress: float
+    attempts: int
+    max_attempts: int
+    cancel_requested: bool
+    created_at: str
+    spec: JobSpec
+
+
+class JobData(_JobDataRequired, total=False):
+    """A job as the service answers it (the schema ``Job``); times are RFC 3339 strings."""
+
+    name: Optional[str]
+    started_at: Optional[str]
+    finished_at: Optional[str]
+    error: Optional[str]
+
+
+class _JobListRequired(TypedDict):
+    jobs: List[JobData]
+
+
+class JobList(_JobListRequired, total=False):
+    """A page of jobs, newest first; ``next`` is the cursor of the next page (None on the last)."""
+
+    next: Optional[str]
+    next_url: Optional[str]
+
+
+class _JobEventRequired(TypedDict):
+    id: str
+    status: JobStatus
+    progress: float
+
+
+class JobEvent(_JobEventRequired, total=False):
+    """The data of a ``status`` or ``progress`` event of ``GET /v1/jobs/{id}/events``."""
+
+    error: Optional[str]
+
+
+# --- results ---------------------------------------------------------------------------------------------
+
+
+class _SeriesResultRequired(TypedDict):
+    mean: List[float]
+    std: List[float]
+
+
+class SeriesResult(_SeriesResultRequired, total=False):
+    """Mean and std of one coordinate at every t (and their standard errors for Monte Carlo)."""
+
+    mean_stderr: List[float]
+    std_stderr: List[float]
+
+
+class ElementResult(TypedDict):
+    """One element of an adaptive partition."""
+
+    bounds: List[List[float]]
+    germ_bounds: List[List[float]]
+    probability: float
+    indicator: float
+    excluded: bool
+
+
+class AdaptiveResult(TypedDict):
+    """The adaptive solver's bookkeeping."""
+
+    converged: bool
+    elements: int
+    truncation: float
+    tail_probability: float
+    excluded_probability: float
+
+
+class StabilityCheck(TypedDict):
+    """A direct-integration check of a Floquet multiplier."""
+
+    value: float
+    multiplier: float
+    newmark_multiplier: float
+    integrated: float
+
+
+class StabilityResult(TypedDict):
+    """A Floquet stability map of one parameter."""
+
+    parameter: str
+    values: List[float]
+    max_multiplier: List[float]
+    unstable_intervals: List[List[float]]
+    probability_unstable: float
+    range: List[float]
+    checks: List[StabilityCheck]
+
+
+class _SolverResultRequired(TypedDict):
+    label: str
+    method: str
+    elapsed_s: float
+    series: Dict[str, SeriesResult]
+    runs: int
+    system_size: int
+
+
+class SolverResult(_SolverResultRequired, total=False):
+    """One solver's output: its series per coordinate and what it reports about itself."""
+
+    samples: Optional[int]
+    error_estimate: Optional[float]
+    warnings: List[str]
+    elements: Optional[List[ElementResult]]
+    adaptive: Optional[AdaptiveResult]
+    stability: Optional[StabilityResult]
+    stability_others: Optional[List[StabilityResult]]
+
+
+class JobResult(TypedDict):
+    """A job's result as JSON: the time grid and each solver's series."""
+
+    job_id: str
+    t: List[float]
+    solvers: List[SolverResult]
+
+
+# --- errors and service routes ---------------------------------------------------------------------------
+
+
+class FieldError(TypedDict):
+    """One problem with a request: where (a JSON path such as ``solvers[0].order``) and why."""
+
+    path: str
+    message: str
+
+
+class _ProblemRequired(TypedDict):
+    type: str
+    title: str
+    status: int
+    detail: str
+
+
+class Problem(_ProblemRequired, total=False):
+    """An RFC 9457 problem document, as every error answers."""
+
+    errors: List[FieldError]
+
+
+class Health(TypedDict):
+    """What ``/healthz`` answers."""
+
+    status: str
+
+
+class PresetParameter(TypedDict):
+    """One parameter of a preset: API name, value, unit, description."""
+
+    name: str
+    value: float
+    unit: str
+    description: str
+
+
+class Preset(TypedDict):
+    """A preset's full model (the shape of a spec's ``model``) and its default time grid."""
+
+    name: str
+    model: Dict[str, float]
+    parameters: List[PresetParameter]
+    time: TimeSpec
