@@ -7,6 +7,7 @@
 pub mod batch;
 pub mod newmark;
 mod system;
+pub(crate) mod trajectory;
 
 pub use newmark::{integrate, Integrator};
 pub use system::{LinearSystem, Schedule};

@@ -5,8 +5,8 @@
 
 use rayon::prelude::*;
 
-use super::monte_carlo::{describe_failures, nominal_reference, Failure, Runner};
 use super::quadrature::TensorRule;
+use super::sampling::{describe_failures, nominal_reference, Failure, Runner};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 

@@ -8,9 +8,19 @@ use super::basis::Family;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Distribution {
     /// Gaussian with the given mean and standard deviation.
-    Normal { mean: f64, std: f64 },
+    Normal {
+        /// The mean.
+        mean: f64,
+        /// The standard deviation.
+        std: f64,
+    },
     /// Uniform on `[low, high]`.
-    Uniform { low: f64, high: f64 },
+    Uniform {
+        /// The lower end.
+        low: f64,
+        /// The upper end.
+        high: f64,
+    },
 }
 
 impl Distribution {
@@ -56,6 +66,31 @@ impl Distribution {
                 0.5 * (erfc(-z(b) / std::f64::consts::SQRT_2) - erfc(-z(a) / std::f64::consts::SQRT_2))
             }
             Distribution::Uniform { low, high } => ((b.min(high) - a.max(low)) / (high - low)).max(0.0),
+        }
+    }
+
+    /// The probability that the germ lies in `[a, b]` (in the tails, from the complement that does not cancel).
+    pub fn germ_probability(&self, a: f64, b: f64) -> f64 {
+        match self {
+            Distribution::Normal { .. } => {
+                let s = std::f64::consts::SQRT_2;
+                if a >= 0.0 {
+                    0.5 * (erfc(a / s) - erfc(b / s))
+                } else if b <= 0.0 {
+                    0.5 * (erfc(-b / s) - erfc(-a / s))
+                } else {
+                    1.0 - 0.5 * (erfc(-a / s) + erfc(b / s))
+                }
+            }
+            Distribution::Uniform { .. } => ((b.min(1.0) - a.max(-1.0)) / 2.0).max(0.0),
+        }
+    }
+
+    /// The germ's density at `xi` up to a constant factor, for rules that are normalised afterwards.
+    pub(crate) fn germ_density(&self, xi: f64) -> f64 {
+        match self {
+            Distribution::Normal { .. } => (-0.5 * xi * xi).exp(),
+            Distribution::Uniform { .. } => 1.0,
         }
     }
 
@@ -117,5 +152,14 @@ mod tests {
         assert!((d.probability(0.9, 1.1) - 0.6826894921370859).abs() < 1e-13);
         let u = Distribution::Uniform { low: 2.0, high: 4.0 };
         assert_eq!(u.probability(3.0, 10.0), 0.5);
+    }
+
+    #[test]
+    fn germ_probabilities_add_up() {
+        let d = Distribution::Normal { mean: 1.0, std: 0.1 };
+        let cuts = [-8.0, -3.0, -0.5, 0.0, 2.0, 8.0];
+        let total: f64 = cuts.windows(2).map(|w| d.germ_probability(w[0], w[1])).sum();
+        assert!((total - (1.0 - erfc(8.0 / std::f64::consts::SQRT_2))).abs() < 1e-15);
+        assert!((d.germ_probability(-1.0, 1.0) - 0.682_689_492_137_085_9).abs() < 1e-14);
     }
 }

@@ -13,6 +13,7 @@ pub mod galerkin;
 pub mod monte_carlo;
 pub mod quadrature;
 pub mod reference;
+mod sampling;
 pub mod stability;
 pub mod statistics;
 
@@ -67,16 +68,39 @@ impl Control for Unattended {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Method {
     /// Intrusive Galerkin polynomial chaos of total order `order`.
-    Pc { order: usize },
+    Pc {
+        /// Total polynomial order of the expansion.
+        order: usize,
+    },
     /// Monte Carlo with `samples` samples from the seeded generator.
-    MonteCarlo { samples: u64, seed: u64 },
+    MonteCarlo {
+        /// Number of samples.
+        samples: u64,
+        /// Seed of the sample generator.
+        seed: u64,
+    },
     /// Tensor Gauss collocation with `nodes` nodes per germ.
-    Collocation { nodes: usize },
+    Collocation {
+        /// Gauss nodes per germ.
+        nodes: usize,
+    },
     /// Adaptive multi-element collocation to a relative L2 `tolerance`, within `max_runs` deterministic runs.
-    Adaptive { tolerance: f64, max_runs: u64 },
+    Adaptive {
+        /// Target relative L2 error.
+        tolerance: f64,
+        /// Most deterministic runs.
+        max_runs: u64,
+    },
     /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support;
     /// the exact period map, or the Newmark scheme's when `newmark`.
-    Stability { points: usize, sigmas: f64, newmark: bool },
+    Stability {
+        /// Grid values per parameter.
+        points: usize,
+        /// Half-width of a normal parameter's range, in standard deviations.
+        sigmas: f64,
+        /// Whether to use the Newmark scheme's period map instead of the exact one.
+        newmark: bool,
+    },
 }
 
 /// What to solve: the system, its inputs' distributions, the time grid and the coordinates to report.
@@ -154,7 +178,12 @@ pub enum Details {
 pub enum SolveError {
     /// The system could not be built at some input value.
     #[error("the model cannot be built at {at}: {reason}")]
-    Model { at: String, reason: String },
+    Model {
+        /// The input values, described.
+        at: String,
+        /// The model's reason.
+        reason: String,
+    },
     /// The response diverged.
     #[error("{0}")]
     Diverged(String),

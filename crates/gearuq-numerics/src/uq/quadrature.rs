@@ -4,10 +4,15 @@
 //! are polished by Newton's method on the three-term recurrence, and the weights are taken from the
 //! Christoffel function `1 / sum_k psi_k(x)^2`: accurate to round-off even for the tiny weights of Hermite's
 //! outer nodes, which the eigenvector components alone would not give.
+//!
+//! Also the 15-point Gauss-Kronrod rule with its embedded 7-point Gauss rule, on an interval of a germ and
+//! weighted by the germ's density: the per-element rule of adaptive collocation, where the difference of the
+//! two nested rules estimates the quadrature error at no extra run.
 
 use nalgebra::DMatrix;
 
 use super::basis::Family;
+use super::Distribution;
 
 /// A one-dimensional rule: nodes and weights summing to one.
 #[derive(Debug, Clone, PartialEq)]
@@ -127,6 +132,66 @@ impl TensorRule {
     }
 }
 
+/// Nodes of the Gauss-Kronrod rule.
+pub(crate) const KRONROD_NODES: usize = 15;
+
+/// Kronrod 15-point abscissae on [-1, 1], non-negative half, descending (QUADPACK's qk15).
+const XGK: [f64; 8] = [
+    0.991_455_371_120_812_6,
+    0.949_107_912_342_758_5,
+    0.864_864_423_359_769_1,
+    0.741_531_185_599_394_4,
+    0.586_087_235_467_691_1,
+    0.405_845_151_377_397_2,
+    0.207_784_955_007_898_5,
+    0.0,
+];
+/// Kronrod 15-point weights for [`XGK`].
+const WGK: [f64; 8] = [
+    0.022_935_322_010_529_22,
+    0.063_092_092_629_978_55,
+    0.104_790_010_322_250_2,
+    0.140_653_259_715_525_9,
+    0.169_004_726_639_267_9,
+    0.190_350_578_064_785_4,
+    0.204_432_940_075_298_9,
+    0.209_482_141_084_727_8,
+];
+/// Gauss 7-point weights of the odd-indexed entries of [`XGK`] (1, 3, 5, 7).
+const WG: [f64; 4] =
+    [0.129_484_966_168_869_7, 0.279_705_391_489_276_7, 0.381_830_050_505_118_9, 0.417_959_183_673_469_4];
+
+/// The 15 Kronrod nodes on [-1, 1], ascending, with Kronrod and Gauss weights (0 off the Gauss nodes).
+fn kronrod_rule() -> [(f64, f64, f64); KRONROD_NODES] {
+    let mut out = [(0.0, 0.0, 0.0); KRONROD_NODES];
+    for i in 0..8 {
+        let g = if i % 2 == 1 { WG[i / 2] } else { 0.0 };
+        out[i] = (-XGK[i], WGK[i], g);
+        out[KRONROD_NODES - 1 - i] = (XGK[i], WGK[i], g);
+    }
+    out
+}
+
+/// The Gauss-Kronrod rule on the germ interval `[a, b]` for the germ's conditional measure: nodes, normalised
+/// Kronrod weights, normalised Gauss weights (0 off the Gauss nodes).
+pub(crate) fn kronrod_interval(d: &Distribution, a: f64, b: f64) -> Vec<(f64, f64, f64)> {
+    let (c, h) = (0.5 * (a + b), 0.5 * (b - a));
+    let mut rule: Vec<(f64, f64, f64)> = kronrod_rule()
+        .iter()
+        .map(|&(x, wk, wg)| {
+            let xi = c + h * x;
+            let rho = d.germ_density(xi);
+            (xi, wk * rho, wg * rho)
+        })
+        .collect();
+    let (sk, sg): (f64, f64) = rule.iter().fold((0.0, 0.0), |(a, b), r| (a + r.1, b + r.2));
+    for r in rule.iter_mut() {
+        r.1 /= sk;
+        r.2 /= sg;
+    }
+    rule
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,5 +247,21 @@ mod tests {
         let rule = gauss(Family::Hermite, 3);
         assert!((rule.nodes[2] - 3f64.sqrt()).abs() < 1e-15);
         assert!((rule.weights[1] - 2.0 / 3.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn kronrod_rule_contains_gauss_and_is_exact_to_degree_22() {
+        let rule = kronrod_rule();
+        let g7 = gauss(Family::Legendre, 7);
+        let gauss_nodes: Vec<(f64, f64)> = rule.iter().filter(|r| r.2 > 0.0).map(|r| (r.0, r.2)).collect();
+        assert_eq!(gauss_nodes.len(), 7);
+        for ((x, w), (y, v)) in gauss_nodes.iter().zip(g7.nodes.iter().zip(&g7.weights)) {
+            assert!((x - y).abs() < 1e-15 && (w / 2.0 - v).abs() < 1e-15, "{x} {y} {w} {v}");
+        }
+        for k in 0..=22 {
+            let m: f64 = rule.iter().map(|r| r.1 * r.0.powi(k)).sum();
+            let exact = if k % 2 == 0 { 2.0 / (k as f64 + 1.0) } else { 0.0 };
+            assert!((m - exact).abs() < 1e-14, "degree {k}: {m} vs {exact}");
+        }
     }
 }

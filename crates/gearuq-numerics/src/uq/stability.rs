@@ -232,7 +232,7 @@ pub fn integrated_growth(system: &LinearSystem, schedule: &Schedule, periods: us
     let outputs: Vec<usize> = (0..n).collect();
     let mut path = vec![0.0; long.points() * n];
     // Growth past the divergence bound is expected here: the path is complete either way.
-    let _ = super::adaptive::trajectory(&free, &long, &plan, &outputs, &mut path);
+    let _ = crate::dynamics::trajectory::trajectory(&free, &long, &plan, &outputs, &mut path);
     let quarter = (periods / 4).max(1);
     let (mut third, mut last) = (0.0_f64, 0.0_f64);
     for (j, row) in path.chunks(n).enumerate() {

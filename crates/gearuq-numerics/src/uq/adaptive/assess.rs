@@ -1,0 +1,174 @@
+//! Assessing the partition: the statistics of the global sums, the pointwise error bounds and their relative L2
+//! estimate, and each leaf's share of it (its indicator).
+
+use rayon::prelude::*;
+
+use super::evaluate::Leaf;
+use super::{Context, TAIL_FACTOR, TRUNCATION};
+use crate::uq::Distribution;
+
+/// The global state: f64 sums over the leaves and the mass accounted for only by the bound.
+pub(super) struct Global {
+    /// `sum_e p_e E_e[d]` and `sum_e p_e E_e[d^2]` over the leaves (`points * outputs`).
+    s1: Vec<f64>,
+    s2: Vec<f64>,
+    /// Probability beyond the truncation.
+    pub(super) tail: f64,
+    /// Probability of excluded boxes.
+    pub(super) excluded: f64,
+    /// The divergence bound B.
+    bound: f64,
+    /// Largest |d| met at a node of the outer band so far.
+    peak: f64,
+}
+
+impl Global {
+    /// No leaves yet; the tail mass is what the truncation of the Gaussian germs leaves out.
+    pub(super) fn new(ctx: &Context) -> Self {
+        let total_box: f64 = ctx
+            .problem
+            .inputs
+            .iter()
+            .map(|d| match d {
+                Distribution::Normal { .. } => d.germ_probability(-TRUNCATION, TRUNCATION),
+                Distribution::Uniform { .. } => 1.0,
+            })
+            .product();
+        Global {
+            s1: vec![0.0; ctx.entries],
+            s2: vec![0.0; ctx.entries],
+            tail: (1.0 - total_box).max(0.0),
+            excluded: 0.0,
+            bound: ctx.bound,
+            peak: 0.0,
+        }
+    }
+
+    /// Adds a new leaf's weighted moments to the sums and its outer-band deviation to the peak.
+    pub(super) fn add(&mut self, leaf: &Leaf) {
+        self.peak = self.peak.max(leaf.peak);
+        for e in 0..self.s1.len() {
+            self.s1[e] += leaf.probability * leaf.k1[e] as f64;
+            self.s2[e] += leaf.probability * leaf.k2[e] as f64;
+        }
+    }
+
+    /// Takes a leaf that is being split out of the sums (its outer-band deviation stays in the peak).
+    pub(super) fn remove(&mut self, leaf: &Leaf) {
+        for e in 0..self.s1.len() {
+            self.s1[e] -= leaf.probability * leaf.k1[e] as f64;
+            self.s2[e] -= leaf.probability * leaf.k2[e] as f64;
+        }
+    }
+
+    /// Pointwise bounds the unresolved mass adds to E1 and E2.
+    fn unresolved(&self) -> (f64, f64) {
+        let t = TAIL_FACTOR * self.peak;
+        (self.tail * t + self.excluded * self.bound, self.tail * t * t + self.excluded * self.bound * self.bound)
+    }
+}
+
+/// Statistics of the global sums and the pointwise error bounds.
+pub(super) struct Assessment {
+    /// Mean and std at every point and output (`points * outputs`).
+    pub(super) mean: Vec<f64>,
+    pub(super) std: Vec<f64>,
+    /// Relative L2 error bound, the larger of mean and std, over the outputs.
+    pub(super) estimate: f64,
+    /// Pointwise weights turning a leaf's |dE[d]| and |dE[d^2]| into its share of the std bound.
+    std_weight: Vec<f64>,
+    mean_norm: Vec<f64>,
+    std_norm: Vec<f64>,
+    /// The part of the estimate no refinement can reduce (the unresolved mass alone).
+    pub(super) floor: f64,
+}
+
+/// The statistics of the global sums and the error bound, the unresolved mass included.
+pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
+    let entries = ctx.entries;
+    let outputs = ctx.problem.outputs.len();
+    let (u1, u2) = global.unresolved();
+    let mut e1: Vec<f64> = vec![u1; entries];
+    let mut e2: Vec<f64> = vec![u2; entries];
+    const CHUNK: usize = 8192;
+    e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
+        let offset = c * CHUNK;
+        for leaf in leaves {
+            let (d1, d2) = (&leaf.d1[offset..offset + a.len()], &leaf.d2[offset..offset + b.len()]);
+            for i in 0..a.len() {
+                a[i] += leaf.probability * d1[i] as f64;
+                b[i] += leaf.probability * d2[i] as f64;
+            }
+        }
+    });
+    let mut mean = vec![0.0; entries];
+    let mut std = vec![0.0; entries];
+    let mut dmean2 = vec![0.0; outputs];
+    let mut dstd2 = vec![0.0; outputs];
+    let mut fmean2 = vec![0.0; outputs];
+    let mut fstd2 = vec![0.0; outputs];
+    let mut mean2 = vec![0.0; outputs];
+    let mut std2 = vec![0.0; outputs];
+    let mut std_weight = vec![0.0; entries];
+    for e in 0..entries {
+        let o = e % outputs;
+        let m = global.s1[e];
+        mean[e] = ctx.reference[e] + m;
+        let var = (global.s2[e] - m * m).max(0.0);
+        std[e] = var.sqrt();
+        let dvar = e2[e] + 2.0 * m.abs() * e1[e] + e1[e] * e1[e];
+        let dstd = if std[e] > 0.0 { dvar.sqrt().min(dvar / std[e]) } else { dvar.sqrt() };
+        // A leaf's share of the std bound, linearised: |d std| ~ (|dE2| + 2 |m| |dE1|) / std.
+        std_weight[e] = if std[e] > 0.0 { 1.0 / std[e] } else { 0.0 };
+        let fvar = u2 + 2.0 * m.abs() * u1 + u1 * u1;
+        let fstd = if std[e] > 0.0 { fvar.sqrt().min(fvar / std[e]) } else { fvar.sqrt() };
+        fmean2[o] += u1 * u1;
+        fstd2[o] += fstd * fstd;
+        dmean2[o] += e1[e] * e1[e];
+        dstd2[o] += dstd * dstd;
+        mean2[o] += mean[e] * mean[e];
+        std2[o] += var;
+    }
+    let rel = |d: f64, n: f64| {
+        if n > 0.0 {
+            (d / n).sqrt()
+        } else if d > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    };
+    let estimate = (0..outputs).map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(0.0, f64::max);
+    let floor = (0..outputs).map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(0.0, f64::max);
+    Assessment {
+        mean,
+        std,
+        estimate,
+        std_weight,
+        mean_norm: mean2.iter().map(|x| x.sqrt()).collect(),
+        std_norm: std2.iter().map(|x| x.sqrt()).collect(),
+        floor,
+    }
+}
+
+/// A leaf's share of the bound: the larger of its mean and std parts, over the outputs (relative L2).
+pub(super) fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64 {
+    let outputs = ctx.problem.outputs.len();
+    let mut m = vec![0.0; outputs];
+    let mut s = vec![0.0; outputs];
+    for e in 0..ctx.entries {
+        let o = e % outputs;
+        let d1 = leaf.probability * leaf.d1[e] as f64;
+        let d2 = leaf.probability * leaf.d2[e] as f64;
+        m[o] += d1 * d1;
+        let ds = (d2 + 2.0 * global.s1[e].abs() * d1) * a.std_weight[e];
+        s[o] += ds * ds;
+    }
+    (0..outputs)
+        .map(|o| {
+            let rm = if a.mean_norm[o] > 0.0 { m[o].sqrt() / a.mean_norm[o] } else { 0.0 };
+            let rs = if a.std_norm[o] > 0.0 { s[o].sqrt() / a.std_norm[o] } else { 0.0 };
+            rm.max(rs)
+        })
+        .fold(0.0, f64::max)
+}

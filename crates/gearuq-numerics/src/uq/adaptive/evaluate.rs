@@ -1,0 +1,233 @@
+//! Evaluating one box: every node of its tensor Gauss-Kronrod rule is run, and the deviations from the nominal
+//! trajectory are reduced to the box's Kronrod moments and its per-germ Gauss-Kronrod differences.
+
+use rayon::prelude::*;
+
+use super::{Context, GermBox, NODES, TRUNCATION};
+use crate::dynamics::trajectory::trajectory;
+use crate::dynamics::DynamicsError;
+use crate::uq::quadrature::kronrod_interval;
+use crate::uq::sampling::Failure;
+use crate::uq::{system_at, Control, Distribution, SolveError};
+
+/// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
+type IntervalRule = Vec<(f64, f64, f64)>;
+
+/// An evaluated element: its box, probability, Kronrod moments and per-germ Gauss-Kronrod differences.
+pub(super) struct Leaf {
+    pub(super) germ: GermBox,
+    pub(super) probability: f64,
+    /// `E_e[d]` and `E_e[d^2]` by the Kronrod rule (`points * outputs`), stored in f32 to bound memory (the
+    /// global sums are kept in f64 and only subtract these when the leaf is split).
+    pub(super) k1: Vec<f32>,
+    pub(super) k2: Vec<f32>,
+    /// `sum_k |K1 - G1_k|` and `sum_k |K2 - G2_k|`.
+    pub(super) d1: Vec<f32>,
+    pub(super) d2: Vec<f32>,
+    /// `|K - G_k|` norms per germ (mean part, second-moment part), for choosing the split direction.
+    pub(super) per_germ: Vec<(f64, f64)>,
+    /// Share of the error estimate.
+    pub(super) indicator: f64,
+    /// Largest |d| at any node of the outer band of a Gaussian germ.
+    pub(super) peak: f64,
+}
+
+/// An element that could not be used: a node diverged.
+pub(super) struct Broken {
+    pub(super) germ: GermBox,
+    pub(super) probability: f64,
+    pub(super) failures: Vec<Failure>,
+}
+
+/// What evaluating a box gives.
+pub(super) enum Evaluated {
+    Leaf(Leaf),
+    Broken(Broken),
+}
+
+/// Per-thread accumulator of a box's weighted sums.
+struct Acc {
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    g1: Vec<Vec<f64>>,
+    g2: Vec<Vec<f64>>,
+    buffer: Vec<f64>,
+    failures: Vec<Failure>,
+    runs: u64,
+    peak: f64,
+}
+
+impl Context<'_> {
+    /// Runs every node of `germ`'s rule, in parallel, and reduces them to a leaf (or a broken box if a node
+    /// failed).
+    pub(super) fn evaluate(&self, germ: &GermBox, control: &dyn Control) -> Result<Evaluated, SolveError> {
+        let inputs = self.problem.inputs;
+        let dim = inputs.len();
+        let rules: Vec<IntervalRule> = germ.iter().zip(inputs).map(|(&(a, b), d)| kronrod_interval(d, a, b)).collect();
+        let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
+        let count = NODES.pow(dim as u32);
+        let entries = self.entries;
+        let fresh = || Acc::new(entries, dim);
+        let acc = (0..count)
+            .into_par_iter()
+            .with_min_len(4)
+            .try_fold(fresh, |mut acc, index| {
+                if control.cancelled() {
+                    return Err(SolveError::Cancelled);
+                }
+                self.run_node(&rules, index, &mut acc);
+                Ok(acc)
+            })
+            .try_reduce_with(|mut a, b| {
+                a.merge(b);
+                Ok(a)
+            })
+            .unwrap_or_else(|| Ok(fresh()))?;
+        Ok(acc.finish(germ, probability))
+    }
+
+    /// Runs node `index` of the box's tensor rule and adds its weighted deviations into `acc` (or its failure).
+    fn run_node(&self, rules: &[IntervalRule], index: usize, acc: &mut Acc) {
+        let inputs = self.problem.inputs;
+        let (xi, wk, gk) = node(rules, index);
+        let outer =
+            xi.iter().zip(inputs).any(|(x, d)| matches!(d, Distribution::Normal { .. }) && x.abs() >= TRUNCATION - 2.0);
+        let values = self.problem.values_at(&xi);
+        acc.runs += 1;
+        let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
+            trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
+                .map_err(node_failure)
+        });
+        if let Err(reason) = outcome {
+            acc.failures.push(Failure { index: index as u64, values, reason });
+            return;
+        }
+        acc.add_trajectory(&self.reference, wk, &gk, outer);
+    }
+}
+
+/// Node `index` of the tensor rule (the last germ varies fastest): its germ point, its Kronrod weight, and
+/// for each germ k its weight with Gauss in germ k and Kronrod in the others.
+fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<f64>) {
+    let dim = rules.len();
+    let mut xi = vec![0.0; dim];
+    let mut wk = 1.0;
+    let mut gk = vec![1.0; dim];
+    let mut rest = index;
+    for k in (0..dim).rev() {
+        let (x, w, g) = rules[k][rest % NODES];
+        rest /= NODES;
+        xi[k] = x;
+        wk *= w;
+        for (m, gm) in gk.iter_mut().enumerate() {
+            *gm *= if m == k { g } else { w };
+        }
+    }
+    (xi, wk, gk)
+}
+
+/// Why a node's run failed, for messages.
+fn node_failure(e: DynamicsError) -> String {
+    match e {
+        DynamicsError::Diverged { magnitude, bound, .. } => {
+            format!("the response grew past the divergence bound (|q| = {magnitude:.3e}, bound {bound:.3e})")
+        }
+        other => other.to_string(),
+    }
+}
+
+impl Acc {
+    /// Empty sums for `entries` values and `dim` germs.
+    fn new(entries: usize, dim: usize) -> Self {
+        Acc {
+            k1: vec![0.0; entries],
+            k2: vec![0.0; entries],
+            g1: vec![vec![0.0; entries]; dim],
+            g2: vec![vec![0.0; entries]; dim],
+            buffer: vec![0.0; entries],
+            failures: Vec::new(),
+            runs: 0,
+            peak: 0.0,
+        }
+    }
+
+    /// Turns the trajectory in `buffer` into deviations from `reference` and adds them with the node's Kronrod
+    /// weight `wk` and Gauss-in-one-germ weights `gk`; `outer` nodes also raise the peak deviation.
+    fn add_trajectory(&mut self, reference: &[f64], wk: f64, gk: &[f64], outer: bool) {
+        // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call
+        // a software fma.
+        let Acc { k1, k2, g1, g2, buffer, peak, .. } = self;
+        for ((x, r), (a, b)) in buffer.iter_mut().zip(reference).zip(k1.iter_mut().zip(k2.iter_mut())) {
+            let d = *x - r;
+            *x = d;
+            *a += wk * d;
+            *b += wk * d * d;
+        }
+        if outer {
+            *peak = buffer.iter().fold(*peak, |m, d| m.max(d.abs()));
+        }
+        for (m, &g) in gk.iter().enumerate() {
+            if g != 0.0 {
+                for ((d, a), b) in buffer.iter().zip(g1[m].iter_mut()).zip(g2[m].iter_mut()) {
+                    *a += g * d;
+                    *b += g * d * d;
+                }
+            }
+        }
+    }
+
+    /// Adds another thread's sums into these.
+    fn merge(&mut self, b: Acc) {
+        let (entries, dim) = (self.k1.len(), self.g1.len());
+        for e in 0..entries {
+            self.k1[e] += b.k1[e];
+            self.k2[e] += b.k2[e];
+        }
+        for m in 0..dim {
+            for e in 0..entries {
+                self.g1[m][e] += b.g1[m][e];
+                self.g2[m][e] += b.g2[m][e];
+            }
+        }
+        self.failures.extend(b.failures);
+        self.runs += b.runs;
+        self.peak = self.peak.max(b.peak);
+    }
+
+    /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a
+    /// leaf with its moments in f32 and its Gauss-Kronrod differences.
+    fn finish(self, germ: &GermBox, probability: f64) -> Evaluated {
+        if !self.failures.is_empty() {
+            let mut failures = self.failures;
+            failures.sort_by_key(|f| f.index);
+            return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
+        }
+        let (entries, dim) = (self.k1.len(), self.g1.len());
+        let mut d1 = vec![0.0_f32; entries];
+        let mut d2 = vec![0.0_f32; entries];
+        let mut per_germ = Vec::with_capacity(dim);
+        for m in 0..dim {
+            let (mut n1, mut n2) = (0.0, 0.0);
+            for e in 0..entries {
+                let a = (self.k1[e] - self.g1[m][e]).abs();
+                let b = (self.k2[e] - self.g2[m][e]).abs();
+                d1[e] += a as f32;
+                d2[e] += b as f32;
+                n1 += a * a;
+                n2 += b * b;
+            }
+            per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
+        }
+        Evaluated::Leaf(Leaf {
+            germ: germ.clone(),
+            probability,
+            k1: self.k1.iter().map(|&x| x as f32).collect(),
+            k2: self.k2.iter().map(|&x| x as f32).collect(),
+            d1,
+            d2,
+            per_germ,
+            indicator: 0.0,
+            peak: self.peak,
+        })
+    }
+}

@@ -1,0 +1,257 @@
+//! Adaptive multi-element collocation with an error bound (in the manner of Wan and Karniadakis's ME-gPC).
+//!
+//! The germ space is cut into boxes (elements). In each box every germ gets the 15-point Gauss-Kronrod rule
+//! of its interval, weighted by the germ's density and normalised, so the box's rule integrates the box's
+//! conditional measure; the box's weight is its exact probability. The 7-point Gauss rule is nested in the
+//! Kronrod one, so the difference "Gauss in germ k, Kronrod in the others" minus "Kronrod everywhere" costs no
+//! run and measures the quadrature error along germ k. For a converging rule it bounds the error of the Gauss
+//! rule, so it grossly overstates the error of the Kronrod value that is reported: the estimate errs on the
+//! safe side.
+//!
+//! - **Statistics.** `mean = ref + sum_e p_e E_e[d]`, `E[d^2] = sum_e p_e E_e[d^2]`, `var = E[d^2] - (mean -
+//!   ref)^2`, with `d = q - ref` and `ref` the nominal trajectory (so the sums do not cancel).
+//! - **Error bound.** Pointwise, `|dmean| <= E1 = sum_e p_e sum_k |K1 - G1_k|`, `|dE[d^2]| <= E2` likewise,
+//!   `|dvar| <= E2 + 2 |mean - ref| E1 + E1^2`, `|dstd| <= min(sqrt|dvar|, |dvar| / std)`; the reported estimate
+//!   is the relative L2 norm of those bounds (the larger of mean and std, over the outputs).
+//! - **Refinement.** Each box's indicator is its share of that bound; boxes are bisected (along the germ with
+//!   the largest share) in decreasing order until the marked boxes cover 30 % of the total indicator and number
+//!   at least two (Doerfler marking, `MARKING`); passes repeat until the estimate meets the tolerance, the run budget
+//!   is spent, or what refinement cannot reduce (the unresolved mass below) is more than half the estimate.
+//! - **Tails.** A Gaussian germ is truncated at `|xi| = TRUNCATION` (8: mass 1.2e-15). The response beyond is
+//!   taken to stay within `TAIL_FACTOR` (10) times the largest deviation `|d|` met at the nodes of the outer
+//!   band `TRUNCATION - 2 <= |xi| <= TRUNCATION` (an assumption: the response far out resembles the response
+//!   just inside; a node there that diverges fails or excludes its box as below, it is not assumed away); the
+//!   tail mass `p` then adds `p 10 |d|max` to E1 and `p (10 |d|max)^2` to E2, so it is in the estimate, not
+//!   hidden. The mass of a box excluded below is charged the integrator's divergence bound `B` instead.
+//! - **Instability.** A node whose response grows past `B` (the linear model no longer describes the gear)
+//!   makes its box unusable. If the box is too light to matter (`p B` and `sqrt(p) B` below a hundredth of the
+//!   tolerance, relative to the nominal response's RMS) it is excluded and accounted for as above; otherwise it
+//!   is bisected down to a germ width of 1/32 to isolate the diverging region, and if a heavy broken box remains
+//!   the solver fails, naming the diverging elements, their probability and values, like collocation. Bounded
+//!   growth (inside a damped instability tongue over a finite time) is a number like any other and is simply
+//!   resolved by refinement.
+//!
+//! The files follow one pass of the solver: `evaluate` runs a box's nodes into a leaf, `assess` turns the
+//! leaves into statistics, the error bound and each leaf's indicator, `refine` keeps the partition (initial
+//! boxes, marking, bisection) and `report` writes the result or the divergence error.
+
+mod assess;
+mod evaluate;
+mod refine;
+mod report;
+
+use rayon::prelude::*;
+
+use super::quadrature::KRONROD_NODES;
+use super::sampling::nominal_reference;
+use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
+use crate::dynamics::batch::StepPlan;
+use crate::dynamics::DIVERGENCE_FACTOR;
+use assess::{assess, indicator, Global};
+use refine::{initial_boxes, initial_cuts, Partition};
+
+/// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
+pub const TRUNCATION: f64 = 8.0;
+
+/// The response beyond the truncation is taken to stay within this many times the largest deviation met.
+pub const TAIL_FACTOR: f64 = 10.0;
+
+/// Nodes per germ and box.
+const NODES: usize = KRONROD_NODES;
+
+/// Settings of the adaptive solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Target relative L2 error (the larger of mean and std, every output).
+    pub tolerance: f64,
+    /// Most deterministic runs.
+    pub max_runs: u64,
+}
+
+/// One element of the final partition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Element {
+    /// Bounds of the element in each germ.
+    pub germ: Vec<(f64, f64)>,
+    /// Bounds of the element in each parameter's own units.
+    pub parameter: Vec<(f64, f64)>,
+    /// The element's probability.
+    pub probability: f64,
+    /// The element's share of the error estimate (0 for excluded elements).
+    pub indicator: f64,
+    /// Whether the element was left out because a node diverged and its mass is negligible.
+    pub excluded: bool,
+}
+
+/// What the adaptive solver reports beyond the series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Details {
+    /// The final partition.
+    pub elements: Vec<Element>,
+    /// Whether the estimate met the tolerance (false: the run budget was spent first).
+    pub converged: bool,
+    /// Germ truncation of Gaussian germs.
+    pub truncation: f64,
+    /// Probability outside the truncated germ box.
+    pub tail_probability: f64,
+    /// Probability of elements excluded because a node diverged.
+    pub excluded_probability: f64,
+}
+
+/// A germ box.
+type GermBox = Vec<(f64, f64)>;
+
+/// Shared context of one solve.
+struct Context<'a> {
+    problem: &'a Problem<'a>,
+    settings: Settings,
+    plan: StepPlan,
+    /// Nominal trajectory, outputs only, point-major.
+    reference: Vec<f64>,
+    entries: usize,
+    /// Deterministic runs per box: `15^d`.
+    per_box: u64,
+    /// The integrator's divergence bound B, from the nominal system.
+    bound: f64,
+    /// The nominal response's RMS, the smallest over the outputs: the scale that makes B and second-moment
+    /// differences comparable with the response.
+    nominal_rms: f64,
+}
+
+impl<'a> Context<'a> {
+    /// The nominal system's trajectory, step plan and divergence bound.
+    fn new(problem: &'a Problem<'a>, settings: Settings) -> Result<Self, SolveError> {
+        let dim = problem.inputs.len();
+        let n = problem.system.dof();
+        let outputs = problem.outputs.len();
+        let points = problem.schedule.points();
+        let nominal = system_at(problem, &problem.values_at(&vec![0.0; dim]))?;
+        let full = nominal_reference(problem);
+        let reference: Vec<f64> = (0..points)
+            .flat_map(|j| problem.outputs.iter().map(move |&i| (j, i)))
+            .map(|(j, i)| full[j * n + i])
+            .collect();
+        let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
+        let nominal_rms = nominal_rms(&reference, outputs, points);
+        Ok(Context {
+            problem,
+            settings,
+            plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
+            reference,
+            entries: points * outputs,
+            per_box: NODES.pow(dim as u32) as u64,
+            bound,
+            nominal_rms,
+        })
+    }
+
+    /// Whether a broken box of probability `p` is too light to matter: charged the bound B, it would move the
+    /// estimate by less than a hundredth of the tolerance.
+    fn negligible(&self, p: f64) -> bool {
+        let b = self.bound / self.nominal_rms;
+        p * b < 0.01 * self.settings.tolerance && p.sqrt() * b < 0.01 * self.settings.tolerance
+    }
+}
+
+/// The RMS of the nominal response (outputs only, point-major), the smallest over the outputs.
+fn nominal_rms(reference: &[f64], outputs: usize, points: usize) -> f64 {
+    let mut s = vec![0.0; outputs];
+    for (e, r) in reference.iter().enumerate() {
+        s[e % outputs] += r * r;
+    }
+    s.iter().map(|x| (x / points as f64).sqrt()).fold(f64::INFINITY, f64::min).max(f64::MIN_POSITIVE)
+}
+
+/// Deterministic runs of the initial partition: the least `max_runs` the solver accepts.
+pub fn initial_runs(inputs: &[Distribution]) -> u64 {
+    let dim = inputs.len();
+    let boxes: u64 = inputs.iter().map(|d| initial_cuts(d, dim).len() as u64 - 1).product();
+    boxes.saturating_mul((NODES as u64).saturating_pow(dim as u32))
+}
+
+/// Refuses settings and problems the solver cannot start on.
+fn check(problem: &Problem, settings: Settings) -> Result<(), SolveError> {
+    if !(settings.tolerance > 0.0 && settings.tolerance.is_finite()) {
+        return Err(SolveError::Invalid("the adaptive tolerance must be a positive number".into()));
+    }
+    let dim = problem.inputs.len();
+    if dim == 0 {
+        return Err(SolveError::Invalid("adaptive collocation needs at least one uncertain input".into()));
+    }
+    let least = initial_runs(problem.inputs);
+    if settings.max_runs < least {
+        return Err(SolveError::Invalid(format!(
+            "adaptive collocation needs at least {least} runs for its initial partition in {dim} germs"
+        )));
+    }
+    Ok(())
+}
+
+/// The fraction done: how far the estimate has come from the first one towards the tolerance (on a log
+/// scale), or the share of the run budget spent if that is further.
+fn progress(first: f64, estimate: f64, runs: u64, settings: Settings) -> f64 {
+    let progress = if estimate <= settings.tolerance {
+        1.0
+    } else {
+        let by_error = (first / estimate).ln() / (first / settings.tolerance).ln();
+        by_error.max(runs as f64 / settings.max_runs as f64)
+    };
+    progress.clamp(0.0, 1.0)
+}
+
+/// Solves the problem by adaptive multi-element collocation.
+pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    check(problem, settings)?;
+    let ctx = Context::new(problem, settings)?;
+    let mut global = Global::new(&ctx);
+    let mut partition = Partition::new(initial_boxes(problem.inputs));
+    let mut first_estimate: Option<f64> = None;
+    let (assessment, converged) = loop {
+        let fatal = partition.evaluate_pending(&ctx, &mut global, control)?;
+        if !fatal.is_empty() {
+            return Err(report::divergence(&ctx, fatal));
+        }
+        let a = assess(&ctx, &global, &partition.leaves);
+        partition.leaves.par_iter_mut().for_each(|leaf| leaf.indicator = indicator(&ctx, &global, &a, leaf));
+        let first = *first_estimate.get_or_insert(a.estimate.max(settings.tolerance * 1.0001));
+        control.report(progress(first, a.estimate, partition.runs, settings));
+        if a.estimate <= settings.tolerance {
+            break (a, true);
+        }
+        // What refinement cannot reduce already dominates: stop rather than spend the budget for nothing.
+        if a.floor > 0.5 * a.estimate {
+            break (a, false);
+        }
+        let marked = partition.mark(&ctx);
+        if marked.is_empty() {
+            break (a, false);
+        }
+        partition.refine(marked, &ctx, &mut global);
+    };
+    Ok(report::output(&ctx, &global, partition, assessment, converged))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gear_short_grid_meets_the_tolerance_against_a_composite_reference() {
+        use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
+        let base = ParameterSet::guerine2015();
+        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
+        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        let outputs = [0, 1, 5];
+        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+        let truth =
+            crate::uq::reference::statistics(&problem, &crate::uq::reference::composite(&inputs[0], 8.0, 160, 8));
+        let finer =
+            crate::uq::reference::statistics(&problem, &crate::uq::reference::composite(&inputs[0], 8.0, 320, 8));
+        assert!(crate::uq::relative_l2(&truth, &finer) < 1e-9);
+        let out = solve(&problem, Settings { tolerance: 1e-3, max_runs: 20_000 }, &crate::uq::Unattended).unwrap();
+        let error = crate::uq::relative_l2(&out.series, &finer);
+        let estimate = out.error_estimate.unwrap();
+        assert!(estimate <= 1e-3 && error <= estimate, "error {error}, estimate {estimate}");
+    }
+}
