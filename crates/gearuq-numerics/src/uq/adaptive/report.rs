@@ -32,7 +32,8 @@ pub(super) fn divergence(ctx: &Context, mut fatal: Vec<Broken>) -> SolveError {
         .collect();
     let failures: Vec<Failure> = fatal.iter().flat_map(|b| b.failures.iter().cloned()).collect();
     SolveError::Diverged(format!(
-        "adaptive collocation: the response diverges on {} element{} of total probability {mass:.3e}, too heavy to leave out at tolerance {:.1e}: {}{}; {}",
+        "adaptive collocation: the response diverges on {} element{} of total probability {mass:.3e}, \
+         too heavy to leave out at tolerance {:.1e}: {}{}; {}",
         fatal.len(),
         if fatal.len() == 1 { "" } else { "s" },
         ctx.settings.tolerance,
