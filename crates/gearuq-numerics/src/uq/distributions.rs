@@ -16,9 +16,9 @@ pub enum Distribution {
     },
     /// Uniform on `[low, high]`.
     Uniform {
-        /// The lower end.
+        /// The lower end of the support.
         low: f64,
-        /// The upper end.
+        /// The upper end of the support.
         high: f64,
     },
 }

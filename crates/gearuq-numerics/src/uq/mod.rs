@@ -69,14 +69,14 @@ impl Control for Unattended {
 pub enum Method {
     /// Intrusive Galerkin polynomial chaos of total order `order`.
     Pc {
-        /// Total polynomial order of the expansion.
+        /// The total order of the basis.
         order: usize,
     },
     /// Monte Carlo with `samples` samples from the seeded generator.
     MonteCarlo {
-        /// Number of samples.
+        /// How many samples.
         samples: u64,
-        /// Seed of the sample generator.
+        /// The seed of the generator.
         seed: u64,
     },
     /// Tensor Gauss collocation with `nodes` nodes per germ.
@@ -86,9 +86,9 @@ pub enum Method {
     },
     /// Adaptive multi-element collocation to a relative L2 `tolerance`, within `max_runs` deterministic runs.
     Adaptive {
-        /// Target relative L2 error.
+        /// The relative L2 tolerance.
         tolerance: f64,
-        /// Most deterministic runs.
+        /// The most deterministic runs it may spend.
         max_runs: u64,
     },
     /// Floquet stability scan: `points` grid values per parameter over `+/- sigmas` std (normal) or the support;
@@ -96,9 +96,9 @@ pub enum Method {
     Stability {
         /// Grid values per parameter.
         points: usize,
-        /// Half-width of a normal parameter's range, in standard deviations.
+        /// Half-width of the grid in standard deviations (normal inputs; uniform ones span their support).
         sigmas: f64,
-        /// Whether to use the Newmark scheme's period map instead of the exact one.
+        /// The Newmark scheme's period map instead of the exact one.
         newmark: bool,
     },
 }
@@ -179,9 +179,9 @@ pub enum SolveError {
     /// The system could not be built at some input value.
     #[error("the model cannot be built at {at}: {reason}")]
     Model {
-        /// The input values, described.
+        /// The inputs, as `name = value` pairs.
         at: String,
-        /// The model's reason.
+        /// Why the model could not be built.
         reason: String,
     },
     /// The response diverged.
