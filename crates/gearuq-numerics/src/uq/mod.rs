@@ -13,6 +13,7 @@ pub mod galerkin;
 pub mod monte_carlo;
 pub mod quadrature;
 pub mod reference;
+mod sampling;
 pub mod stability;
 pub mod statistics;
 
