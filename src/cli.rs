@@ -1,11 +1,12 @@
 //! The command line: `gearuq run`, `gearuq serve` (the default), `gearuq worker`, `gearuq bench`.
 
+use std::future::Future;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 
 use crate::config::{ServeConfig, WorkerConfig};
 use crate::jobs::{self, JobControl, Limits};
@@ -21,25 +22,29 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run one job spec in-process (no server, no database) and write the result JSON.
-    Run {
-        /// The job spec (JSON).
-        spec: PathBuf,
-        /// Where to write the result JSON (default: standard output).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Worker threads for the numerics (default: all cores).
-        #[arg(long, env = "GEARUQ_THREADS")]
-        threads: Option<usize>,
-        /// Hide the progress bar even on a terminal.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Run(RunArgs),
     /// Start the HTTP service (the default with no arguments), with workers unless `--no-workers`.
     Serve(ServeConfig),
     /// Run workers only (no HTTP) on a shared database, next to `gearuq serve --no-workers` processes.
     Worker(WorkerConfig),
     /// Print the benchmark table of the numerics (Monte Carlo, PC, collocation on the paper case).
     Bench(crate::bench::BenchArgs),
+}
+
+/// Options of `gearuq run`.
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// The job spec (JSON).
+    spec: PathBuf,
+    /// Where to write the result JSON (default: standard output).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Worker threads for the numerics (default: all cores).
+    #[arg(long, env = "GEARUQ_THREADS")]
+    threads: Option<usize>,
+    /// Hide the progress bar even on a terminal.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// `gearuq` with no arguments: `serve` with every option from the environment or its default.
@@ -53,15 +58,70 @@ struct DefaultServe {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Some(Command::Run { spec, out, threads, quiet }) => run(spec, out, threads, quiet),
-        Some(Command::Serve(config)) => crate::api::serve_blocking(config),
-        Some(Command::Worker(config)) => crate::api::work_blocking(config),
+        Some(Command::Run(args)) => run(args),
+        Some(Command::Serve(config)) => serve(config),
+        Some(Command::Worker(config)) => block_on_signals(&config.log.clone(), async move {
+            crate::worker::work(config, shutdown_signal()).await.map_err(|e| e.to_string())
+        }),
         Some(Command::Bench(args)) => crate::bench::run(args),
-        None => crate::api::serve_blocking(DefaultServe::parse_from(["gearuq"]).config),
+        None => serve(DefaultServe::parse_from(["gearuq"]).config),
     }
 }
 
-fn run(spec_path: PathBuf, out: Option<PathBuf>, threads: Option<usize>, quiet: bool) -> ExitCode {
+/// `gearuq serve`: the HTTP service until SIGTERM or Ctrl-C.
+fn serve(config: ServeConfig) -> ExitCode {
+    block_on_signals(&config.log.clone(), async move {
+        let listener = tokio::net::TcpListener::bind(&config.addr)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", config.addr))?;
+        crate::api::serve(config, listener, shutdown_signal()).await.map_err(|e| e.to_string())
+    })
+}
+
+/// Sets up logging and a runtime, runs `main` on it (a service role that stops on [`shutdown_signal`]), and
+/// turns its error into exit code 1.
+fn block_on_signals(log: &str, main: impl Future<Output = Result<(), String>> + Send + 'static) -> ExitCode {
+    let filter =
+        tracing_subscriber::EnvFilter::try_new(log).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(main) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Completes on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+}
+
+/// `gearuq run`: one spec in this process, the result JSON to a file or standard output.
+fn run(args: RunArgs) -> ExitCode {
+    let RunArgs { spec: spec_path, out, threads, quiet } = args;
     let body = match std::fs::read(&spec_path) {
         Ok(b) => b,
         Err(e) => {

@@ -16,3 +16,4 @@ pub mod cli;
 pub mod config;
 pub mod jobs;
 pub mod store;
+pub mod worker;

@@ -103,7 +103,7 @@ pub async fn submit_job(
     headers: HeaderMap,
     JsonBody(body): JsonBody,
 ) -> Result<Response, ApiError> {
-    if state.stopping.load(Ordering::Relaxed) {
+    if state.pool.is_stopping() {
         return Err(ApiError::Unavailable("the service is stopping".into()));
     }
     let key = idempotency_key(&headers)?;
@@ -127,7 +127,7 @@ pub async fn submit_job(
     })?;
     if submitted.created {
         state.metrics.submitted.fetch_add(1, Ordering::Relaxed);
-        state.wake.notify_one();
+        state.pool.job_queued();
     }
     let location = format!("/v1/jobs/{}", submitted.job.id);
     let mut response = (StatusCode::ACCEPTED, Json(submitted.job)).into_response();
@@ -309,9 +309,7 @@ pub async fn get_result_csv(
 )]
 pub async fn cancel_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Response, ApiError> {
     let job = state.store.cancel(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))?;
-    if let Some(flag) = state.running.lock().expect("running lock").get(&id) {
-        flag.store(true, Ordering::Relaxed);
-    }
+    state.pool.cancel_here(id);
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }
 

@@ -1,7 +1,9 @@
-//! The HTTP service: the axum router of API.md, the worker pool, start-up and graceful shutdown.
+//! The HTTP service: the axum router of API.md, start-up and graceful shutdown. The jobs run in the worker
+//! pool of [`crate::worker`], which this process starts next to the router (with no workers under
+//! `--no-workers`).
 //!
 //! [`serve`] runs on a listener it is given and stops when a future completes, so tests bind `127.0.0.1:0`
-//! and stop it cleanly; [`serve_blocking`] is the CLI's entry point.
+//! and stop it cleanly; `gearuq serve` (in [`crate::cli`]) runs it until a signal.
 
 pub mod dashboard;
 pub mod error;
@@ -9,18 +11,15 @@ mod extract;
 mod handlers;
 pub mod metrics;
 pub mod results;
-mod workers;
 
-use std::collections::HashMap;
 use std::future::Future;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
 use axum::http::{HeaderName, Request};
 use axum::Router;
-use tokio::sync::{watch, Notify};
+use tokio::sync::watch;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::trace::TraceLayer;
@@ -28,9 +27,10 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use uuid::Uuid;
 
-use crate::config::{ServeConfig, WorkerConfig};
-use crate::jobs::Limits;
-use crate::store::{self, Backend, JobStore, StoreError};
+use crate::config::ServeConfig;
+use crate::jobs::{JobResult, Limits};
+use crate::store::{JobStore, StoreError};
+use crate::worker::{self, Observer, Pool};
 
 pub use error::{ApiError, Problem};
 
@@ -45,7 +45,7 @@ pub enum ServeError {
     Io(#[from] std::io::Error),
 }
 
-/// The settings the handlers and workers read.
+/// The settings the handlers read (the workers' are [`worker::Settings`]).
 #[derive(Debug, Clone)]
 pub struct Settings {
     /// Job size limits.
@@ -54,16 +54,10 @@ pub struct Settings {
     pub body_limit: usize,
     /// Most queued jobs.
     pub max_queue_depth: u64,
-    /// Lease length.
-    pub lease: Duration,
     /// Claims before a job fails.
     pub max_attempts: u32,
     /// Idempotency key lifetime.
     pub idempotency_ttl: Duration,
-    /// Jobs run at once.
-    pub workers: usize,
-    /// Wait for running jobs on shutdown.
-    pub shutdown_grace: Duration,
 }
 
 impl Settings {
@@ -73,41 +67,57 @@ impl Settings {
             limits: config.limits(),
             body_limit: config.body_limit,
             max_queue_depth: config.max_queue_depth,
-            lease: Duration::from_secs(config.lease_secs.max(1)),
             max_attempts: config.max_attempts.max(1),
             idempotency_ttl: Duration::from_secs(config.idempotency_ttl_secs),
-            workers: config.worker_count(),
-            shutdown_grace: Duration::from_secs(config.shutdown_grace_secs),
         }
     }
 }
 
-/// What every handler and worker shares.
+/// What every handler shares.
 pub struct Shared {
     /// The job store.
     pub store: Arc<dyn JobStore>,
+    /// This process's worker pool: its running jobs' cancel flags, the wake-up of idle workers, whether the
+    /// service is stopping.
+    pub pool: Arc<Pool>,
     /// Settings.
     pub settings: Settings,
     /// Counters for `/metrics`.
-    pub metrics: metrics::Metrics,
+    pub metrics: Arc<metrics::Metrics>,
     /// Decoded results.
-    pub cache: results::ResultCache,
-    /// Woken on every submission so idle workers claim at once.
-    pub wake: Notify,
-    /// Cancel flags of the jobs running in this process.
-    pub running: Mutex<HashMap<Uuid, Arc<AtomicBool>>>,
-    /// Set once shutdown began.
-    pub stopping: AtomicBool,
+    pub cache: Arc<results::ResultCache>,
     /// Flips to true when shutdown begins (SSE streams end on it).
     pub stop: watch::Receiver<bool>,
-    /// This process's lease owner name.
-    pub owner: String,
     /// The OpenAPI document, serialised.
-    pub openapi_json: std::sync::OnceLock<String>,
+    pub openapi_json: OnceLock<String>,
 }
 
 /// The state handlers receive.
 pub type AppState = Arc<Shared>;
+
+/// What this process's workers tell the HTTP side: jobs running and solver times for `/metrics`, and each
+/// fresh result for the cache, so the first result request needs no decoding.
+struct Observed {
+    metrics: Arc<metrics::Metrics>,
+    cache: Arc<results::ResultCache>,
+}
+
+impl Observer for Observed {
+    fn job_started(&self) {
+        self.metrics.running_here.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+    fn job_stopped(&self) {
+        self.metrics.running_here.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+    }
+    fn solvers_finished(&self, result: &JobResult) {
+        for s in &result.solvers {
+            self.metrics.observe_solver(&s.method, s.elapsed_s);
+        }
+    }
+    fn result_stored(&self, id: Uuid, result: JobResult) {
+        self.cache.insert(id, result);
+    }
+}
 
 /// The OpenAPI document's frame; paths come from the router.
 #[derive(OpenApi)]
@@ -157,34 +167,6 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Opens the store and returns jobs whose worker died to the queue. On SQLite a starting process assumes it
-/// is the only one and takes back every running job; on PostgreSQL other processes' live leases are theirs,
-/// so only expired ones are taken back.
-async fn open_store(config: &ServeConfig) -> Result<Arc<dyn JobStore>, ServeError> {
-    let store = store::open(&config.database_url).await?;
-    let recovered = store.reclaim(store.backend() == Backend::Sqlite).await?;
-    if recovered > 0 {
-        tracing::warn!(recovered, "jobs left running by a stopped process were returned to the queue");
-    }
-    Ok(store)
-}
-
-/// The state one process shares between its handlers and workers.
-fn shared(config: &ServeConfig, store: Arc<dyn JobStore>, stop: watch::Receiver<bool>) -> AppState {
-    Arc::new(Shared {
-        store,
-        metrics: metrics::Metrics::default(),
-        cache: results::ResultCache::new(config.result_cache_mb.saturating_mul(1 << 20)),
-        wake: Notify::new(),
-        running: Mutex::default(),
-        stopping: AtomicBool::new(false),
-        stop,
-        owner: format!("{}-{}", std::process::id(), Uuid::new_v4().simple()),
-        openapi_json: Default::default(),
-        settings: Settings::from_config(config),
-    })
-}
-
 /// Runs the service on `listener` until `shutdown` completes: opens and migrates the store, returns jobs
 /// left running by a dead process to the queue, serves HTTP and runs the workers (none with `--no-workers`);
 /// on shutdown stops claiming, drains HTTP, and requeues what could not finish.
@@ -193,101 +175,31 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
-    let store = open_store(&config).await?;
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let state = shared(&config, store, stop_rx.clone());
-    let dispatcher = tokio::spawn(workers::run(state.clone(), stop_rx));
+    let store = worker::open_store(&config.database_url).await?;
+    let metrics = Arc::new(metrics::Metrics::default());
+    let cache = Arc::new(results::ResultCache::new(config.result_cache_mb.saturating_mul(1 << 20)));
+    let observed = Observed { metrics: metrics.clone(), cache: cache.clone() };
+    let pool = Pool::new(store.clone(), worker::Settings::from_config(&config), Box::new(observed));
+    let state = Arc::new(Shared {
+        store,
+        stop: pool.stop_signal(),
+        pool: pool.clone(),
+        settings: Settings::from_config(&config),
+        metrics,
+        cache,
+        openapi_json: OnceLock::new(),
+    });
+    let dispatcher = worker::spawn(&pool);
     let addr = listener.local_addr()?;
-    tracing::info!(%addr, workers = state.settings.workers, "gearuq serving");
-    let app = app(state.clone());
-    let stopping = state.clone();
-    let result = axum::serve(listener, app)
+    tracing::info!(%addr, workers = pool.settings.workers, "gearuq serving");
+    let result = axum::serve(listener, app(state))
         .with_graceful_shutdown(async move {
             shutdown.await;
             tracing::info!("shutting down: no new claims, draining HTTP, requeueing unfinished jobs");
-            stopping.stopping.store(true, Ordering::SeqCst);
-            let _ = stop_tx.send(true);
+            pool.stop();
         })
         .await;
-    if let Err(e) = dispatcher.await {
-        tracing::error!(error = %e, "the worker pool ended abnormally");
-    }
+    dispatcher.join().await;
     result?;
     Ok(())
-}
-
-/// Runs workers only (`gearuq worker`) until `shutdown` completes, then requeues what could not finish.
-pub async fn work(config: WorkerConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
-    let config = config.serve_config();
-    let store = open_store(&config).await?;
-    if store.backend() == Backend::Sqlite {
-        tracing::warn!("a worker on SQLite shares the file with processes on this machine only");
-    }
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let state = shared(&config, store, stop_rx.clone());
-    tracing::info!(workers = state.settings.workers, owner = %state.owner, "gearuq worker running");
-    let dispatcher = tokio::spawn(workers::run(state.clone(), stop_rx));
-    shutdown.await;
-    tracing::info!("shutting down: no new claims, requeueing unfinished jobs");
-    state.stopping.store(true, Ordering::SeqCst);
-    let _ = stop_tx.send(true);
-    if let Err(e) = dispatcher.await {
-        tracing::error!(error = %e, "the worker pool ended abnormally");
-    }
-    Ok(())
-}
-
-/// Starts the service from the command line and blocks until SIGTERM or Ctrl-C.
-pub fn serve_blocking(config: ServeConfig) -> std::process::ExitCode {
-    block_on_cli(&config.log.clone(), async move {
-        let listener = tokio::net::TcpListener::bind(&config.addr)
-            .await
-            .map_err(|e| format!("cannot listen on {}: {e}", config.addr))?;
-        serve(config, listener, shutdown_signal()).await.map_err(|e| e.to_string())
-    })
-}
-
-/// Starts a worker-only process from the command line and blocks until SIGTERM or Ctrl-C.
-pub fn work_blocking(config: WorkerConfig) -> std::process::ExitCode {
-    block_on_cli(&config.log.clone(), async move { work(config, shutdown_signal()).await.map_err(|e| e.to_string()) })
-}
-
-/// Sets up logging and a runtime, runs `main` on it, and turns its error into exit code 1.
-fn block_on_cli(log: &str, main: impl Future<Output = Result<(), String>> + Send + 'static) -> std::process::ExitCode {
-    let filter =
-        tracing_subscriber::EnvFilter::try_new(log).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
-            return std::process::ExitCode::from(1);
-        }
-    };
-    match runtime.block_on(main) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::ExitCode::from(1)
-        }
-    }
-}
-
-/// Completes on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
 }
