@@ -71,8 +71,8 @@ macro_rules! impl_job_store {
             fn requeue(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
                 Box::pin(self.requeue_job(id, attempt))
             }
-            fn reclaim(&self, all: bool) -> $crate::store::StoreFuture<'_, u64> {
-                Box::pin(self.reclaim_jobs(all))
+            fn reclaim(&self, which: $crate::store::Reclaim) -> $crate::store::StoreFuture<'_, u64> {
+                Box::pin(self.reclaim_jobs(which))
             }
             fn result(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::JobResult>> {
                 Box::pin(self.load_result(id))
@@ -146,6 +146,7 @@ macro_rules! impl_job_store {
 }
 
 pub mod codec;
+mod common;
 pub mod postgres;
 pub mod sqlite;
 
@@ -358,7 +359,7 @@ pub struct BatchSummary {
     pub exhausted: Option<(u64, u32)>,
 }
 
-/// A block's row as [`summarize`] reads it.
+/// A block's row as [`summarize`] reads it (`common::batch_rows` maps the rows of both engines).
 struct BatchRow {
     block: u64,
     status: String,
@@ -388,6 +389,24 @@ fn summarize(rows: &[BatchRow], now: i64) -> BatchSummary {
         }
     }
     s
+}
+
+/// Which running jobs (and sample blocks) a reclaim takes back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reclaim {
+    /// Those whose lease expired: their worker stopped renewing it. The periodic sweep of every process, and
+    /// start-up on a database other processes share (their live leases are theirs).
+    Expired,
+    /// Every running one, live lease or not: start-up of a process that is alone on its database (SQLite),
+    /// where whatever is still marked running belonged to a process that died.
+    All,
+}
+
+impl Reclaim {
+    /// The flag the reclaim statements bind: true when every running row is taken back.
+    fn takes_live_leases(self) -> bool {
+        self == Reclaim::All
+    }
 }
 
 /// The database engine behind a store.
@@ -428,9 +447,9 @@ pub trait JobStore: Send + Sync + 'static {
     fn mark_cancelled(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool>;
     /// Gives a job back to the queue without counting the attempt (the service is stopping).
     fn requeue(&self, id: Uuid, attempt: u32) -> StoreFuture<'_, bool>;
-    /// Returns running jobs whose lease expired (all running jobs with `all`) to the queue, or fails those
-    /// out of attempts; returns how many were touched.
-    fn reclaim(&self, all: bool) -> StoreFuture<'_, u64>;
+    /// Returns the running jobs `which` names to the queue, or fails those out of attempts (cancels those
+    /// asked to stop), and frees their sample blocks; returns how many jobs were touched.
+    fn reclaim(&self, which: Reclaim) -> StoreFuture<'_, u64>;
     /// The stored result of a succeeded job.
     fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
     /// Jobs per status.
@@ -485,59 +504,4 @@ pub(crate) fn now_ms() -> i64 {
 /// A stored millisecond time as a UTC time.
 pub(crate) fn from_ms(ms: i64) -> DateTime<Utc> {
     DateTime::from_timestamp_millis(ms).unwrap_or_default()
-}
-
-/// The job a fresh submission inserted, as [`JobStore::submit`] returns it (no read back needed).
-fn queued_job(new: NewJob, now: i64) -> Job {
-    Job {
-        id: new.id,
-        name: new.spec.name.clone(),
-        status: JobStatus::Queued,
-        progress: 0.0,
-        attempts: 0,
-        max_attempts: new.max_attempts,
-        cancel_requested: false,
-        created_at: from_ms(now),
-        started_at: None,
-        finished_at: None,
-        error: None,
-        spec: new.spec,
-    }
-}
-
-/// A page of at most `limit` jobs from a query that asked for `limit + 1` (the extra one says there is more).
-fn page(mut jobs: Vec<Job>, limit: u32) -> JobPage {
-    let next = if jobs.len() > limit as usize {
-        jobs.truncate(limit as usize);
-        jobs.last().map(|j| j.id)
-    } else {
-        None
-    };
-    JobPage { jobs, next }
-}
-
-/// Counts for every status from `(status, count)` rows (statuses with no job count 0).
-fn counts_from(rows: Vec<(String, i64)>) -> Counts {
-    let mut by_status: Vec<(JobStatus, u64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
-    for (s, n) in rows {
-        if let Some(entry) = by_status.iter_mut().find(|(st, _)| st.as_str() == s) {
-            entry.1 = n as u64;
-        }
-    }
-    Counts { by_status }
-}
-
-/// Decodes a stored result on a blocking thread: inflating a large result is CPU work.
-async fn decode_off_thread(meta: String, data: Vec<u8>) -> Result<Option<JobResult>, StoreError> {
-    tokio::task::spawn_blocking(move || codec::decode(&meta, &data).map(Some))
-        .await
-        .map_err(|e| StoreError::Corrupt(e.to_string()))?
-}
-
-fn parse_spec_column(spec: &str) -> Result<JobSpec, StoreError> {
-    serde_json::from_str(spec).map_err(|e| StoreError::Corrupt(format!("stored spec: {e}")))
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -9,14 +9,14 @@
 use std::time::Duration;
 
 use futures::stream::BoxStream;
-use sha2::{Digest, Sha256};
-use sqlx::postgres::{PgListener, PgPool, PgPoolOptions, PgRow};
-use sqlx::Row;
+use sqlx::postgres::{PgListener, PgPool, PgPoolOptions, PgQueryResult, PgRow};
+use sqlx::{Postgres, Row};
 use uuid::Uuid;
 
+use super::common::{self, parse_spec_column, Engine, SubmitSql};
 use super::{
-    codec, from_ms, hex, now_ms, parse_spec_column, Backend, BatchClaim, BatchKey, BatchRow, BatchSummary, Claim,
-    Counts, Job, JobPage, JobStatus, Lease, NewJob, StoreError, Submitted,
+    codec, from_ms, now_ms, Backend, BatchClaim, BatchKey, BatchSummary, Claim, Counts, Job, JobPage, JobStatus, Lease,
+    NewJob, Reclaim, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
 use crate::uq::statistics::Moments;
@@ -28,13 +28,19 @@ const JOB_COLUMNS: &str =
 /// The channel the queue trigger notifies (see `migrations/postgres/0001_jobs.sql`).
 pub const QUEUE_CHANNEL: &str = "gearuq_queue";
 
-/// Inserts a queued job from binds $1 to $8 while fewer than $9 jobs are queued. Two submitters may both pass
-/// the check at once, so the depth limit can be overshot by the number of concurrent submissions; it is a
-/// back-pressure signal, not an invariant, and a shared counter row would serialise every status change.
-const INSERT_JOB: &str =
-    "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
+/// An idempotent submission's statements. The insert adds a queued job from binds $1 to $8 while fewer than
+/// $9 jobs are queued. Two submitters may both pass the check at once, so the depth limit can be overshot by
+/// the number of concurrent submissions; it is a back-pressure signal, not an invariant, and a shared counter
+/// row would serialise every status change. Two processes submitting one key at once: the second waits on the
+/// key's advisory lock, then sees the first's job.
+const SUBMIT: SubmitSql = SubmitSql {
+    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
      SELECT $1, $2, $3, 'queued', $4, $5, $6, $7, $8
-     WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9";
+     WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9",
+    lock_key: Some("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))"),
+    find_key: "SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = $1",
+    free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = $1",
+};
 
 /// The block `($1, $2, $3)` held at attempt `$4`; the statements bind their own values from `$5`.
 const BATCH_HELD: &str = "job_id = $1 AND solver = $2 AND block = $3 AND attempts = $4 AND status = 'running'";
@@ -78,77 +84,7 @@ impl PostgresStore {
     }
 
     async fn submit_job(&self, new: NewJob) -> Result<Submitted, StoreError> {
-        let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        let hash = hex(&Sha256::digest(spec_json.as_bytes()));
-        let now = now_ms();
-        let depth = new.max_queue_depth.min(i64::MAX as u64) as i64;
-        let inserted = match &new.idempotency {
-            None => {
-                let done = sqlx::query(INSERT_JOB)
-                    .bind(new.id)
-                    .bind(&new.spec.name)
-                    .bind(&spec_json)
-                    .bind(new.max_attempts as i32)
-                    .bind(None::<String>)
-                    .bind(None::<String>)
-                    .bind(None::<i64>)
-                    .bind(now)
-                    .bind(depth)
-                    .execute(&self.pool)
-                    .await?;
-                done.rows_affected() == 1
-            }
-            Some((key, ttl)) => {
-                let mut tx = self.pool.begin().await?;
-                // Two processes submitting one key at once: the second waits here, then sees the first's job.
-                sqlx::query("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))")
-                    .bind(key)
-                    .execute(&mut *tx)
-                    .await?;
-                let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = $1")
-                    .bind(key)
-                    .fetch_optional(&mut *tx)
-                    .await?;
-                if let Some(row) = earlier {
-                    let id: Uuid = row.try_get(0)?;
-                    let earlier_hash: Option<String> = row.try_get(1)?;
-                    let expires: Option<i64> = row.try_get(2)?;
-                    if expires.is_some_and(|e| e > now) {
-                        tx.rollback().await?;
-                        if earlier_hash.as_deref() != Some(hash.as_str()) {
-                            return Err(StoreError::IdempotencyMismatch);
-                        }
-                        let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
-                        return Ok(Submitted { job, created: false });
-                    }
-                    // An expired key is free again.
-                    sqlx::query(
-                        "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = $1",
-                    )
-                    .bind(id)
-                    .execute(&mut *tx)
-                    .await?;
-                }
-                let done = sqlx::query(INSERT_JOB)
-                    .bind(new.id)
-                    .bind(&new.spec.name)
-                    .bind(&spec_json)
-                    .bind(new.max_attempts as i32)
-                    .bind(key)
-                    .bind(&hash)
-                    .bind(now + ttl.as_millis() as i64)
-                    .bind(now)
-                    .bind(depth)
-                    .execute(&mut *tx)
-                    .await?;
-                tx.commit().await?;
-                done.rows_affected() == 1
-            }
-        };
-        if !inserted {
-            return Err(StoreError::QueueFull(new.max_queue_depth));
-        }
-        Ok(Submitted { job: super::queued_job(new, now), created: true })
+        common::submit(&self.pool, &SUBMIT, new, |id| self.get_job(id)).await
     }
 
     async fn list_jobs(
@@ -167,7 +103,7 @@ impl PostgresStore {
         .fetch_all(&self.pool)
         .await?;
         let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
-        Ok(super::page(jobs, limit))
+        Ok(common::page(jobs, limit))
     }
 
     async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
@@ -301,7 +237,8 @@ impl PostgresStore {
         Ok(done.rows_affected() == 1)
     }
 
-    async fn reclaim_jobs(&self, all: bool) -> Result<u64, StoreError> {
+    async fn reclaim_jobs(&self, which: Reclaim) -> Result<u64, StoreError> {
+        let all = which.takes_live_leases();
         let now = now_ms();
         let stale = "status = 'running' AND ($1 OR lease_expires_at IS NULL OR lease_expires_at < $2)";
         let mut tx = self.pool.begin().await?;
@@ -331,7 +268,7 @@ impl PostgresStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        // Blocks: claims take expired ones directly; at start-up (`all`) nothing of this store's runs.
+        // Blocks: claims take expired ones directly; at start-up (`Reclaim::All`) nothing of this store's runs.
         sqlx::query(
             "UPDATE mc_batches SET status = 'queued', owner = NULL, lease_expires_at = NULL
              WHERE status = 'running' AND ($1 OR lease_expires_at < $2)",
@@ -349,16 +286,12 @@ impl PostgresStore {
         let row =
             sqlx::query("SELECT meta, data FROM results WHERE job_id = $1").bind(id).fetch_optional(&self.pool).await?;
         let Some(row) = row else { return Ok(None) };
-        super::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
+        common::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
     }
 
     async fn count_jobs(&self) -> Result<Counts, StoreError> {
         let rows = sqlx::query("SELECT status, COUNT(*) FROM jobs GROUP BY status").fetch_all(&self.pool).await?;
-        let pairs = rows
-            .iter()
-            .map(|r| Ok((r.try_get::<String, _>(0)?, r.try_get::<i64, _>(1)?)))
-            .collect::<Result<Vec<_>, sqlx::Error>>()?;
-        Ok(super::counts_from(pairs))
+        Ok(common::status_counts::<Postgres>(&rows)?)
     }
 
     async fn plan_job_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> Result<bool, StoreError> {
@@ -489,20 +422,7 @@ impl PostgresStore {
         .bind(solver as i32)
         .fetch_all(&self.pool)
         .await?;
-        let rows = rows
-            .iter()
-            .map(|r| {
-                Ok(BatchRow {
-                    block: r.try_get::<i32, _>(0)? as u64,
-                    status: r.try_get(1)?,
-                    attempts: r.try_get::<i32, _>(2)? as u32,
-                    lease_expires_at: r.try_get(3)?,
-                    error: r.try_get(4)?,
-                    max_attempts: r.try_get::<i32, _>(5)? as u32,
-                })
-            })
-            .collect::<Result<Vec<_>, sqlx::Error>>()?;
-        Ok(super::summarize(&rows, now_ms()))
+        Ok(super::summarize(&common::batch_rows::<Postgres>(&rows)?, now_ms()))
     }
 
     async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
@@ -561,6 +481,23 @@ impl_job_store!(
         Some(self.queue_wakeups())
     }
 );
+
+impl Engine for Postgres {
+    type Id = Uuid;
+    type Int = i32;
+    fn id(id: Uuid) -> Uuid {
+        id
+    }
+    fn job_id(id: Uuid) -> Result<Uuid, StoreError> {
+        Ok(id)
+    }
+    fn int(n: u32) -> i32 {
+        n as i32
+    }
+    fn rows_affected(done: &PgQueryResult) -> u64 {
+        done.rows_affected()
+    }
+}
 
 fn job_from_row(row: &PgRow) -> Result<Job, StoreError> {
     let status: String = row.try_get(3)?;

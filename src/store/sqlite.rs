@@ -4,16 +4,17 @@
 use std::str::FromStr;
 use std::time::Duration;
 
-use sha2::{Digest, Sha256};
 use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteQueryResult, SqliteRow,
+    SqliteSynchronous,
 };
-use sqlx::Row;
+use sqlx::{Row, Sqlite};
 use uuid::Uuid;
 
+use super::common::{self, parse_spec_column, Engine, SubmitSql};
 use super::{
-    codec, from_ms, hex, now_ms, parse_spec_column, Backend, BatchClaim, BatchKey, BatchRow, BatchSummary, Claim,
-    Counts, Job, JobPage, JobStatus, Lease, NewJob, StoreError, Submitted,
+    codec, from_ms, now_ms, Backend, BatchClaim, BatchKey, BatchSummary, Claim, Counts, Job, JobPage, JobStatus, Lease,
+    NewJob, Reclaim, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
 use crate::uq::statistics::Moments;
@@ -22,10 +23,16 @@ use crate::uq::statistics::Moments;
 const JOB_COLUMNS: &str =
     "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
 
-/// Inserts a queued job from binds ?1 to ?8; callers append the depth condition.
-const INSERT_JOB: &str =
-    "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
-     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8";
+/// An idempotent submission's statements. The insert adds a queued job from binds ?1 to ?8 while the
+/// `counters` row (kept by triggers) says fewer than ?9 are queued; the single writer serialises submissions,
+/// so a key needs no lock of its own.
+const SUBMIT: SubmitSql = SubmitSql {
+    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
+     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8 WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9",
+    lock_key: None,
+    find_key: "SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?",
+    free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?",
+};
 
 /// The block `(?1, ?2, ?3)` held at attempt `?4`; the statements bind their own values from `?5`.
 const BATCH_HELD: &str = "job_id = ?1 AND solver = ?2 AND block = ?3 AND attempts = ?4 AND status = 'running'";
@@ -84,75 +91,7 @@ impl SqliteStore {
     }
 
     async fn submit_job(&self, new: NewJob) -> Result<Submitted, StoreError> {
-        let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        let hash = hex(&Sha256::digest(spec_json.as_bytes()));
-        let now = now_ms();
-        let inserted = match &new.idempotency {
-            // The common case is one statement: the depth check and the insert together, no transaction.
-            None => {
-                let done =
-                    sqlx::query(&format!("{INSERT_JOB} WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9"))
-                        .bind(new.id.to_string())
-                        .bind(&new.spec.name)
-                        .bind(&spec_json)
-                        .bind(new.max_attempts as i64)
-                        .bind(None::<String>)
-                        .bind(None::<String>)
-                        .bind(None::<i64>)
-                        .bind(now)
-                        .bind(new.max_queue_depth.min(i64::MAX as u64) as i64)
-                        .execute(&self.writer)
-                        .await?;
-                done.rows_affected() == 1
-            }
-            Some((key, ttl)) => {
-                let mut tx = self.writer.begin().await?;
-                let earlier = sqlx::query("SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?")
-                    .bind(key)
-                    .fetch_optional(&mut *tx)
-                    .await?;
-                if let Some(row) = earlier {
-                    let id: String = row.try_get(0)?;
-                    let earlier_hash: Option<String> = row.try_get(1)?;
-                    let expires: Option<i64> = row.try_get(2)?;
-                    if expires.is_some_and(|e| e > now) {
-                        tx.rollback().await?;
-                        if earlier_hash.as_deref() != Some(hash.as_str()) {
-                            return Err(StoreError::IdempotencyMismatch);
-                        }
-                        let id = Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-                        let job = self.get_job(id).await?.ok_or_else(|| StoreError::Corrupt("vanished job".into()))?;
-                        return Ok(Submitted { job, created: false });
-                    }
-                    // An expired key is free again.
-                    sqlx::query(
-                        "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?",
-                    )
-                    .bind(&id)
-                    .execute(&mut *tx)
-                    .await?;
-                }
-                let done =
-                    sqlx::query(&format!("{INSERT_JOB} WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9"))
-                        .bind(new.id.to_string())
-                        .bind(&new.spec.name)
-                        .bind(&spec_json)
-                        .bind(new.max_attempts as i64)
-                        .bind(key)
-                        .bind(&hash)
-                        .bind(now + ttl.as_millis() as i64)
-                        .bind(now)
-                        .bind(new.max_queue_depth.min(i64::MAX as u64) as i64)
-                        .execute(&mut *tx)
-                        .await?;
-                tx.commit().await?;
-                done.rows_affected() == 1
-            }
-        };
-        if !inserted {
-            return Err(StoreError::QueueFull(new.max_queue_depth));
-        }
-        Ok(Submitted { job: super::queued_job(new, now), created: true })
+        common::submit(&self.writer, &SUBMIT, new, |id| self.get_job(id)).await
     }
 
     async fn list_jobs(
@@ -171,7 +110,7 @@ impl SqliteStore {
         .fetch_all(&self.reader)
         .await?;
         let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
-        Ok(super::page(jobs, limit))
+        Ok(common::page(jobs, limit))
     }
 
     async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
@@ -303,7 +242,8 @@ impl SqliteStore {
         Ok(done.rows_affected() == 1)
     }
 
-    async fn reclaim_jobs(&self, all: bool) -> Result<u64, StoreError> {
+    async fn reclaim_jobs(&self, which: Reclaim) -> Result<u64, StoreError> {
+        let all = which.takes_live_leases();
         let now = now_ms();
         let stale = "status = 'running' AND (?1 OR lease_expires_at IS NULL OR lease_expires_at < ?2)";
         let mut tx = self.writer.begin().await?;
@@ -333,7 +273,7 @@ impl SqliteStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        // Blocks: claims take expired ones directly; at start-up (`all`) nothing of this store's runs.
+        // Blocks: claims take expired ones directly; at start-up (`Reclaim::All`) nothing of this store's runs.
         sqlx::query(
             "UPDATE mc_batches SET status = 'queued', owner = NULL, lease_expires_at = NULL
              WHERE status = 'running' AND (?1 OR lease_expires_at < ?2)",
@@ -481,20 +421,7 @@ impl SqliteStore {
         .bind(solver as i64)
         .fetch_all(&self.reader)
         .await?;
-        let rows = rows
-            .iter()
-            .map(|r| {
-                Ok(BatchRow {
-                    block: r.try_get::<i64, _>(0)? as u64,
-                    status: r.try_get(1)?,
-                    attempts: r.try_get::<i64, _>(2)? as u32,
-                    lease_expires_at: r.try_get(3)?,
-                    error: r.try_get(4)?,
-                    max_attempts: r.try_get::<i64, _>(5)? as u32,
-                })
-            })
-            .collect::<Result<Vec<_>, sqlx::Error>>()?;
-        Ok(super::summarize(&rows, now_ms()))
+        Ok(super::summarize(&common::batch_rows::<Sqlite>(&rows)?, now_ms()))
     }
 
     async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
@@ -515,20 +442,33 @@ impl SqliteStore {
             .fetch_optional(&self.reader)
             .await?;
         let Some(row) = row else { return Ok(None) };
-        super::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
+        common::decode_off_thread(row.try_get(0)?, row.try_get(1)?).await
     }
 
     async fn count_jobs(&self) -> Result<Counts, StoreError> {
         let rows = sqlx::query("SELECT status, COUNT(*) FROM jobs GROUP BY status").fetch_all(&self.reader).await?;
-        let pairs = rows
-            .iter()
-            .map(|r| Ok((r.try_get::<String, _>(0)?, r.try_get::<i64, _>(1)?)))
-            .collect::<Result<Vec<_>, sqlx::Error>>()?;
-        Ok(super::counts_from(pairs))
+        Ok(common::status_counts::<Sqlite>(&rows)?)
     }
 }
 
 impl_job_store!(SqliteStore, Backend::Sqlite);
+
+impl Engine for Sqlite {
+    type Id = String;
+    type Int = i64;
+    fn id(id: Uuid) -> String {
+        id.to_string()
+    }
+    fn job_id(id: String) -> Result<Uuid, StoreError> {
+        Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt(e.to_string()))
+    }
+    fn int(n: u32) -> i64 {
+        n as i64
+    }
+    fn rows_affected(done: &SqliteQueryResult) -> u64 {
+        done.rows_affected()
+    }
+}
 
 fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
     let corrupt = |e: &dyn std::fmt::Display| StoreError::Corrupt(e.to_string());

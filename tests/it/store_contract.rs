@@ -2,12 +2,11 @@
 //! PostgreSQL with `GEARUQ_TEST_BACKEND=postgres`): fencing on the attempt, bounded attempts, leases,
 //! shutdown requeues and non-finite results, the same on both adapters.
 
-
 use std::sync::Arc;
 use std::time::Duration;
 
 use gearuq::jobs::{JobResult, JobSpec, Limits};
-use gearuq::store::{JobStatus, JobStore, Lease, NewJob, StoreError};
+use gearuq::store::{JobStatus, JobStore, Lease, NewJob, Reclaim, StoreError};
 use uuid::Uuid;
 
 fn spec() -> JobSpec {
@@ -41,7 +40,7 @@ async fn stale_worker_cannot_overwrite_a_reclaimed_attempt() {
     let first = store.claim("a", SHORT).await.unwrap().unwrap();
     assert_eq!(first.attempt, 1);
     tokio::time::sleep(Duration::from_millis(10)).await;
-    assert_eq!(store.reclaim(false).await.unwrap(), 1);
+    assert_eq!(store.reclaim(Reclaim::Expired).await.unwrap(), 1);
     let second = store.claim("b", LONG).await.unwrap().unwrap();
     assert_eq!((second.id, second.attempt), (id, 2));
     // The first worker wakes up: every write of its attempt is refused.
@@ -62,7 +61,7 @@ async fn attempts_are_bounded_and_shown() {
     for _ in 0..2 {
         store.claim("a", SHORT).await.unwrap().unwrap();
         tokio::time::sleep(Duration::from_millis(10)).await;
-        store.reclaim(false).await.unwrap();
+        store.reclaim(Reclaim::Expired).await.unwrap();
     }
     let job = store.get(id).await.unwrap().unwrap();
     assert_eq!((job.status, job.attempts, job.max_attempts), (JobStatus::Failed, 2, 2));
@@ -74,8 +73,8 @@ async fn attempts_are_bounded_and_shown() {
 async fn a_live_lease_is_not_reclaimed_but_startup_reclaims_all() {
     let (_dir, store, id) = store_with_job(3).await;
     store.claim("a", LONG).await.unwrap().unwrap();
-    assert_eq!(store.reclaim(false).await.unwrap(), 0);
-    assert_eq!(store.reclaim(true).await.unwrap(), 1);
+    assert_eq!(store.reclaim(Reclaim::Expired).await.unwrap(), 0);
+    assert_eq!(store.reclaim(Reclaim::All).await.unwrap(), 1);
     let job = store.get(id).await.unwrap().unwrap();
     assert_eq!((job.status, job.progress), (JobStatus::Queued, 0.0));
 }
