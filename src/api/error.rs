@@ -69,9 +69,6 @@ pub enum ApiError {
         /// Seconds the client should wait.
         retry_after: u64,
     },
-    /// An idempotency key reused with another body.
-    #[error("the Idempotency-Key was already used with a different body")]
-    IdempotencyMismatch,
     /// The route exists but not for this method.
     #[error("method not allowed on this route")]
     MethodNotAllowed,
@@ -109,7 +106,7 @@ impl ApiError {
             ApiError::QueueFull { .. } | ApiError::Store(StoreError::QueueFull(_)) => {
                 (StatusCode::TOO_MANY_REQUESTS, "queue-full", "Queue full")
             }
-            ApiError::IdempotencyMismatch | ApiError::Store(StoreError::IdempotencyMismatch) => {
+            ApiError::Store(StoreError::IdempotencyMismatch) => {
                 (StatusCode::UNPROCESSABLE_ENTITY, "idempotency-key-reused", "Idempotency key reused")
             }
             ApiError::MethodNotAllowed => (StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", "Method not allowed"),
@@ -140,7 +137,7 @@ impl ApiError {
             ApiError::InvalidSpec(e)
             | ApiError::BadRequest { errors: e, .. }
             | ApiError::NotFoundField { errors: e, .. } => e.clone(),
-            ApiError::IdempotencyMismatch | ApiError::Store(StoreError::IdempotencyMismatch) => vec![FieldError {
+            ApiError::Store(StoreError::IdempotencyMismatch) => vec![FieldError {
                 path: "Idempotency-Key".into(),
                 message: "was already used with a different body".into(),
             }],
