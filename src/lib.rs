@@ -6,7 +6,7 @@
 //! - [`store`]: the job store (SQLite or PostgreSQL);
 //! - [`worker`]: the worker pool that claims and runs jobs;
 //! - [`api`]: the HTTP service and its dashboard;
-//! - [`config`], [`cli`], [`bench`]: flags, subcommands, the speed table.
+//! - [`config`], [`cli`], [`bench`](mod@bench): flags, subcommands, the speed table.
 
 pub use gearuq_numerics::{dynamics, model, uq};
 

@@ -1,7 +1,8 @@
 //! What both adapters do the same way, written once: the idempotent submission (its statements' order and
-//! binds), the mapping of block rows, and the pieces of results both assemble. Generic over the engine
-//! ([`Engine`]): the adapters differ in how a job id and the integer columns are stored and in their SQL
-//! text, which they pass in.
+//! binds), the mapping of block rows and status counts, and the small pieces both use (pages, the spec
+//! column, result decoding). Generic over the sqlx engine ([`Engine`]): the adapters differ in how a job id
+//! and the integer columns are stored, which [`Engine`] says, and in their SQL text, which they pass in.
+//! The `where` clauses are what sqlx needs to bind, run and read these statements on any engine.
 
 use sha2::{Digest, Sha256};
 use sqlx::{ColumnIndex, Database, Decode, Encode, Executor, IntoArguments, Pool, Row, Type};
@@ -21,7 +22,7 @@ pub(super) trait Engine: Database {
     fn id(id: Uuid) -> Self::Id;
     /// A stored job id.
     fn job_id(id: Self::Id) -> Result<Uuid, StoreError>;
-    /// A count as stored (`as`: the columns hold what the service wrote).
+    /// An attempt count as stored (a plain `as` cast, as both adapters have always bound it).
     fn int(n: u32) -> Self::Int;
     /// Rows a statement changed.
     fn rows_affected(done: &Self::QueryResult) -> u64;

@@ -4,7 +4,7 @@
 //! `attempts`), and differs where many processes meet: claims lock their row with `FOR UPDATE SKIP LOCKED`
 //! so concurrent workers never wait on or double-claim one job, submissions with one idempotency key are
 //! serialised by a transaction-scoped advisory lock, and a trigger `NOTIFY`s `gearuq_queue` whenever a job
-//! enters the queue, which [`PostgresStore::queue_wakeups`] turns into wake-ups for idle workers.
+//! enters the queue, which `PostgresStore::queue_wakeups` turns into wake-ups for idle workers.
 
 use std::time::Duration;
 

@@ -3,9 +3,9 @@
 //! cancel the jobs running here and to wake idle workers, and learns what the workers did through an
 //! [`Observer`].
 //!
-//! - [`pool`](self::pool): the claim loop and the run of one claimed job;
-//! - [`lease`]: heartbeats while a job or block runs, the periodic reclaim of expired leases, store wake-ups;
-//! - [`blocks`]: the sample blocks of a split Monte Carlo solver ([`StoreBlocks`](blocks::StoreBlocks)).
+//! - `pool.rs`: the claim loop and the run of one claimed job;
+//! - `lease.rs`: heartbeats while a job or block runs, the periodic reclaim of expired leases, store wake-ups;
+//! - `blocks.rs`: the sample blocks of a split Monte Carlo solver (`StoreBlocks`).
 
 mod blocks;
 mod lease;
