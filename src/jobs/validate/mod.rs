@@ -1,0 +1,292 @@
+//! Validation of a job spec from raw JSON, collecting every problem with its path (serde stops at the first).
+//! Problems are listed in document order: the top-level fields, then `uncertain`, `outputs` and `solvers`
+//! (their checks are in [`uncertain`] and [`solvers`]).
+
+mod checker;
+mod solvers;
+mod uncertain;
+
+use serde::Serialize;
+use serde_json::{Map, Value};
+use std::collections::BTreeMap;
+
+use super::spec::{DistributionSpec, JobSpec, Limits, TimeSpec};
+use crate::model::{Parameter, TimeGrid, COORDINATES};
+use crate::uq::Distribution;
+use checker::{kind, Checker};
+
+/// One problem with a spec: where (`solvers[0].order`) and why.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+pub struct FieldError {
+    /// JSON path of the offending field; empty for the whole document.
+    pub path: String,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+/// The presets a spec may name; the first is the default.
+pub const PRESETS: &[&str] = &["guerine2015"];
+
+/// The top-level fields of a spec.
+const FIELDS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
+/// Longest job name, in characters.
+const MAX_NAME_CHARS: usize = 200;
+/// Most mesh periods, and most steps in each (whatever `max_steps` allows in all).
+const MAX_MESH_PERIODS: u64 = 1_000_000;
+const MAX_STEPS_PER_PERIOD: u64 = 1_000_000;
+/// Fewest steps per mesh period.
+const MIN_STEPS_PER_PERIOD: u64 = 2;
+
+/// Parses and validates a spec from JSON bytes.
+pub fn parse_spec(body: &[u8], limits: &Limits) -> Result<JobSpec, Vec<FieldError>> {
+    let value: Value = serde_json::from_slice(body)
+        .map_err(|e| vec![FieldError { path: String::new(), message: format!("the body is not valid JSON: {e}") }])?;
+    validate_value(&value, limits)
+}
+
+/// Validates a parsed JSON document as a job spec and normalises it (defaults filled in, labels given).
+pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<FieldError>> {
+    let mut c = Checker { errors: Vec::new() };
+    let Some(root) = c.object(value, "", FIELDS) else {
+        return Err(c.errors);
+    };
+
+    let name = c.string(root, "", "name").map(str::to_owned);
+    if let Some(n) = &name {
+        if n.chars().count() > MAX_NAME_CHARS {
+            c.error("name", format!("must be at most {MAX_NAME_CHARS} characters"));
+        }
+    }
+    let preset = c.string(root, "", "preset").unwrap_or(PRESETS[0]).to_owned();
+    if root.contains_key("preset") && !PRESETS.contains(&preset.as_str()) {
+        c.error("preset", format!("unknown preset {preset:?}; known: {}", PRESETS.join(", ")));
+    }
+    let model = validate_model(&mut c, root);
+    let time = validate_time(&mut c, root);
+    let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
+    if steps > limits.max_steps {
+        c.error("time", format!("{steps} steps exceed the limit of {} (max_steps)", limits.max_steps));
+    }
+
+    let uncertain = uncertain::validate_uncertain(&mut c, root, limits);
+    let outputs = validate_outputs(&mut c, root);
+    let mut germs: Vec<Distribution> = uncertain.iter().map(|u| standard_germ(&u.distribution)).collect();
+    if germs.is_empty() {
+        // The solver limits are still checked, as for one normal parameter.
+        germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
+    }
+    let solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+
+    if c.errors.is_empty() {
+        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs })
+    } else {
+        Err(c.errors)
+    }
+}
+
+/// The standard germ of a distribution's family (what sizes of rules and partitions depend on).
+fn standard_germ(d: &DistributionSpec) -> Distribution {
+    match d {
+        DistributionSpec::Normal { .. } => Distribution::Normal { mean: 0.0, std: 1.0 },
+        DistributionSpec::Uniform { .. } => Distribution::Uniform { low: -1.0, high: 1.0 },
+    }
+}
+
+/// The `model` overrides that name a parameter and keep it in its domain.
+fn validate_model(c: &mut Checker, root: &Map<String, Value>) -> BTreeMap<String, f64> {
+    let mut model = BTreeMap::new();
+    let Some(m) = root.get("model") else { return model };
+    let Some(map) = m.as_object() else {
+        c.error("model", format!("must be an object, not {}", kind(m)));
+        return model;
+    };
+    for (key, v) in map {
+        let path = format!("model.{key}");
+        let Some(p) = Parameter::from_name(key) else {
+            c.error(path, "unknown model parameter; see GET /v1/presets/guerine2015 for the names");
+            continue;
+        };
+        match v.as_f64() {
+            Some(x) => match p.check(x) {
+                Ok(()) => {
+                    model.insert(key.clone(), x);
+                }
+                Err(why) => c.error(path, format!("{why} ({})", p.unit())),
+            },
+            None => c.error(path, format!("must be a number, not {}", kind(v))),
+        }
+    }
+    model
+}
+
+/// The time grid: the preset's, with what `time` sets.
+fn validate_time(c: &mut Checker, root: &Map<String, Value>) -> TimeSpec {
+    let grid = TimeGrid::GUERINE2015;
+    let mut time = TimeSpec { mesh_periods: grid.mesh_periods, steps_per_period: grid.steps_per_period };
+    let Some(t) = root.get("time") else { return time };
+    if let Some(map) = c.object(t, "time", &["mesh_periods", "steps_per_period"]) {
+        if let Some(x) = c.whole(map, "time", "mesh_periods", 1, MAX_MESH_PERIODS) {
+            time.mesh_periods = x as u32;
+        }
+        if let Some(x) = c.whole(map, "time", "steps_per_period", MIN_STEPS_PER_PERIOD, MAX_STEPS_PER_PERIOD) {
+            time.steps_per_period = x as u32;
+        }
+    }
+    time
+}
+
+/// The coordinates to report, in the order of Q (all of them when `outputs` is absent).
+fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
+    let all: Vec<String> = COORDINATES.iter().map(|s| s.to_string()).collect();
+    let Some(v) = root.get("outputs") else { return all };
+    let Some(items) = v.as_array() else {
+        c.error("outputs", format!("must be an array of coordinate names, not {}", kind(v)));
+        return all;
+    };
+    if items.is_empty() {
+        c.error("outputs", "must name at least one coordinate");
+    }
+    let mut out = Vec::new();
+    for (i, item) in items.iter().enumerate() {
+        match item.as_str() {
+            Some(name) if COORDINATES.contains(&name) => {
+                if out.iter().any(|o| o == name) {
+                    c.error(format!("outputs[{i}]"), format!("{name} is listed twice"));
+                } else {
+                    out.push(name.to_string());
+                }
+            }
+            Some(name) => c.error(
+                format!("outputs[{i}]"),
+                format!("unknown coordinate {name:?}; expected one of {}", COORDINATES.join(", ")),
+            ),
+            None => c.error(format!("outputs[{i}]"), format!("must be a string, not {}", kind(item))),
+        }
+    }
+    // Report in the order of Q, whatever order they were asked in.
+    out.sort_by_key(|o| COORDINATES.iter().position(|c| c == o));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::spec::{SolverSpec, StabilityScheme};
+    use serde_json::json;
+
+    fn errors(v: Value) -> Vec<FieldError> {
+        validate_value(&v, &Limits::default()).unwrap_err()
+    }
+
+    #[test]
+    fn shared_examples_are_accepted() {
+        for name in [
+            "paper-sigma02",
+            "paper-sigma05",
+            "paper-sigma10",
+            "quick",
+            "two-parameters",
+            "adaptive-sigma10",
+            "stability-undamped",
+        ] {
+            let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
+            let body = std::fs::read(&path).unwrap();
+            let spec = parse_spec(&body, &Limits::default()).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            assert!(!spec.solvers.is_empty());
+        }
+    }
+
+    #[test]
+    fn defaults_are_filled_in() {
+        let spec = validate_value(&json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "pc", "order": 8 }, { "method": "mc", "samples": 1000, "seed": 4 }, { "method": "collocation", "nodes": 32 }]
+        }), &Limits::default()).unwrap();
+        assert_eq!(spec.preset, "guerine2015");
+        assert_eq!(spec.time, TimeSpec { mesh_periods: 100, steps_per_period: 100 });
+        assert_eq!(spec.outputs.len(), 8);
+        let labels: Vec<_> = spec.solvers.iter().map(|s| s.label().to_string()).collect();
+        assert_eq!(labels, ["pc-8", "mc-1000", "collocation-32"]);
+    }
+
+    #[test]
+    fn every_problem_is_listed_with_its_path() {
+        let e = errors(json!({
+            "colour": "red",
+            "model": { "density": -1, "warp_factor": 9 },
+            "uncertain": [{ "parameter": "teeth_pinion", "distribution": { "kind": "normal", "mean": 40, "std": 1 } },
+                          { "parameter": "wheel_radius", "distribution": { "kind": "uniform", "low": 1.2, "high": 0.8 } }],
+            "solvers": [{ "method": "pc", "order": 99 }, { "method": "mc", "samples": 0 }, { "method": "magic" }],
+            "outputs": ["x1", "z9"]
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        for expected in [
+            "colour",
+            "model.density",
+            "model.warp_factor",
+            "uncertain[0].parameter",
+            "uncertain[1].distribution.high",
+            "solvers[0].order",
+            "solvers[1].samples",
+            "solvers[2].method",
+            "outputs[1]",
+        ] {
+            assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn adaptive_and_stability_get_defaults_and_their_problems_are_listed() {
+        let spec = validate_value(&json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "adaptive" }, { "method": "adaptive", "tolerance": 1e-4, "max_runs": 5000 },
+                        { "method": "stability" }, { "method": "stability", "points": 101, "sigmas": 4, "scheme": "newmark", "label": "nm" }]
+        }), &Limits::default()).unwrap();
+        let labels: Vec<_> = spec.solvers.iter().map(|s| s.label().to_string()).collect();
+        assert_eq!(labels, ["adaptive-1e-3", "adaptive-1e-4", "stability", "nm"]);
+        assert_eq!(
+            spec.solvers[0],
+            SolverSpec::Adaptive { tolerance: 1e-3, max_runs: 20_000, label: "adaptive-1e-3".into() }
+        );
+        assert_eq!(
+            spec.solvers[3],
+            SolverSpec::Stability { points: 101, sigmas: 4.0, scheme: StabilityScheme::Newmark, label: "nm".into() }
+        );
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "adaptive", "tolerance": 0 }, { "method": "adaptive", "max_runs": 100, "label": "b" },
+                        { "method": "adaptive", "tolerance": 1e-3, "nodes": 3, "label": "c" },
+                        { "method": "stability", "points": 1, "sigmas": 20, "scheme": "rk4" }]
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        for expected in [
+            "solvers[0].tolerance",
+            "solvers[1].max_runs",
+            "solvers[2].nodes",
+            "solvers[3].points",
+            "solvers[3].sigmas",
+            "solvers[3].scheme",
+        ] {
+            assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn oversized_jobs_name_the_limit() {
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
+            "solvers": [{ "method": "mc", "samples": 9000000 }, { "method": "mc", "samples": 9000000, "label": "again" }]
+        }));
+        assert!(e.iter().any(|f| f.message.contains("max_sample_steps")), "{e:?}");
+    }
+
+    #[test]
+    fn duplicate_labels_and_wide_normals_are_refused() {
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "mesh_stiffness_mean", "distribution": { "kind": "normal", "mean": 2e8, "std": 1e8 } }],
+            "solvers": [{ "method": "pc", "order": 2 }, { "method": "pc", "order": 2 }]
+        }));
+        assert!(e.iter().any(|f| f.path == "solvers[1].label"), "{e:?}");
+        assert!(e.iter().any(|f| f.path == "uncertain[0].distribution"), "{e:?}");
+    }
+}
