@@ -5,6 +5,7 @@
 
 mod common;
 
+mod layers;
 mod numerics;
 mod openapi_snapshot;
 mod service_bad_input;
