@@ -6,11 +6,14 @@
 //! multiply-adds per coordinate (96), the state update (24) and the four power sums (80): 247. (The dense form,
 //! for systems without the split, costs 360.) For PC, one step of the coupled system of n unknowns is two
 //! n x n products: 4 n^2 flops.
+//!
+//! The table's header names the batch kernel that ran (`GEARUQ_SIMD` chooses it; see `dynamics::batch::Isa`).
 
 use std::time::Instant;
 
 use clap::Args;
 
+use crate::dynamics::batch::{active_isa, Isa};
 use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
 use crate::uq::{self, Problem, Unattended};
 
@@ -96,6 +99,7 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
         }
     }
     println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
+    println!("batch kernel: {} (GEARUQ_SIMD={})", active_isa().describe(), Isa::CHOICES.replace(", ", "|"));
     println!(
         "{:<16} {:<32} {:>10} {:>16} {:>10} {:>8}",
         "method", "size", "wall s", "sample-steps/s", "GFLOP/s", "threads"

@@ -57,6 +57,10 @@ struct DefaultServe {
 /// Parses the command line and runs it.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Err(message) = choose_isa() {
+        eprintln!("error: {message}");
+        return ExitCode::from(2);
+    }
     match cli.command {
         Some(Command::Run(args)) => run(args),
         Some(Command::Serve(config)) => serve(config),
@@ -66,6 +70,15 @@ pub fn main() -> ExitCode {
         Some(Command::Bench(args)) => crate::bench::run(args),
         None => serve(DefaultServe::parse_from(["gearuq"]).config),
     }
+}
+
+/// Applies `GEARUQ_SIMD` (the batch kernel's instruction set, for every subcommand); the message when its value
+/// is unknown or names an instruction set this CPU cannot run.
+fn choose_isa() -> Result<(), String> {
+    use crate::dynamics::batch::{set_isa, Isa};
+    let Some(value) = std::env::var_os("GEARUQ_SIMD") else { return Ok(()) };
+    let value = value.to_string_lossy();
+    Isa::from_env_value(&value).and_then(set_isa).map(drop).map_err(|e| format!("GEARUQ_SIMD={value}: {e}"))
 }
 
 /// `gearuq serve`: the HTTP service until SIGTERM or Ctrl-C.

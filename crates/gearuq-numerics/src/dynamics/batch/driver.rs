@@ -1,6 +1,7 @@
 //! The accumulation driver: the stepping plan of a schedule ([`StepPlan`]), the time tiles, the groups of a
-//! batch, and the choice of kernel for each tile (AVX-512 when this CPU has it, the portable one otherwise).
+//! batch, and the kernel that runs each tile (the instruction set chosen for the batch: see [`super::isa`]).
 
+use super::isa::{active_isa, Kernel};
 use super::lanes::{Aligned, Group, Lanes, LANES};
 use super::{portable, Stepper};
 use crate::dynamics::{DynamicsError, Schedule};
@@ -92,6 +93,8 @@ pub(super) enum Form {
 /// are added in lane order at the tile's end. The sums thus depend only on the batch (its systems and their
 /// order), never on threads; and since every multiply-add is an explicit fused one, not on the instruction set.
 /// A system that diverges has added a partial, meaningless contribution: the caller fails the whole run.
+///
+/// The kernel is the one for [`active_isa`], read once at the start of the call.
 pub fn accumulate_batch<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
@@ -99,17 +102,19 @@ pub fn accumulate_batch<const N: usize>(
     reference: &[f64],
     sums: &mut [f64],
 ) -> Vec<Result<(), DynamicsError>> {
-    accumulate_batch_with(steppers, weights, plan, reference, sums, true, Form::Best)
+    let kernel = Kernel::for_isa(active_isa()).expect("the active instruction set runs on this CPU");
+    accumulate_batch_with(steppers, weights, plan, reference, sums, kernel, Form::Best)
 }
 
-/// [`accumulate_batch`], with the vector path allowed or not and the form chosen (tests compare them).
+/// [`accumulate_batch`] with the kernel and the form chosen (tests compare them). A kernel this CPU cannot run
+/// falls back to the portable one.
 pub(super) fn accumulate_batch_with<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
     plan: &StepPlan,
     reference: &[f64],
     sums: &mut [f64],
-    simd: bool,
+    kernel: Kernel,
     form: Form,
 ) -> Vec<Result<(), DynamicsError>> {
     let steps = plan.steps();
@@ -158,10 +163,10 @@ pub(super) fn accumulate_batch_with<const N: usize>(
                         eight,
                         Tile { segments, start: tile_start, end: tile_end, reference: ref8, half_a2 },
                         lanes8,
-                        simd,
+                        kernel,
                     )
                 }
-                None => portable::tile(group, tile, &mut lane_sums),
+                None => portable_tile(group, tile, &mut lane_sums, kernel),
             }
         }
         for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
@@ -195,34 +200,45 @@ pub(super) fn accumulate_batch_with<const N: usize>(
     outcomes
 }
 
-/// Whether the AVX-512 kernels can run on this CPU (checked at run time: the binary runs on any x86-64).
-pub(super) fn avx512_detected() -> bool {
+/// [`portable::tile`] for N = 8, in the vector kernel of `kernel` if this CPU has it.
+fn tile_eight(g: &mut Group<8>, tile: Tile<'_, 8>, lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>], kernel: Kernel) {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// [`portable::tile`] for N = 8, in AVX-512 when `simd` allows it and the CPU has it.
-fn tile_eight(g: &mut Group<8>, tile: Tile<'_, 8>, lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>], simd: bool) {
-    if simd && avx512_detected() {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use super::{avx512, lanes::Ops};
+        use super::{avx2, avx512, lanes::Ops};
+        // Checked here, not only when the kernel was chosen: it is what makes the calls below sound.
+        if matches!(kernel, Kernel::Avx512 | Kernel::Avx2) && kernel.supported() {
             let Group { ops, state, .. } = g;
-            match ops {
-                // SAFETY: `avx512::dense` needs nothing but AVX-512F, and `avx512_detected` has just found it on
-                // this CPU.
-                Ops::Dense(d) => unsafe { avx512::dense(d, state, tile, lane_sums) },
+            match (kernel, ops) {
+                // SAFETY: `avx512::dense` needs nothing but AVX-512F, which `supported` has found on this CPU.
+                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense(d, state, tile, lane_sums) },
                 // SAFETY: `avx512::split` needs nothing but AVX-512F, found on this CPU just above.
-                Ops::Split(s) => unsafe { avx512::split(s, state, tile, lane_sums) },
+                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split(s, state, tile, lane_sums) },
+                // SAFETY: `avx2::dense` needs nothing but AVX2 and FMA, which `supported` has found on this CPU.
+                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums) },
+                // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
+                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums) },
+                (Kernel::PortableFma | Kernel::Portable, _) => unreachable!("a vector kernel"),
             }
             return;
         }
     }
+    portable_tile(g, tile, lane_sums, kernel)
+}
+
+/// [`portable::tile`], in its FMA build when `kernel` asks for it (or a vector kernel was asked for: they all
+/// need FMA) and this CPU has FMA.
+fn portable_tile<const N: usize>(
+    g: &mut Group<N>,
+    tile: Tile<'_, N>,
+    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+    kernel: Kernel,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if kernel != Kernel::Portable && Kernel::PortableFma.supported() {
+        // SAFETY: `portable::tile_fma` needs nothing but FMA, which `supported` has just found on this CPU.
+        unsafe { portable::tile_fma(g, tile, lane_sums) };
+        return;
+    }
+    let _ = kernel; // (only x86-64 has two builds)
     portable::tile(g, tile, lane_sums)
 }

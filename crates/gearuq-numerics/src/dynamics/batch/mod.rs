@@ -17,21 +17,28 @@
 //! [`Stepper::new`] finds the split from the matrices alone (checking it reproduces them to round-off, and
 //! the dense operators to 1e-10) and falls back to the dense form for any system without it.
 //!
-//! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector; the hot loops are compiled for
-//! AVX-512 when the processor has it (checked at run time), so the binary runs on any x86-64.
+//! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector, or two 256-bit ones; the hot
+//! loops are compiled for AVX-512 and for AVX2 with FMA, and the one that runs is chosen at run time (the
+//! best this CPU has, or the one [`set_isa`] forces), so the binary runs on any x86-64. Every kernel gives
+//! the same bits. There is no NEON kernel: aarch64 runs the portable loops, which have the FMA instruction
+//! inline there (it is in aarch64's baseline).
 //!
 //! What lives where:
 //! - `split.rs`: finding the split form from the matrices (the 2x2 blocks and the rank-one term, the block
 //!   solve, the Sherman-Morrison correction), folding it, and checking it against the dense operators;
 //! - `lanes.rs`: the lane layout, eight systems side by side in cache-line-aligned structure-of-arrays form;
-//! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the choice of
-//!   kernel (AVX-512 only where the CPU has it, checked at run time);
-//! - `avx512.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
+//! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the dispatch of
+//!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
+//! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
+//! - `avx512.rs`, `avx2.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
 //! - this file: [`Stepper`], a system's operators in both forms; `tests.rs`: the tests of them all.
 
 #[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
 mod avx512;
 mod driver;
+mod isa;
 mod lanes;
 mod portable;
 mod split;
@@ -39,6 +46,7 @@ mod split;
 mod tests;
 
 pub use driver::{accumulate_batch, StepPlan};
+pub use isa::{active_isa, set_isa, Isa, IsaError};
 
 use super::{DynamicsError, Integrator, LinearSystem, Schedule};
 use split::Fused;

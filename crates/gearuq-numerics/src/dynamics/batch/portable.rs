@@ -1,6 +1,11 @@
 //! The portable kernels: a group's steps as plain loops over coordinates and lanes, for every N and for
-//! CPUs without AVX-512. Every multiply-add that the AVX-512 kernels fuse is an explicit `mul_add` here, and
-//! every sum runs in the same order, so both give the same bits.
+//! CPUs without AVX-512 or AVX2. Every multiply-add that the vector kernels fuse is an explicit `mul_add` here,
+//! and every sum runs in the same order, so all give the same bits.
+//!
+//! `mul_add` is one instruction only where the build has FMA: x86-64's baseline has none, so there each one
+//! would be a call to the library's `fma` (correctly rounded, so the same bits, but about 30 times slower).
+//! [`tile_fma`] is the same loops compiled with the FMA target feature, run where the CPU has it; aarch64
+//! always has FMA, so there [`tile`] has the instruction inline.
 
 use super::driver::{Segment, Tile};
 use super::lanes::{Aligned, Dense, Group, Lanes, Ops, SplitLanes, LANES};
@@ -34,6 +39,18 @@ pub(super) fn tile<const N: usize>(g: &mut Group<N>, tile: Tile<'_, N>, lane_sum
     (state.u.0, state.v.0) = (u, v);
 }
 
+/// [`tile`] compiled with the FMA instruction (and the AVX it implies): every `mul_add` inlined as a
+/// `vfmadd`. Callers check the CPU first (`portable_tile` in [`super::driver`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+pub(super) fn tile_fma<const N: usize>(
+    g: &mut Group<N>,
+    tile: Tile<'_, N>,
+    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+) {
+    self::tile(g, tile, lane_sums)
+}
+
 /// Adds one point's weighted powers of `u - reference` into its block of the tile.
 #[inline(always)]
 fn add_powers<const N: usize>(u: &[Lanes; N], w: &Lanes, rf: &[f64; N], block: &mut Aligned<[[Lanes; N]; 4]>) {
@@ -63,13 +80,17 @@ fn dense_step<const N: usize>(d: &Dense<N>, seg: &Segment, u: &mut [Lanes; N], v
             from_velocity[i][l] = r[0][i][l] * v[0][l];
         }
     }
-    for k in 0..N {
+    for i in 0..N {
+        for l in 0..LANES {
+            next[i][l] = p[0][i][l].mul_add(u[0][l], next[i][l]);
+        }
+    }
+    // Column k > 0 of both products (column 0 of R began the velocity chain): the branch out of the lane loop.
+    for k in 1..N {
         for i in 0..N {
             for l in 0..LANES {
                 next[i][l] = p[k][i][l].mul_add(u[k][l], next[i][l]);
-                if k > 0 {
-                    from_velocity[i][l] = r[k][i][l].mul_add(v[k][l], from_velocity[i][l]);
-                }
+                from_velocity[i][l] = r[k][i][l].mul_add(v[k][l], from_velocity[i][l]);
             }
         }
     }
@@ -89,13 +110,13 @@ fn dense_step<const N: usize>(d: &Dense<N>, seg: &Segment, u: &mut [Lanes; N], v
 /// `L . x` per lane: the N/2 partial products `L_2m x_2m + L_2m+1 x_2m+1`, added in [`tree_sum`]'s order.
 #[inline(always)]
 fn dot<const N: usize>(line: &[Lanes; N], x: &[Lanes; N]) -> Lanes {
-    std::array::from_fn(|l| {
-        let mut parts = [0.0; N];
-        for m in 0..N / 2 {
-            parts[m] = line[2 * m + 1][l].mul_add(x[2 * m + 1][l], line[2 * m][l] * x[2 * m][l]);
+    let mut parts = [[0.0; LANES]; N];
+    for m in 0..N / 2 {
+        for l in 0..LANES {
+            parts[m][l] = line[2 * m + 1][l].mul_add(x[2 * m + 1][l], line[2 * m][l] * x[2 * m][l]);
         }
-        tree_sum(&parts[..N / 2])
-    })
+    }
+    tree_sum(&parts[..N / 2])
 }
 
 /// One split step of a group: the [module doc](super)'s formula, [`Fused::step`](super::split::Fused::step)
@@ -106,17 +127,20 @@ fn split_step<const N: usize>(s: &SplitLanes<N>, seg: &Segment, u: &mut [Lanes; 
     let (shift, mesh, position_dot) = (&s.shift[pair], &s.mesh[pair], &s.position_dot[pair]);
     let (offset, correction) = (&s.offset[pair], &s.correction[seg.to as usize]);
     let sum = dot(&s.line, u);
-    let t: Lanes = std::array::from_fn(|l| {
-        let mut parts = [0.0; N];
-        for (m, part) in parts.iter_mut().enumerate().take(N / 2) {
-            let (a, b) = (2 * m, 2 * m + 1);
+    let mut parts = [[0.0; LANES]; N];
+    for (m, part) in parts.iter_mut().enumerate().take(N / 2) {
+        let (a, b) = (2 * m, 2 * m + 1);
+        for l in 0..LANES {
             let x = position_dot[a][l] * u[a][l];
             let x = position_dot[b][l].mul_add(u[b][l], x);
             let x = s.velocity_dot[a][l].mul_add(v[a][l], x);
-            *part = s.velocity_dot[b][l].mul_add(v[b][l], x);
+            part[l] = s.velocity_dot[b][l].mul_add(v[b][l], x);
         }
-        tree_sum(&parts[..N / 2]) + offset[l]
-    });
+    }
+    let mut t = tree_sum(&parts[..N / 2]);
+    for l in 0..LANES {
+        t[l] += offset[l];
+    }
     let mut increment = [[0.0; LANES]; N];
     for i in 0..N {
         for l in 0..LANES {
@@ -136,12 +160,32 @@ fn split_step<const N: usize>(s: &SplitLanes<N>, seg: &Segment, u: &mut [Lanes; 
     }
 }
 
-/// The pairwise sum of N/2 partial dot products, in a fixed tree (both kernels add in this order).
+/// The pairwise sum, lane by lane, of N/2 partial dot products, in a fixed tree (every kernel adds in this
+/// order; [`tree_sum_deep`] defines it). The gear's four parts, `(p0 + p1) + (p2 + p3)`, and the shorter cases
+/// are written out so that the sum inlines into the kernel: LLVM inlines no recursive function, and a call per
+/// step would also keep the lanes from being vectorised.
 #[inline(always)]
-fn tree_sum(parts: &[f64]) -> f64 {
-    match parts.len() {
-        0 => 0.0,
-        1 => parts[0],
-        n => tree_sum(&parts[..n / 2]) + tree_sum(&parts[n / 2..]),
+fn tree_sum(parts: &[Lanes]) -> Lanes {
+    match parts {
+        [] => [0.0; LANES],
+        [p] => *p,
+        [p0, p1] => add_lanes(p0, p1),
+        [p0, p1, p2, p3] => add_lanes(&add_lanes(p0, p1), &add_lanes(p2, p3)),
+        _ => tree_sum_deep(parts),
     }
+}
+
+/// The tree of [`tree_sum`] for any length: the sum of the first `len / 2` parts plus the sum of the rest.
+fn tree_sum_deep(parts: &[Lanes]) -> Lanes {
+    match parts.len() {
+        0 => [0.0; LANES],
+        1 => parts[0],
+        n => add_lanes(&tree_sum_deep(&parts[..n / 2]), &tree_sum_deep(&parts[n / 2..])),
+    }
+}
+
+/// `a + b`, lane by lane.
+#[inline(always)]
+fn add_lanes(a: &Lanes, b: &Lanes) -> Lanes {
+    std::array::from_fn(|l| a[l] + b[l])
 }

@@ -1,8 +1,9 @@
-//! The batch kernel against the reference integrator and textbook Newmark, and its two instruction-set paths
-//! against each other.
+//! The batch kernel against the reference integrator and textbook Newmark, its instruction-set paths against
+//! each other, and the choice of instruction set.
 
-use super::driver::{accumulate_batch_with, avx512_detected, Form};
-use super::{StepPlan, Stepper};
+use super::driver::{accumulate_batch_with, Form};
+use super::isa::Kernel;
+use super::{active_isa, set_isa, Isa, IsaError, StepPlan, Stepper};
 use crate::dynamics::{LinearSystem, Schedule};
 use crate::model::{gear_system, schedule, Parameter, ParameterSet, TimeGrid};
 use nalgebra::DVector;
@@ -19,7 +20,8 @@ fn batch_path(system: &LinearSystem, sched: &Schedule, form: Form) -> Vec<f64> {
     let stepper = Stepper::<8>::new(system, sched).unwrap();
     let zero = vec![0.0; sched.points() * 8];
     let mut sums = vec![0.0; sched.points() * 32];
-    let out = accumulate_batch_with(std::slice::from_ref(&stepper), &[1.0], &plan, &zero, &mut sums, true, form);
+    let out =
+        accumulate_batch_with(std::slice::from_ref(&stepper), &[1.0], &plan, &zero, &mut sums, Kernel::Portable, form);
     assert!(out.iter().all(Result::is_ok));
     sums
 }
@@ -75,25 +77,97 @@ fn split_batch_stepper_matches_textbook_newmark() {
     assert_tracks(&sums, &path);
 }
 
-#[test]
-fn vector_and_portable_paths_give_the_same_bits() {
-    if !avx512_detected() {
-        eprintln!("skipped: this CPU has no AVX-512");
+/// The power sums' bits of a batch of 61 gears (seven full groups of eight and five lanes of a last one), in
+/// both forms, from `kernel` and from the portable kernel's baseline build: asserts they are the same, or says
+/// the test skipped if this CPU lacks `missing`.
+fn assert_same_bits_as_portable(kernel: Kernel, missing: &str) {
+    if !kernel.supported() {
+        eprintln!("skipped: this CPU has no {missing}");
         return;
     }
-    let systems: Vec<(LinearSystem, Schedule)> = (0..13).map(|k| gear(0.9 + 0.017 * k as f64)).collect();
+    let count = 61;
+    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + 0.004 * k as f64)).collect();
     let sched = &systems[0].1;
     let plan = StepPlan::new(sched, 2);
     let steppers: Vec<Stepper<8>> = systems.iter().map(|(s, _)| Stepper::new(s, sched).unwrap()).collect();
-    let weights: Vec<f64> = (0..13).map(|k| 1.0 + k as f64 / 7.0).collect();
+    let weights: Vec<f64> = (0..count).map(|k| 1.0 + k as f64 / 7.0).collect();
     let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64).sin()).collect();
-    let run = |simd: bool, form: Form| {
+    let run = |kernel: Kernel, form: Form| {
         let mut sums = vec![0.0; sched.points() * 32];
-        let out = accumulate_batch_with(&steppers, &weights, &plan, &reference, &mut sums, simd, form);
+        let out = accumulate_batch_with(&steppers, &weights, &plan, &reference, &mut sums, kernel, form);
         assert!(out.iter().all(Result::is_ok));
         sums.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
     };
     for form in [Form::Best, Form::Dense] {
-        assert_eq!(run(true, form), run(false, form), "{form:?}");
+        assert_eq!(run(kernel, form), run(Kernel::Portable, form), "{kernel:?}, {form:?}");
     }
+}
+
+#[test]
+fn avx512_and_portable_paths_give_the_same_bits() {
+    assert_same_bits_as_portable(Kernel::Avx512, "AVX-512");
+}
+
+#[test]
+fn avx2_and_portable_paths_give_the_same_bits() {
+    assert_same_bits_as_portable(Kernel::Avx2, "AVX2/FMA");
+}
+
+#[test]
+fn the_portable_fma_build_and_the_baseline_build_give_the_same_bits() {
+    assert_same_bits_as_portable(Kernel::PortableFma, "FMA");
+}
+
+/// Serialises the tests that change the process-wide instruction set (the others only read it, and every
+/// choice gives them the same bits).
+static ISA_CHOICE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn monte_carlo_gives_the_same_bits_under_every_instruction_set() {
+    use crate::model::{GearModel, Parameter};
+    use crate::uq::{solve, Distribution, Method, Problem, Unattended};
+    let _guard = ISA_CHOICE.lock().unwrap_or_else(|e| e.into_inner());
+    let (_, sched) = gear(1.0);
+    let model = GearModel { base: ParameterSet::guerine2015(), uncertain: vec![Parameter::WheelRadius] };
+    let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+    let outputs = [0, 1, 5];
+    let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+    // One full chunk of 256 and a last one of 44: five groups and four lanes.
+    let method = Method::MonteCarlo { samples: 300, seed: 7 };
+    let before = active_isa();
+    let bits = |isa: Isa| {
+        assert_eq!(set_isa(isa), Ok(isa));
+        let out = solve(&problem, &method, &Unattended).unwrap();
+        let series = out.series.iter().flat_map(|s| s.mean.iter().chain(&s.std));
+        series.map(|x| x.to_bits()).collect::<Vec<_>>()
+    };
+    let portable = bits(Isa::Portable);
+    for isa in [Isa::Avx512, Isa::Avx2] {
+        if isa.supported() {
+            assert_eq!(bits(isa), portable, "{isa}");
+        } else {
+            eprintln!("skipped {isa}: this CPU cannot run it");
+        }
+    }
+    set_isa(before).unwrap();
+}
+
+#[test]
+fn gearuq_simd_values_parse_and_resolve() {
+    assert_eq!(Isa::from_env_value("auto"), Ok(Isa::Auto));
+    assert_eq!(Isa::from_env_value(" AVX2 "), Ok(Isa::Avx2));
+    assert_eq!(Isa::from_env_value("avx512"), Ok(Isa::Avx512));
+    assert_eq!(Isa::from_env_value("portable"), Ok(Isa::Portable));
+    assert_eq!(Isa::from_env_value(""), Ok(Isa::Auto));
+    let unknown = Isa::from_env_value("sse2").unwrap_err();
+    assert_eq!(unknown, IsaError::Unknown("sse2".into()));
+    assert!(unknown.to_string().contains("auto, avx512, avx2, portable"), "{unknown}");
+    assert_eq!(Isa::Auto.resolve(), Ok(Isa::best()));
+    assert_eq!(Isa::Portable.resolve(), Ok(Isa::Portable));
+    assert_ne!(Isa::best(), Isa::Auto);
+    for isa in [Isa::Avx512, Isa::Avx2] {
+        assert_eq!(isa.resolve().is_ok(), isa.supported());
+    }
+    assert!(IsaError::Unsupported(Isa::Avx512).to_string().contains("AVX-512F"));
+    assert_ne!(active_isa(), Isa::Auto);
 }
