@@ -201,6 +201,8 @@ impl Kernel {
     }
 
     /// Whether this CPU can run it.
+    // Only the x86-64 dispatch (and the tests) ask: elsewhere there is one kernel.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(super) fn supported(self) -> bool {
         match self {
             Kernel::Avx512 => avx512_detected(),

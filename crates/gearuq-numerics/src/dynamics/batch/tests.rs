@@ -115,7 +115,7 @@ fn avx2_and_portable_paths_give_the_same_bits() {
 
 #[test]
 fn the_portable_fma_build_and_the_baseline_build_give_the_same_bits() {
-    assert_same_bits_as_portable(Kernel::PortableFma, "FMA");
+    assert_same_bits_as_portable(Kernel::PortableFma, "FMA (or is not x86-64: the FMA build is x86-64's)");
 }
 
 /// Serialises the tests that change the process-wide instruction set (the others only read it, and every
