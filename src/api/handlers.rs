@@ -4,7 +4,7 @@ use std::convert::Infallible;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use axum::body::Body;
+use axum::body::{Body, Bytes};
 use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode, Uri};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -16,7 +16,7 @@ use uuid::Uuid;
 
 use super::error::{ApiError, Problem};
 use super::extract::{JobId, JsonBody, QueryPairs};
-use super::results::{to_csv, CachedResult, ResultView};
+use super::results::{if_none_match, to_csv, CachedResult, ResultView, IMMUTABLE};
 use super::AppState;
 use crate::jobs::{parse_spec, JobResult, JobSpec};
 use crate::model::{ParameterSet, TimeGrid};
@@ -89,13 +89,24 @@ pub struct JobEvent {
 #[utoipa::path(
     post, path = "/v1/jobs", tag = "jobs",
     request_body(content = JobSpec, content_type = "application/json", description = "A job spec (API.md); defaults are filled in"),
-    params(("Idempotency-Key" = Option<String>, Header, description = "Same key and body return the same job")),
+    params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 255, pattern = "^[!-~]{1,255}$",
+        description = "1 to 255 visible ASCII characters; the same key and body return the same job (for a day), the same key with another body is a 422")),
     responses(
-        (status = 202, description = "Accepted and queued", body = Job, headers(("Location" = String, description = "/v1/jobs/{id}"))),
+        (status = 202, description = "Accepted and queued (or, for a replayed Idempotency-Key, the job it named)", body = Job,
+            headers(("Location" = String, description = "/v1/jobs/{id}"), ("Idempotent-Replayed" = String, description = "`true` when the key named an existing job")),
+            links(
+                ("get" = (operation_id = "get_job", parameters(("id" = "$response.body#/id")), description = "The job")),
+                ("result" = (operation_id = "get_result", parameters(("id" = "$response.body#/id")), description = "Its result, once it succeeded")),
+                ("result_csv" = (operation_id = "get_result_csv", parameters(("id" = "$response.body#/id")), description = "Its result as CSV")),
+                ("events" = (operation_id = "job_events", parameters(("id" = "$response.body#/id")), description = "Its progress events")),
+                ("cancel" = (operation_id = "cancel_job", parameters(("id" = "$response.body#/id")), description = "Cancel it")),
+            )),
+        (status = 400, description = "A malformed Idempotency-Key, or a body that could not be read", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Refused spec, with every problem in `errors`", body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "Queue full; see Retry-After", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Refused spec, with every problem in `errors` (also: the Idempotency-Key was used with another body)", body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "Queue full; see Retry-After", body = Problem, content_type = "application/problem+json", headers(("Retry-After" = String, description = "Seconds"))),
+        (status = 503, description = "The service is stopping, or its database does not answer; see Retry-After", body = Problem, content_type = "application/problem+json", headers(("Retry-After" = String, description = "Seconds"))),
     )
 )]
 pub async fn submit_job(
@@ -152,13 +163,13 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
 #[utoipa::path(
     get, path = "/v1/jobs", tag = "jobs",
     params(
-        ("limit" = Option<u32>, Query, description = "Jobs per page, 1 to 500 (default 50)"),
-        ("cursor" = Option<String>, Query, description = "The `next` of the previous page"),
+        ("limit" = Option<u32>, Query, minimum = 1, maximum = 500, description = "Jobs per page, 1 to 500 (default 50)"),
+        ("cursor" = Option<Uuid>, Query, description = "The `next` of the previous page"),
         ("status" = Option<JobStatus>, Query, description = "Only jobs of this status"),
     ),
     responses(
         (status = 200, description = "A page of jobs", body = JobList),
-        (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Bad or unknown query parameter", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPairs) -> Result<Response, ApiError> {
@@ -214,7 +225,7 @@ pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPa
     params(("id" = Uuid, Path, description = "The job's id")),
     responses(
         (status = 200, description = "The job", body = Job),
-        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such job (or an id that is not a UUID)", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn get_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Json<Job>, ApiError> {
@@ -225,21 +236,76 @@ async fn find_job(state: &AppState, id: Uuid) -> Result<Job, ApiError> {
     state.store.get(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))
 }
 
-/// The result of a succeeded job (from the cache, or decoded from the store and cached).
-async fn load_result(state: &AppState, id: Uuid) -> Result<std::sync::Arc<CachedResult>, ApiError> {
-    if let Some(hit) = state.cache.get(id) {
-        return Ok(hit);
+/// The format a result route answers in.
+#[derive(Debug, Clone, Copy)]
+enum ResultFormat {
+    Json,
+    Csv,
+}
+
+impl ResultFormat {
+    fn name(self) -> &'static str {
+        match self {
+            ResultFormat::Json => "json",
+            ResultFormat::Csv => "csv",
+        }
     }
-    let job = find_job(state, id).await?;
-    if job.status != JobStatus::Succeeded {
-        return Err(ApiError::NotReady(job.status));
+
+    fn content_type(self) -> &'static str {
+        match self {
+            ResultFormat::Json => "application/json",
+            ResultFormat::Csv => "text/csv; charset=utf-8",
+        }
     }
-    let result: JobResult = state
-        .store
-        .result(id)
-        .await?
-        .ok_or_else(|| ApiError::Internal(format!("job {id} succeeded but has no stored result")))?;
-    Ok(state.cache.insert(id, result))
+
+    /// The view of the result in this format (CPU work for a large result: run it off the async threads).
+    fn render(self, cached: &CachedResult, view: &ResultView) -> Result<Bytes, ApiError> {
+        match self {
+            ResultFormat::Json => cached.view_json(view),
+            ResultFormat::Csv if view.is_whole() => Ok(to_csv(&cached.result).into()),
+            ResultFormat::Csv => Ok(to_csv(&view.apply(&cached.result)?).into()),
+        }
+    }
+}
+
+/// A view of a succeeded job's result, with its ETag and a year-long `Cache-Control`; 304 when the client's
+/// `If-None-Match` names it (then the result is not even decoded).
+async fn result_response(
+    state: &AppState,
+    id: Uuid,
+    query: &[(String, String)],
+    headers: &HeaderMap,
+    format: ResultFormat,
+) -> Result<Response, ApiError> {
+    let view = ResultView::from_query(query)?;
+    let cached = state.cache.get(id);
+    if cached.is_none() {
+        let job = find_job(state, id).await?;
+        if job.status != JobStatus::Succeeded {
+            return Err(ApiError::NotReady(job.status));
+        }
+    }
+    let etag = view.etag(id, format.name());
+    let cache_control = (header::CACHE_CONTROL, HeaderValue::from_static(IMMUTABLE));
+    if let Some(tag) = if_none_match(headers, &etag) {
+        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, tag), cache_control]).into_response());
+    }
+    let cached = match cached {
+        Some(hit) => hit,
+        None => {
+            let result: JobResult = state
+                .store
+                .result(id)
+                .await?
+                .ok_or_else(|| ApiError::Internal(format!("job {id} succeeded but has no stored result")))?;
+            state.cache.insert(id, result)
+        }
+    };
+    let body = tokio::task::spawn_blocking(move || format.render(&cached, &view));
+    let body = body.await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    let etag = HeaderValue::from_str(&etag).expect("a hex etag");
+    let content_type = HeaderValue::from_static(format.content_type());
+    Ok(([(header::CONTENT_TYPE, content_type), (header::ETAG, etag), cache_control], Body::from(body)).into_response())
 }
 
 /// The result of a succeeded job, optionally some outputs and fewer points.
@@ -247,27 +313,28 @@ async fn load_result(state: &AppState, id: Uuid) -> Result<std::sync::Arc<Cached
     get, path = "/v1/jobs/{id}/result", tag = "jobs",
     params(
         ("id" = Uuid, Path, description = "The job's id"),
-        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep, e.g. x1,y1"),
-        ("max_points" = Option<usize>, Query, description = "At most this many time points (stride downsampling, first and last kept; t and every series the same points)"),
+        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep (at least one; each computed by the job), e.g. x1,y1"),
+        ("max_points" = Option<u64>, Query, minimum = 2, maximum = 18446744073709549568.0, description = "At most this many time points (stride downsampling, first and last kept; t and every series the same points)"),
+        ("If-None-Match" = Option<String>, Header, description = "ETags the client holds; 304 when one is this view's"),
     ),
     responses(
-        (status = 200, description = "The result", body = JobResult),
-        (status = 400, description = "Bad query parameter", body = Problem, content_type = "application/problem+json"),
+        (status = 200, description = "The result", body = JobResult, headers(
+            ("ETag" = String, description = "Strong validator of this view (job, outputs, max_points; a coding suffix when compressed)"),
+            ("Cache-Control" = String, description = "private, max-age=31536000, immutable"))),
+        (status = 304, description = "The client's copy (named by If-None-Match) is current", headers(
+            ("ETag" = String, description = "The matching tag"), ("Cache-Control" = String, description = "As for 200"))),
+        (status = 400, description = "Bad query parameter, or an output this job did not compute", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "The job has not succeeded", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The job has not succeeded (not cacheable: no-store)", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn get_result(
     State(state): State<AppState>,
     JobId(id): JobId,
+    headers: HeaderMap,
     QueryPairs(query): QueryPairs,
 ) -> Result<Response, ApiError> {
-    let view = ResultView::from_query(&query)?;
-    let cached = load_result(&state, id).await?;
-    // Serialising a large result is CPU work; keep it off the async threads (a cache hit returns at once).
-    let body = tokio::task::spawn_blocking(move || cached.view_json(&view));
-    let body = body.await.map_err(|e| ApiError::Internal(e.to_string()))??;
-    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], Body::from(body)).into_response())
+    result_response(&state, id, &query, &headers, ResultFormat::Json).await
 }
 
 /// The result as CSV: `t`, then `<label>.<coord>.mean`, `.std` (and the Monte Carlo standard errors).
@@ -275,27 +342,28 @@ pub async fn get_result(
     get, path = "/v1/jobs/{id}/result.csv", tag = "jobs",
     params(
         ("id" = Uuid, Path, description = "The job's id"),
-        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep"),
-        ("max_points" = Option<usize>, Query, description = "At most this many rows (stride downsampling)"),
+        ("outputs" = Option<String>, Query, description = "Comma-separated coordinates to keep (at least one; each computed by the job)"),
+        ("max_points" = Option<u64>, Query, minimum = 2, maximum = 18446744073709549568.0, description = "At most this many rows (stride downsampling)"),
+        ("If-None-Match" = Option<String>, Header, description = "ETags the client holds; 304 when one is this view's"),
     ),
     responses(
-        (status = 200, description = "The result as CSV", body = String, content_type = "text/csv"),
+        (status = 200, description = "The result as CSV", body = String, content_type = "text/csv", headers(
+            ("ETag" = String, description = "Strong validator of this view (job, outputs, max_points; a coding suffix when compressed)"),
+            ("Cache-Control" = String, description = "private, max-age=31536000, immutable"))),
+        (status = 304, description = "The client's copy (named by If-None-Match) is current", headers(
+            ("ETag" = String, description = "The matching tag"), ("Cache-Control" = String, description = "As for 200"))),
+        (status = 400, description = "Bad query parameter, or an output this job did not compute", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "The job has not succeeded", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The job has not succeeded (not cacheable: no-store)", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn get_result_csv(
     State(state): State<AppState>,
     JobId(id): JobId,
+    headers: HeaderMap,
     QueryPairs(query): QueryPairs,
 ) -> Result<Response, ApiError> {
-    let view = ResultView::from_query(&query)?;
-    let cached = load_result(&state, id).await?;
-    let csv = tokio::task::spawn_blocking(move || -> Result<String, ApiError> {
-        Ok(if view.is_whole() { to_csv(&cached.result) } else { to_csv(&view.apply(&cached.result)?) })
-    });
-    let csv = csv.await.map_err(|e| ApiError::Internal(e.to_string()))??;
-    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("text/csv; charset=utf-8"))], csv).into_response())
+    result_response(&state, id, &query, &headers, ResultFormat::Csv).await
 }
 
 /// Cancel a job: a queued one at once, a running one at its next check.

@@ -8,6 +8,7 @@ pub mod error;
 mod extract;
 mod handlers;
 pub mod metrics;
+mod openapi;
 pub mod results;
 mod workers;
 
@@ -18,11 +19,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
-use axum::http::{HeaderName, Request};
+use axum::http::{header, HeaderName, HeaderValue, Request};
 use axum::Router;
 use tokio::sync::{watch, Notify};
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
@@ -133,20 +136,29 @@ pub fn api_router() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .split_for_parts()
 }
 
-/// The OpenAPI document of the service.
-pub fn openapi() -> utoipa::openapi::OpenApi {
-    api_router().1
+/// The OpenAPI document (JSON) of a service with the default limits (`openapi/openapi.json`).
+pub fn openapi() -> serde_json::Value {
+    openapi::served(api_router().1, &Limits::default())
 }
 
 /// The whole application: API, dashboard, fallbacks, and the middleware stack.
 pub fn app(state: AppState) -> Router {
     let (api, doc) = api_router();
-    let _ = state.openapi_json.set(doc.to_pretty_json().unwrap_or_default());
+    let doc = openapi::served(doc, &state.settings.limits);
+    let _ = state.openapi_json.set(serde_json::to_string_pretty(&doc).unwrap_or_default());
     let request_id = HeaderName::from_static("x-request-id");
-    api.merge(dashboard::router())
+    // API answers change (a job's status, an unfinished result): none is stored by caches unless its handler
+    // says otherwise (a finished result is immutable).
+    let no_store = SetResponseHeaderLayer::if_not_present(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    api.layer(no_store)
+        .merge(dashboard::router())
         .fallback(handlers::no_route)
         .method_not_allowed_fallback(handlers::method_not_allowed)
         .layer(DefaultBodyLimit::max(state.settings.body_limit))
+        // gzip, br or zstd as the client asks; tower-http's default predicate leaves out bodies under 32 bytes,
+        // images and `text/event-stream` (so the SSE stream is never buffered by an encoder).
+        .layer(CompressionLayer::new())
+        .layer(axum::middleware::map_response(results::tag_coding))
         .layer(CatchPanicLayer::custom(handlers::panic_response))
         .layer(PropagateRequestIdLayer::new(request_id.clone()))
         .layer(TraceLayer::new_for_http().make_span_with(|req: &Request<_>| {

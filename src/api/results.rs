@@ -5,6 +5,8 @@ use std::fmt::Write;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use axum::body::Bytes;
+use axum::http::{header, HeaderMap, HeaderValue, Response};
+use sha2::{Digest, Sha256};
 use uuid::Uuid;
 
 use super::error::ApiError;
@@ -104,6 +106,71 @@ impl ResultView {
             .collect();
         Ok(JobResult { job_id: result.job_id.clone(), t: pick(&result.t), solvers })
     }
+}
+
+/// `Cache-Control` of a succeeded job's result, which never changes. Private: results will be per user.
+pub const IMMUTABLE: &str = "private, max-age=31536000, immutable";
+
+/// The codings the compression layer may apply; each gives a representation with its own ETag suffix.
+const CODINGS: [&str; 3] = ["gzip", "br", "zstd"];
+
+impl ResultView {
+    /// The strong ETag of this view of job `id`'s result in `format` (`json`, `csv`): a hash of the result's
+    /// identity (the job, whose result is stored once and never changes; the service version, which fixes
+    /// how it is written) and of the view, with the outputs as a set (their order does not change the body).
+    pub fn etag(&self, id: Uuid, format: &str) -> String {
+        let mut outputs = self.outputs.clone().unwrap_or_default();
+        outputs.sort();
+        outputs.dedup();
+        let identity = format!(
+            "{id}\n{}\n{format}\n{}\n{}",
+            env!("CARGO_PKG_VERSION"),
+            outputs.join(","),
+            self.max_points.map_or(String::new(), |m| m.to_string())
+        );
+        let digest = Sha256::digest(identity.as_bytes());
+        let hex: String = digest[..16].iter().map(|b| format!("{b:02x}")).collect();
+        format!("\"{hex}\"")
+    }
+}
+
+/// The entity tag in `If-None-Match` that names `etag` (in any of its codings), if one does: a 304 answers
+/// with that tag, the validator of the representation the client holds. `*` matches any existing result.
+pub fn if_none_match(headers: &HeaderMap, etag: &str) -> Option<HeaderValue> {
+    let base = etag.trim_end_matches('"');
+    for value in headers.get_all(header::IF_NONE_MATCH) {
+        let Ok(list) = value.to_str() else { continue };
+        for tag in list.split(',').map(str::trim) {
+            if tag == "*" {
+                return HeaderValue::from_str(etag).ok();
+            }
+            // Weak comparison, as RFC 9110 asks of If-None-Match: W/ does not matter.
+            let opaque = tag.strip_prefix("W/").unwrap_or(tag);
+            let named = opaque == etag
+                || CODINGS.iter().any(|c| opaque.strip_prefix(base).is_some_and(|rest| rest == format!("-{c}\"")));
+            if named {
+                return HeaderValue::from_str(opaque).ok();
+            }
+        }
+    }
+    None
+}
+
+/// Gives a compressed response's strong ETag the coding (`"abc"` becomes `"abc-gzip"`): each coding is a
+/// different byte sequence, so it needs its own strong validator. Runs outside the compression layer.
+pub async fn tag_coding<B>(mut response: Response<B>) -> Response<B> {
+    let headers = response.headers_mut();
+    let coding = headers.get(header::CONTENT_ENCODING).and_then(|v| v.to_str().ok()).map(str::to_owned);
+    let etag = headers.get(header::ETAG).and_then(|v| v.to_str().ok()).map(str::to_owned);
+    if let (Some(coding), Some(etag)) = (coding, etag) {
+        if CODINGS.contains(&coding.as_str()) && etag.starts_with('"') && etag.ends_with('"') {
+            let tagged = format!("{}-{coding}\"", etag.trim_end_matches('"'));
+            if let Ok(v) = HeaderValue::from_str(&tagged) {
+                headers.insert(header::ETAG, v);
+            }
+        }
+    }
+    response
 }
 
 /// `m` indices spread evenly over `0..n`, first and last included (stride downsampling: every kept point is

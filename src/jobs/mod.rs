@@ -3,6 +3,7 @@
 
 pub mod result;
 pub mod runner;
+mod schema;
 pub mod spec;
 mod validate;
 

@@ -3,25 +3,39 @@
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+use super::schema;
+
 /// A job spec: the gear, the uncertain parameters, the solvers, the outputs.
+///
+/// The schema states every rule of one field (names, ranges, lengths); the validator also checks rules that
+/// join fields (a normal's mean +/- 5 std inside the parameter's domain, uniform low < high, each parameter
+/// and label once, the job-size limits over the grid and the solvers), each named in a 422's `errors`.
+/// Maxima that come from the service's limits are those of the serving process's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
-    /// A free-form name.
+    /// A free-form name, at most 200 characters.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = String, required = false, max_length = 200)]
     pub name: Option<String>,
-    /// The preset whose values the model starts from (`guerine2015`).
+    /// The preset whose values the model starts from (`guerine2015`, also when left out).
+    #[schema(schema_with = schema::preset, required = false)]
     pub preset: String,
-    /// Overrides of preset values, by the API names of MODEL.md.
-    #[schema(value_type = Object)]
+    /// Overrides of preset values, by the API names of docs/MODEL.md, each in its parameter's domain (none when
+    /// left out).
+    #[schema(schema_with = schema::model, required = false)]
     pub model: BTreeMap<String, f64>,
-    /// The time grid.
+    /// The time grid (the preset's 100 mesh periods of 100 steps when left out).
+    #[schema(required = false)]
     pub time: TimeSpec,
-    /// The uncertain parameters, each with its distribution.
+    /// The uncertain parameters, each once, with its distribution in the parameter's own units.
+    #[schema(schema_with = schema::uncertain)]
     pub uncertain: Vec<UncertainSpec>,
     /// The solvers to run, each with a unique label.
+    #[schema(min_items = 1)]
     pub solvers: Vec<SolverSpec>,
-    /// Coordinates to report, in the order of Q.
+    /// Coordinates to report, each once; reported in the order of Q (all eight when left out).
+    #[schema(schema_with = schema::outputs, required = false)]
     pub outputs: Vec<String>,
 }
 
@@ -29,9 +43,11 @@ pub struct JobSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TimeSpec {
-    /// Number of mesh periods.
+    /// Number of mesh periods (100 when left out); mesh periods x steps per period is at most `max_steps`.
+    #[schema(required = false, minimum = 1, maximum = 1000000)]
     pub mesh_periods: u32,
-    /// Steps per mesh period.
+    /// Steps per mesh period (100 when left out).
+    #[schema(required = false, minimum = 2, maximum = 1000000)]
     pub steps_per_period: u32,
 }
 
@@ -49,10 +65,21 @@ pub struct UncertainSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum DistributionSpec {
-    /// Gaussian.
-    Normal { mean: f64, std: f64 },
-    /// Uniform on [low, high].
-    Uniform { low: f64, high: f64 },
+    /// Gaussian; mean +/- 5 std must stay inside the parameter's domain.
+    Normal {
+        /// The mean.
+        mean: f64,
+        /// The standard deviation, greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        std: f64,
+    },
+    /// Uniform on [low, high], low < high, both inside the parameter's domain.
+    Uniform {
+        /// The lower bound.
+        low: f64,
+        /// The upper bound, greater than low.
+        high: f64,
+    },
 }
 
 /// A solver with its settings and label.
@@ -60,15 +87,64 @@ pub enum DistributionSpec {
 #[serde(tag = "method", rename_all = "lowercase", deny_unknown_fields)]
 pub enum SolverSpec {
     /// Intrusive Galerkin polynomial chaos.
-    Pc { order: u32, label: String },
+    Pc {
+        /// Total polynomial order; 8 x the basis size (in the job's germs) is at most `max_galerkin_size`.
+        #[schema(minimum = 0)]
+        order: u32,
+        /// Unique in the job (`pc-<order>` when left out).
+        #[schema(required = false, min_length = 1, max_length = 64)]
+        label: String,
+    },
     /// Monte Carlo.
-    Mc { samples: u64, seed: u64, label: String },
+    Mc {
+        /// Samples; samples x steps counts towards `max_sample_steps`.
+        #[schema(minimum = 2)]
+        samples: u64,
+        /// Seed of the sample stream (0 when left out).
+        #[schema(required = false, minimum = 0, maximum = 18446744073709549568.0)]
+        seed: u64,
+        /// Unique in the job (`mc-<samples>` when left out).
+        #[schema(required = false, min_length = 1, max_length = 64)]
+        label: String,
+    },
     /// Tensor Gauss collocation.
-    Collocation { nodes: u32, label: String },
+    Collocation {
+        /// Nodes in each germ; nodes ^ germs is at most `max_collocation_runs`, and 2 x that x steps counts
+        /// towards `max_sample_steps`.
+        #[schema(minimum = 1, maximum = 4096)]
+        nodes: u32,
+        /// Unique in the job (`collocation-<nodes>` when left out).
+        #[schema(required = false, min_length = 1, max_length = 64)]
+        label: String,
+    },
     /// Adaptive multi-element collocation to a relative L2 tolerance, within a run budget.
-    Adaptive { tolerance: f64, max_runs: u64, label: String },
+    Adaptive {
+        /// Relative L2 tolerance (1e-3 when left out).
+        #[schema(required = false, minimum = 1e-8, maximum = 0.5)]
+        tolerance: f64,
+        /// Run budget (20,000 within the limits when left out), at least what the initial partition in the
+        /// job's germs needs; max_runs x steps counts towards `max_sample_steps`.
+        #[schema(required = false)]
+        max_runs: u64,
+        /// Unique in the job (`adaptive-<tolerance>` when left out).
+        #[schema(required = false, min_length = 1, max_length = 64)]
+        label: String,
+    },
     /// Floquet stability scan of each uncertain parameter (no series).
-    Stability { points: u32, sigmas: f64, scheme: StabilityScheme, label: String },
+    Stability {
+        /// Points of each scan (241 when left out).
+        #[schema(required = false, minimum = 2, maximum = 100001)]
+        points: u32,
+        /// Half-width of each scan in standard deviations (6 when left out).
+        #[schema(required = false, exclusive_minimum = 0, maximum = 10)]
+        sigmas: f64,
+        /// The period map (`exact` when left out).
+        #[schema(required = false)]
+        scheme: StabilityScheme,
+        /// Unique in the job (`stability` when left out).
+        #[schema(required = false, min_length = 1, max_length = 64)]
+        label: String,
+    },
 }
 
 impl SolverSpec {

@@ -9,6 +9,7 @@ mod numerics;
 mod openapi_snapshot;
 mod service_bad_input;
 mod service_crash;
+mod service_http;
 mod service_jobs;
 mod service_lease;
 mod service_load;

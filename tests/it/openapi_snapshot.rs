@@ -4,7 +4,7 @@
 #[test]
 fn checked_in_openapi_document_matches_the_router() {
     let doc = gearuq::api::openapi();
-    let json = doc.to_pretty_json().unwrap() + "\n";
+    let json = serde_json::to_string_pretty(&doc).unwrap() + "\n";
     let value: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(value["openapi"], "3.1.0");
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("openapi/openapi.json");

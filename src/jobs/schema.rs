@@ -1,0 +1,108 @@
+//! OpenAPI schemas of the spec fields whose rules come from tables (presets, parameters and their domains,
+//! coordinates) rather than from one attribute: built from the same tables the validator reads, so the
+//! document names exactly what the validator accepts.
+
+use serde_json::json;
+use utoipa::openapi::schema::{AdditionalProperties, ArrayBuilder, ObjectBuilder, OneOfBuilder, Schema, Type};
+use utoipa::openapi::RefOr;
+
+use super::validate::PRESETS;
+use crate::model::{Domain, Parameter, Variability, COORDINATES};
+
+/// An object schema that refuses unknown fields (the validator names each unknown field).
+fn closed_object() -> ObjectBuilder {
+    ObjectBuilder::new().schema_type(Type::Object).additional_properties(Some(AdditionalProperties::FreeForm(false)))
+}
+
+/// A number schema bounded as `domain` bounds a parameter's values.
+fn in_domain(domain: Domain) -> ObjectBuilder {
+    let number = ObjectBuilder::new().schema_type(Type::Number);
+    match domain {
+        Domain::Positive => number.exclusive_minimum(Some(0.0)),
+        Domain::NonNegative => number.minimum(Some(0.0)),
+        Domain::Open(lo, hi) => number.exclusive_minimum(Some(lo)).exclusive_maximum(Some(hi)),
+        Domain::Integer(min) => ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(min as f64)),
+    }
+}
+
+/// `preset`: one of the presets.
+pub fn preset() -> impl Into<RefOr<Schema>> {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(PRESETS.iter().copied()))
+        .default(Some(json!(PRESETS[0])))
+        .description(Some("The preset whose values the model starts from (`guerine2015`, also when left out)."))
+}
+
+/// `model`: an object with one optional number per parameter, in its domain.
+pub fn model() -> impl Into<RefOr<Schema>> {
+    let mut object = closed_object().description(Some(
+        "Overrides of preset values, by the API names of docs/MODEL.md (GET /v1/presets/guerine2015 lists them \
+         with units), each in its parameter's domain; none when left out.",
+    ));
+    for &p in Parameter::ALL {
+        let description = format!("{} ({})", p.description(), p.unit());
+        object = object.property(p.name(), in_domain(p.domain()).description(Some(description)));
+    }
+    object
+}
+
+/// `outputs`: coordinate names, at least one, each once.
+pub fn outputs() -> impl Into<RefOr<Schema>> {
+    ArrayBuilder::new()
+        .items(ObjectBuilder::new().schema_type(Type::String).enum_values(Some(COORDINATES)))
+        .min_items(Some(1))
+        .unique_items(true)
+        .description(Some("Coordinates to report, each once; reported in the order of Q (all eight when left out)."))
+}
+
+/// The distributions a parameter of `domain` may have: each bound (and a normal's mean) inside the domain.
+fn distribution(domain: Domain) -> OneOfBuilder {
+    let kind = |name: &str| ObjectBuilder::new().schema_type(Type::String).enum_values(Some([name.to_string()]));
+    let normal = closed_object()
+        .description(Some("Gaussian; mean +/- 5 std must stay inside the parameter's domain."))
+        .property("kind", kind("normal"))
+        .property("mean", in_domain(domain))
+        .property("std", ObjectBuilder::new().schema_type(Type::Number).exclusive_minimum(Some(0.0)))
+        .required("kind")
+        .required("mean")
+        .required("std");
+    let uniform = closed_object()
+        .description(Some("Uniform on [low, high], low < high."))
+        .property("kind", kind("uniform"))
+        .property("low", in_domain(domain))
+        .property("high", in_domain(domain))
+        .required("kind")
+        .required("low")
+        .required("high");
+    OneOfBuilder::new().item(normal).item(uniform)
+}
+
+/// `uncertain`: at least one `{ parameter, distribution }`, one alternative per domain so that each
+/// parameter's distribution is bounded by its own domain. Parameters fixed by the grid or the tooth counts are
+/// not listed.
+pub fn uncertain() -> impl Into<RefOr<Schema>> {
+    let mut groups: Vec<(Domain, Vec<&'static str>)> = Vec::new();
+    for &p in Parameter::ALL {
+        if let Variability::Uncertain { .. } = p.variability() {
+            match groups.iter_mut().find(|(d, _)| *d == p.domain()) {
+                Some((_, names)) => names.push(p.name()),
+                None => groups.push((p.domain(), vec![p.name()])),
+            }
+        }
+    }
+    let mut items = OneOfBuilder::new();
+    for (domain, names) in groups {
+        items = items.item(
+            closed_object()
+                .property("parameter", ObjectBuilder::new().schema_type(Type::String).enum_values(Some(names)))
+                .property("distribution", distribution(domain))
+                .required("parameter")
+                .required("distribution"),
+        );
+    }
+    ArrayBuilder::new()
+        .items(items)
+        .min_items(Some(1))
+        .description(Some("The uncertain parameters, each once, with its distribution in the parameter's own units."))
+}
