@@ -42,19 +42,45 @@ healthy() { python3 -c 'import sys, urllib.request; urllib.request.urlopen(sys.a
 for _ in $(seq 100); do healthy && break; sleep 0.1; done
 healthy || { echo "fuzz-openapi: the service did not start" >&2; cat "$work/serve.log" >&2; exit 1; }
 
+# One finished job whose result routes are fuzzed (their outputs= and max_points= views, ETags, CSV); the
+# jobs the fuzzer submits itself are mostly still queued when it follows the links to their results.
+job="$(python3 - "$base" <<'PY'
+import json, sys, time, urllib.request
+base = sys.argv[1]
+spec = {"time": {"mesh_periods": 4, "steps_per_period": 40},
+        "uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1.0, "std": 0.05}}],
+        "solvers": [{"method": "pc", "order": 2}, {"method": "mc", "samples": 20, "seed": 1}], "outputs": ["x1", "y1"]}
+request = urllib.request.Request(f"{base}/v1/jobs", json.dumps(spec).encode(), {"Content-Type": "application/json"})
+job = json.load(urllib.request.urlopen(request))["id"]
+for _ in range(600):
+    if json.load(urllib.request.urlopen(f"{base}/v1/jobs/{job}"))["status"] == "succeeded":
+        print(job)
+        break
+    time.sleep(0.1)
+PY
+)"
+[ -n "$job" ] || { echo "fuzz-openapi: the seed job did not succeed" >&2; cat "$work/serve.log" >&2; exit 1; }
+cat >"$work/schemathesis.toml" <<TOML
+# An event stream is read to its first event, then closed (a queued job's stream lasts until the job ends).
+max-stream-events = 1
+
+[[operations]]
+include-path-regex = '^/v1/jobs/\{id\}/result'
+parameters = { "path.id" = "$job" }
+TOML
+
 echo "== schemathesis against $base"
 status=0
-# The event stream of a job that is still queued lasts until the job ends: a request/response fuzzer cannot
-# read it to its end, so it is left out (tests/it covers it); every other operation is fuzzed.
-SCHEMATHESIS_HOOKS=fuzz_openapi_hooks PYTHONPATH=scripts timeout "${FUZZ_TIMEOUT:-170}" "$VENV/bin/schemathesis" run "$base/openapi.json" \
+# From the temporary folder, so that schemathesis's own cache (.schemathesis/) is not left in the repository.
+repo="$(pwd)"
+(cd "$work" && SCHEMATHESIS_HOOKS=fuzz_openapi_hooks PYTHONPATH="$repo/scripts" timeout "${FUZZ_TIMEOUT:-170}" "$repo/$VENV/bin/schemathesis" --config-file schemathesis.toml run "$base/openapi.json" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance,positive_data_acceptance \
   --mode positive \
   --max-examples "${FUZZ_MAX_EXAMPLES:-150}" \
   --request-timeout 20 \
   --workers 2 \
-  --exclude-path '/v1/jobs/{id}/events' \
   ${FUZZ_SEED:+--seed "$FUZZ_SEED"} \
-  --no-color || status=$?
+  --no-color) || status=$?
 if grep -q "panicked" "$work/serve.log"; then
   echo "fuzz-openapi: the service logged a panic:" >&2
   grep -B2 -A5 "panicked" "$work/serve.log" >&2

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every test: the Rust suites (unit, numerics, service integration through real HTTP), the store and service
-# suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, and the dashboard's end-to-end test
-# in headless Chromium (which installs Debian's chromium and its npm packages if missing).
+# suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, the OpenAPI fuzzer against a live
+# service (scripts/fuzz-openapi.sh, which installs schemathesis from PyPI if missing), and the dashboard's
+# end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --locked --workspace
@@ -14,4 +15,6 @@ if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
 fi
+# The OpenAPI document against the live service, on the binary `cargo test` built (target/debug/gearuq).
+bash scripts/fuzz-openapi.sh
 GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash tests/e2e/run.sh

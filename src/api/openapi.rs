@@ -86,13 +86,15 @@ fn apply_limits(doc: &mut Value, limits: &Limits) {
 }
 
 /// The served document: `doc` (the router's) with the limits of the service, the pattern of `outputs=`, the
-/// server errors every operation can answer, and two corrections of what utoipa writes.
+/// server errors every operation can answer, the shape of each event of the event stream, and two corrections
+/// of what utoipa writes.
 pub fn served(doc: utoipa::openapi::OpenApi, limits: &Limits) -> Value {
     let mut value = serde_json::to_value(&doc).expect("the document serialises");
     apply_limits(&mut value, limits);
     apply_outputs_pattern(&mut value);
     apply_server_errors(&mut value);
     apply_closed_variants(&mut value);
+    apply_event_stream(&mut value);
     // Not read back into utoipa's types: they would write the links' field names wrong again.
     apply_link_names(&mut value);
     value
@@ -166,4 +168,25 @@ fn apply_link_names(doc: &mut Value) {
             }
         }
     }
+}
+
+/// The event stream's schema describes each event, as OpenAPI 3.2's `itemSchema` does and as SSE-aware tools
+/// read it: an `event` name, and `data` holding a [`JobEvent`](super::handlers::JobEvent) as JSON text.
+fn apply_event_stream(doc: &mut Value) {
+    let pointer = "/paths/~1v1~1jobs~1{id}~1events/get/responses/200/content/text~1event-stream/schema";
+    let schema = doc.pointer_mut(pointer).expect("the events route streams text/event-stream");
+    *schema = json!({
+        "type": "object",
+        "description": "One event: `status` when the status changes (first, and last when the job ends), \
+                        `progress` when only the progress does; comments keep the connection alive.",
+        "required": ["event", "data"],
+        "properties": {
+            "event": { "type": "string", "enum": ["status", "progress"] },
+            "data": {
+                "type": "string",
+                "contentMediaType": "application/json",
+                "contentSchema": { "$ref": "#/components/schemas/JobEvent" }
+            }
+        }
+    });
 }
