@@ -143,14 +143,12 @@ fn apply_server_errors(doc: &mut Value) {
     }
 }
 
-/// The alternatives of the tagged spec enums refuse unknown fields, as `deny_unknown_fields` (and the
-/// validator) do; utoipa leaves them open.
+/// The solver alternatives refuse unknown fields, as `deny_unknown_fields` (and the validator) do; utoipa
+/// leaves a tagged enum's alternatives open. (Distributions are built closed by `jobs::schema`.)
 fn apply_closed_variants(doc: &mut Value) {
-    for name in ["SolverSpec", "DistributionSpec"] {
-        let pointer = format!("/components/schemas/{name}/oneOf");
-        for variant in doc.pointer_mut(&pointer).and_then(Value::as_array_mut).into_iter().flatten() {
-            variant["additionalProperties"] = json!(false);
-        }
+    let variants = doc.pointer_mut("/components/schemas/SolverSpec/oneOf").and_then(Value::as_array_mut);
+    for variant in variants.expect("SolverSpec is a oneOf") {
+        variant["additionalProperties"] = json!(false);
     }
 }
 
