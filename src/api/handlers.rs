@@ -1,4 +1,4 @@
-//! The handlers of API.md, each documented for the OpenAPI document.
+//! The handlers of docs/API.md, each documented for the OpenAPI document.
 
 use std::convert::Infallible;
 use std::sync::atomic::Ordering;
@@ -88,7 +88,7 @@ pub struct JobEvent {
 /// Submit a job spec; it is validated and queued.
 #[utoipa::path(
     post, path = "/v1/jobs", tag = "jobs",
-    request_body(content = JobSpec, content_type = "application/json", description = "A job spec (API.md); defaults are filled in"),
+    request_body(content = JobSpec, content_type = "application/json", description = "A job spec (docs/API.md); defaults are filled in"),
     params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 255, pattern = "^[!-~]{1,255}$",
         description = "1 to 255 visible ASCII characters; the same key and body return the same job (for a day), the same key with another body is a 422")),
     responses(

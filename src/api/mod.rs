@@ -1,4 +1,4 @@
-//! The HTTP service: the axum router of API.md, start-up and graceful shutdown. The jobs run in the worker
+//! The HTTP service: the axum router of docs/API.md, start-up and graceful shutdown. The jobs run in the worker
 //! pool of [`crate::worker`], which this process starts next to the router (with no workers under
 //! `--no-workers`).
 //!

@@ -1,4 +1,4 @@
-//! The result document of API.md.
+//! The result document of docs/API.md.
 
 use indexmap::IndexMap;
 use serde::{Deserialize, Serialize};

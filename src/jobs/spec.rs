@@ -1,4 +1,4 @@
-//! The job spec of API.md, as normalised: every default filled in.
+//! The job spec of docs/API.md, as normalised: every default filled in.
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

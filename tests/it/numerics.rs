@@ -277,7 +277,7 @@ fn gear_pc_converges_to_collocation_at_small_spread() {
 
 #[test]
 fn pc_with_uncertain_stiffness_matches_collocation() {
-    // The static deflection is rational in kc: its projection needs a converged rule (MODEL.md).
+    // The static deflection is rational in kc: its projection needs a converged rule (docs/MODEL.md).
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: 5, steps_per_period: 100 });
     let model = GearModel { base, uncertain: vec![Parameter::MeshStiffnessMean] };

@@ -162,7 +162,7 @@ pub(crate) mod tests {
         }
     }
 
-    /// The textbook effective-stiffness Newmark step, with the acceleration carried: the scheme MODEL.md names.
+    /// The textbook effective-stiffness Newmark step, with the acceleration carried: the scheme docs/MODEL.md names.
     pub(crate) fn textbook(system: &LinearSystem, schedule: &Schedule) -> Vec<DVector<f64>> {
         let c = NewmarkConstants::new(schedule.dt);
         let dt = schedule.dt;

@@ -71,7 +71,7 @@ fn structural_stiffness(p: &ParameterSet) -> M8 {
     ks
 }
 
-/// The matrices of MODEL.md for one parameter set, with the static deflection as reference.
+/// The matrices of docs/MODEL.md for one parameter set, with the static deflection as reference.
 pub fn gear_system(p: &ParameterSet) -> Result<LinearSystem, ModelError> {
     use Parameter::*;
     // Domains are checked where a spec is validated, not here: quadrature nodes far in a Gaussian tail may

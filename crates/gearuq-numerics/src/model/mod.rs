@@ -1,4 +1,4 @@
-//! The one-stage spur gear of MODEL.md: named parameters to the matrices of `M Q'' + C Q' + K(t) Q = F`.
+//! The one-stage spur gear of docs/MODEL.md: named parameters to the matrices of `M Q'' + C Q' + K(t) Q = F`.
 
 mod gear;
 mod params;

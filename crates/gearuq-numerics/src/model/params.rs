@@ -32,7 +32,7 @@ pub enum Variability {
 
 macro_rules! parameters {
     ($( $variant:ident => $name:literal, $unit:literal, $domain:expr, $var:expr, $doc:literal; )*) => {
-        /// A named model parameter of the gear (MODEL.md's table, by API name).
+        /// A named model parameter of the gear (docs/MODEL.md's table, by API name).
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
         pub enum Parameter { $( #[doc = $doc] $variant, )* }
 
@@ -133,7 +133,7 @@ pub struct ParameterSet {
 }
 
 impl ParameterSet {
-    /// MODEL.md's preset `guerine2015`.
+    /// docs/MODEL.md's preset `guerine2015`.
     pub fn guerine2015() -> Self {
         use Parameter::*;
         let mut set = ParameterSet { values: [0.0; Parameter::ALL.len()] };

@@ -1,4 +1,4 @@
-//! Intrusive polynomial chaos: the Galerkin projection of MODEL.md, integrated as one coupled system.
+//! Intrusive polynomial chaos: the Galerkin projection of docs/MODEL.md, integrated as one coupled system.
 //!
 //! `Q(t, xi) = sum_n U_n(t) psi_n(xi)`; projecting on every `psi_m` gives block matrices
 //! `Mhat[m, n] = E[M psi_m psi_n]` (likewise C and each stiffness level), `Fhat_m = E[F psi_m]`, and the modes

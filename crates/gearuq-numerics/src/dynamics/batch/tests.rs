@@ -66,7 +66,7 @@ fn dense_batch_stepper_matches_the_reference_integrator() {
 #[test]
 fn split_batch_stepper_matches_textbook_newmark() {
     // The split form rounds differently from the reference's precomputed `P u` (and less: its increment
-    // form never builds `a0 M u`), so it is held to the textbook effective-stiffness scheme of MODEL.md,
+    // form never builds `a0 M u`), so it is held to the textbook effective-stiffness scheme of docs/MODEL.md,
     // solved afresh every step, at the bound the dense form meets against the reference. Measured on this
     // case: split vs textbook 3.4e-13, reference vs textbook 1.7e-12 (1.3e-10 and 3.6e-10 over the
     // paper's 100 periods).
