@@ -179,7 +179,7 @@ mod tests {
     }
 
     #[test]
-    fn shared_examples_are_accepted() {
+    fn every_example_is_accepted() {
         for name in [
             "paper-sigma02",
             "paper-sigma05",
