@@ -55,6 +55,21 @@ pub struct ServeConfig {
     /// Seconds to wait for running jobs to stop (and be requeued) on shutdown.
     #[arg(long, env = "GEARUQ_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
+    /// Days a finished job (and its result) is kept; older ones are purged (default: kept forever).
+    #[arg(long, env = "GEARUQ_RETENTION_DAYS")]
+    pub retention_days: Option<u32>,
+    /// Seconds a client may take to send a request's headers; then the connection is closed.
+    #[arg(long, env = "GEARUQ_HEADER_READ_TIMEOUT_SECS", default_value_t = 10)]
+    pub header_read_timeout_secs: u64,
+    /// Seconds an idle keep-alive connection is kept open between requests.
+    #[arg(long, env = "GEARUQ_IDLE_TIMEOUT_SECS", default_value_t = 60)]
+    pub idle_timeout_secs: u64,
+    /// Seconds a client may take to send a request's body; then it gets 408.
+    #[arg(long, env = "GEARUQ_BODY_READ_TIMEOUT_SECS", default_value_t = 30)]
+    pub body_read_timeout_secs: u64,
+    /// Most open HTTP connections; past it new ones wait in the listen backlog until one closes.
+    #[arg(long, env = "GEARUQ_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
 }
 
 impl ServeConfig {
@@ -107,6 +122,9 @@ pub struct WorkerConfig {
     /// Seconds to wait for running jobs to stop (and be requeued) on shutdown.
     #[arg(long, env = "GEARUQ_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
+    /// Days a finished job (and its result) is kept; older ones are purged (default: kept forever).
+    #[arg(long, env = "GEARUQ_RETENTION_DAYS")]
+    pub retention_days: Option<u32>,
 }
 
 impl WorkerConfig {
@@ -119,6 +137,7 @@ impl WorkerConfig {
             log: self.log.clone(),
             lease_secs: self.lease_secs,
             shutdown_grace_secs: self.shutdown_grace_secs,
+            retention_days: self.retention_days,
             ..ServeConfig::defaults()
         }
     }

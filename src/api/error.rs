@@ -61,6 +61,9 @@ pub enum ApiError {
     /// The body exceeds the limit.
     #[error("the body exceeds the limit of {0} bytes")]
     PayloadTooLarge(usize),
+    /// The body did not arrive in time.
+    #[error("the request body did not arrive within {} s", .0.as_secs())]
+    RequestTimeout(std::time::Duration),
     /// The queue is at its maximum depth.
     #[error("the queue is full ({depth} jobs); retry later")]
     QueueFull {
@@ -103,6 +106,7 @@ impl ApiError {
                 (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported-media-type", "Unsupported media type")
             }
             ApiError::PayloadTooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "payload-too-large", "Body too large"),
+            ApiError::RequestTimeout(_) => (StatusCode::REQUEST_TIMEOUT, "request-timeout", "Request body too slow"),
             ApiError::QueueFull { .. } | ApiError::Store(StoreError::QueueFull(_)) => {
                 (StatusCode::TOO_MANY_REQUESTS, "queue-full", "Queue full")
             }
@@ -169,6 +173,10 @@ impl IntoResponse for ApiError {
         };
         if let Some(s) = retry_after {
             response.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if matches!(self, ApiError::RequestTimeout(_)) {
+            // The rest of the body may still come: the connection cannot carry another request.
+            response.headers_mut().insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
         response
     }

@@ -61,7 +61,11 @@ impl FromRequest<AppState> for JsonBody {
             )));
         }
         let limit = state.settings.body_limit;
-        Bytes::from_request(req, state).await.map(JsonBody).map_err(|e| {
+        // A deadline for the whole body: a client trickling it a byte at a time holds a connection otherwise.
+        let timeout = state.settings.body_read_timeout;
+        let read = tokio::time::timeout(timeout, Bytes::from_request(req, state)).await;
+        let read = read.map_err(|_| ApiError::RequestTimeout(timeout))?;
+        read.map(JsonBody).map_err(|e| {
             if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::PayloadTooLarge(limit)
             } else {

@@ -92,6 +92,7 @@ pub struct JobEvent {
     params(("Idempotency-Key" = Option<String>, Header, description = "Same key and body return the same job")),
     responses(
         (status = 202, description = "Accepted and queued", body = Job, headers(("Location" = String, description = "/v1/jobs/{id}"))),
+        (status = 408, description = "The body did not arrive within the body read timeout", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Refused spec, with every problem in `errors`", body = Problem, content_type = "application/problem+json"),
@@ -227,10 +228,11 @@ async fn find_job(state: &AppState, id: Uuid) -> Result<Job, ApiError> {
 
 /// The result of a succeeded job (from the cache, or decoded from the store and cached).
 async fn load_result(state: &AppState, id: Uuid) -> Result<std::sync::Arc<CachedResult>, ApiError> {
+    // The job is read even on a cache hit: another process may have deleted it.
+    let job = find_job(state, id).await?;
     if let Some(hit) = state.cache.get(id) {
         return Ok(hit);
     }
-    let job = find_job(state, id).await?;
     if job.status != JobStatus::Succeeded {
         return Err(ApiError::NotReady(job.status));
     }

@@ -5,7 +5,9 @@
 //! [`serve`] runs on a listener it is given and stops when a future completes, so tests bind `127.0.0.1:0`
 //! and stop it cleanly; `gearuq serve` (in [`crate::cli`]) runs it until a signal.
 
+mod conn;
 pub mod dashboard;
+mod delete;
 pub mod error;
 mod extract;
 mod handlers;
@@ -58,6 +60,8 @@ pub struct Settings {
     pub max_attempts: u32,
     /// Idempotency key lifetime.
     pub idempotency_ttl: Duration,
+    /// Most time to receive a request body (then 408).
+    pub body_read_timeout: Duration,
 }
 
 impl Settings {
@@ -69,6 +73,7 @@ impl Settings {
             max_queue_depth: config.max_queue_depth,
             max_attempts: config.max_attempts.max(1),
             idempotency_ttl: Duration::from_secs(config.idempotency_ttl_secs),
+            body_read_timeout: Duration::from_secs(config.body_read_timeout_secs.max(1)),
         }
     }
 }
@@ -132,6 +137,7 @@ pub fn api_router() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(utoipa_axum::routes!(handlers::submit_job, handlers::list_jobs))
         .routes(utoipa_axum::routes!(handlers::get_job))
+        .routes(utoipa_axum::routes!(delete::delete_job))
         .routes(utoipa_axum::routes!(handlers::get_result))
         .routes(utoipa_axum::routes!(handlers::get_result_csv))
         .routes(utoipa_axum::routes!(handlers::cancel_job))
@@ -192,13 +198,17 @@ pub async fn serve(
     let dispatcher = worker::spawn(&pool);
     let addr = listener.local_addr()?;
     tracing::info!(%addr, workers = pool.settings.workers, "gearuq serving");
-    let result = axum::serve(listener, app(state))
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            tracing::info!("shutting down: no new claims, draining HTTP, requeueing unfinished jobs");
-            pool.stop();
-        })
-        .await;
+    let limits = conn::ConnLimits {
+        header_read: Duration::from_secs(config.header_read_timeout_secs.max(1)),
+        idle: Duration::from_secs(config.idle_timeout_secs.max(1)),
+        max_connections: config.max_connections,
+    };
+    let result = conn::serve(listener, app(state), limits, async move {
+        shutdown.await;
+        tracing::info!("shutting down: no new claims, draining HTTP, requeueing unfinished jobs");
+        pool.stop();
+    })
+    .await;
     dispatcher.join().await;
     result?;
     Ok(())

@@ -217,6 +217,15 @@ impl ResultCache {
         self.inner.lock().expect("cache lock").map.get(&id).map(|(r, _)| r.clone())
     }
 
+    /// Forgets a job's result (the job was deleted).
+    pub fn remove(&self, id: Uuid) {
+        let mut inner = self.inner.lock().expect("cache lock");
+        if let Some((_, weight)) = inner.map.remove(&id) {
+            inner.used -= weight;
+            inner.order.retain(|k| *k != id);
+        }
+    }
+
     /// Caches a result and returns it.
     pub fn insert(&self, id: Uuid, result: JobResult) -> Arc<CachedResult> {
         let floats = result.t.len()

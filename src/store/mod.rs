@@ -74,6 +74,16 @@ macro_rules! impl_job_store {
             fn reclaim(&self, which: $crate::store::Reclaim) -> $crate::store::StoreFuture<'_, u64> {
                 Box::pin(self.reclaim_jobs(which))
             }
+            fn delete(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, bool> {
+                Box::pin(self.delete_job(id))
+            }
+            fn purge_finished(
+                &self,
+                before: chrono::DateTime<chrono::Utc>,
+                limit: u32,
+            ) -> $crate::store::StoreFuture<'_, u64> {
+                Box::pin(self.purge_finished_jobs(before.timestamp_millis(), limit))
+            }
             fn result(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::JobResult>> {
                 Box::pin(self.load_result(id))
             }
@@ -450,6 +460,14 @@ pub trait JobStore: Send + Sync + 'static {
     /// Returns the running jobs `which` names to the queue, or fails those out of attempts (cancels those
     /// asked to stop), and frees their sample blocks; returns how many jobs were touched.
     fn reclaim(&self, which: Reclaim) -> StoreFuture<'_, u64>;
+    /// Removes a job with its result and sample blocks; false when no job has the id. A worker still running
+    /// it is fenced out like a stale attempt: its heartbeat finds no row (lease lost) and its outcome's
+    /// fenced writes change nothing.
+    fn delete(&self, id: Uuid) -> StoreFuture<'_, bool>;
+    /// Removes at most `limit` finished jobs (succeeded, failed, cancelled) that ended before `before`, with
+    /// their results and sample blocks, in one short transaction; returns how many. Safe to run from many
+    /// processes at once (each removes rows nobody else is removing).
+    fn purge_finished(&self, before: DateTime<Utc>, limit: u32) -> StoreFuture<'_, u64>;
     /// The stored result of a succeeded job.
     fn result(&self, id: Uuid) -> StoreFuture<'_, Option<JobResult>>;
     /// Jobs per status.

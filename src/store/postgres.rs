@@ -121,6 +121,41 @@ impl PostgresStore {
         self.get_job(id).await
     }
 
+    async fn delete_job(&self, id: Uuid) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        // The row lock orders this with a worker's fenced writes (which lock the row too): a completion that
+        // commits first has its result deleted here; one that comes after finds no row.
+        let found =
+            sqlx::query("SELECT 1 FROM jobs WHERE id = $1 FOR UPDATE").bind(id).fetch_optional(&mut *tx).await?;
+        if found.is_none() {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query("DELETE FROM mc_batches WHERE job_id = $1").bind(id).execute(&mut *tx).await?;
+        sqlx::query("DELETE FROM results WHERE job_id = $1").bind(id).execute(&mut *tx).await?;
+        sqlx::query("DELETE FROM jobs WHERE id = $1").bind(id).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    async fn purge_finished_jobs(&self, before_ms: i64, limit: u32) -> Result<u64, StoreError> {
+        // One statement: SKIP LOCKED lets purges in several processes take disjoint batches, and the foreign
+        // keys are checked at its end, once the children are gone.
+        let done = sqlx::query(
+            "WITH doomed AS (
+                 SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') AND finished_at < $1
+                 ORDER BY id LIMIT $2 FOR UPDATE SKIP LOCKED),
+             blocks AS (DELETE FROM mc_batches WHERE job_id IN (SELECT id FROM doomed)),
+             results AS (DELETE FROM results WHERE job_id IN (SELECT id FROM doomed))
+             DELETE FROM jobs WHERE id IN (SELECT id FROM doomed)",
+        )
+        .bind(before_ms)
+        .bind(limit as i64)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected())
+    }
+
     async fn claim_job(&self, owner: &str, lease: Duration) -> Result<Option<Claim>, StoreError> {
         let now = now_ms();
         // SKIP LOCKED: a worker passes over the row another worker is claiming instead of waiting for it. The

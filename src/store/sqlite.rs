@@ -5,8 +5,8 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteQueryResult, SqliteRow,
-    SqliteSynchronous,
+    SqliteAutoVacuum, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteQueryResult,
+    SqliteRow, SqliteSynchronous,
 };
 use sqlx::{Row, Sqlite};
 use uuid::Uuid;
@@ -45,6 +45,12 @@ const DROP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE job
 const SWEEP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE moments IS NOT NULL
      AND job_id IN (SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled'))";
 
+/// At most `?2` finished jobs that ended before `?1`, oldest first: one purge batch. Run three times in one
+/// transaction of the single writer, it names the same rows each time.
+const PURGE_BATCH: &str =
+    "SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') AND finished_at < ?1
+     ORDER BY id LIMIT ?2";
+
 /// A job store on one SQLite file.
 #[derive(Clone)]
 pub struct SqliteStore {
@@ -60,7 +66,10 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(30))
-            .foreign_keys(true);
+            .foreign_keys(true)
+            // Freed pages go back to the file system after a purge (`PRAGMA incremental_vacuum`). This only
+            // takes effect on a new database file; an older one needs `VACUUM` once (docs/SERVICE.md).
+            .auto_vacuum(SqliteAutoVacuum::Incremental);
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
             .min_connections(1)
@@ -127,6 +136,39 @@ impl SqliteStore {
             .await?;
         tx.commit().await?;
         self.get_job(id).await
+    }
+
+    async fn delete_job(&self, id: Uuid) -> Result<bool, StoreError> {
+        let key = id.to_string();
+        // The single writer serialises this with a worker's fenced writes: after it, they find no row.
+        let mut tx = self.writer.begin().await?;
+        sqlx::query("DELETE FROM mc_batches WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
+        sqlx::query("DELETE FROM results WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
+        let done = sqlx::query("DELETE FROM jobs WHERE id = ?").bind(&key).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    async fn purge_finished_jobs(&self, before_ms: i64, limit: u32) -> Result<u64, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        for table in ["mc_batches", "results"] {
+            sqlx::query(&format!("DELETE FROM {table} WHERE job_id IN ({PURGE_BATCH})"))
+                .bind(before_ms)
+                .bind(limit as i64)
+                .execute(&mut *tx)
+                .await?;
+        }
+        let done = sqlx::query(&format!("DELETE FROM jobs WHERE id IN ({PURGE_BATCH})"))
+            .bind(before_ms)
+            .bind(limit as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        if done.rows_affected() > 0 {
+            // Returns the freed pages to the file system (a no-op on a file made without auto_vacuum).
+            sqlx::query("PRAGMA incremental_vacuum").execute(&self.writer).await?;
+        }
+        Ok(done.rows_affected())
     }
 
     async fn claim_job(&self, owner: &str, lease: Duration) -> Result<Option<Claim>, StoreError> {

@@ -5,11 +5,13 @@
 //!
 //! - `pool.rs`: the claim loop and the run of one claimed job;
 //! - `lease.rs`: heartbeats while a job or block runs, the periodic reclaim of expired leases, store wake-ups;
-//! - `blocks.rs`: the sample blocks of a split Monte Carlo solver (`StoreBlocks`).
+//! - `blocks.rs`: the sample blocks of a split Monte Carlo solver (`StoreBlocks`);
+//! - `retention.rs`: the periodic purge of finished jobs past `--retention-days`.
 
 mod blocks;
 mod lease;
 mod pool;
+mod retention;
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -34,6 +36,8 @@ pub struct Settings {
     pub lease: Duration,
     /// Wait for running jobs on shutdown.
     pub shutdown_grace: Duration,
+    /// How long finished jobs are kept (`None`: forever); the retention loop purges older ones.
+    pub retention: Option<Duration>,
 }
 
 impl Settings {
@@ -43,6 +47,7 @@ impl Settings {
             workers: config.worker_count(),
             lease: Duration::from_secs(config.lease_secs.max(1)),
             shutdown_grace: Duration::from_secs(config.shutdown_grace_secs),
+            retention: config.retention_days.map(|d| Duration::from_secs(u64::from(d) * 86_400)),
         }
     }
 }

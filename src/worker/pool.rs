@@ -10,6 +10,7 @@ use tokio::task::JoinSet;
 
 use super::blocks::{run_batch, StoreBlocks};
 use super::lease::{forward_wakeups, reclaim_loop, supervise, Supervised};
+use super::retention::retention_loop;
 use super::Pool;
 use crate::jobs::{run_job, JobControl, RunError};
 use crate::store::Claim;
@@ -25,6 +26,7 @@ pub(super) async fn run(pool: Arc<Pool>, mut stop: watch::Receiver<bool>) {
     let mut tasks = JoinSet::new();
     // Reclaiming runs on its own so that it goes on while every worker is busy.
     let reclaimer = tokio::spawn(reclaim_loop(pool.clone(), stop.clone()));
+    let purger = pool.settings.retention.map(|keep| tokio::spawn(retention_loop(pool.clone(), keep, stop.clone())));
     // Jobs queued by other processes (PostgreSQL's NOTIFY) wake the claim loop as local submissions do.
     let listener = match pool.store.wakeups() {
         Some(wakeups) if pool.settings.workers > 0 => Some(tokio::spawn(forward_wakeups(pool.clone(), wakeups))),
@@ -75,6 +77,9 @@ pub(super) async fn run(pool: Arc<Pool>, mut stop: watch::Receiver<bool>) {
         while tasks.try_join_next().is_some() {}
     }
     let _ = reclaimer.await;
+    if let Some(purger) = purger {
+        let _ = purger.await;
+    }
     if let Some(listener) = listener {
         listener.abort();
     }

@@ -349,6 +349,7 @@ async fn preset_health_and_openapi_answer() {
         ("/v1/jobs", "post"),
         ("/v1/jobs", "get"),
         ("/v1/jobs/{id}", "get"),
+        ("/v1/jobs/{id}", "delete"),
         ("/v1/jobs/{id}/result", "get"),
         ("/v1/jobs/{id}/result.csv", "get"),
         ("/v1/jobs/{id}/cancel", "post"),

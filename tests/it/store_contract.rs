@@ -246,3 +246,88 @@ async fn concurrent_block_claims_take_each_block_once() {
     claimed.sort();
     assert_eq!(claimed, (0..30).collect::<Vec<u64>>(), "every block claimed once, none twice");
 }
+
+async fn submit_one(store: &Arc<dyn JobStore>, max_queue_depth: u64) -> Result<Uuid, StoreError> {
+    let id = Uuid::now_v7();
+    store.submit(NewJob { id, spec: spec(), max_attempts: 3, idempotency: None, max_queue_depth }).await?;
+    Ok(id)
+}
+
+#[tokio::test]
+async fn deleting_a_job_removes_it_with_its_result_and_blocks_and_fences_out_its_workers() {
+    use gearuq::store::BatchKey;
+    let (_dir, store, running) = store_with_job(3).await;
+    // A running split job with a claimed block: deleted under its workers.
+    let job = store.claim("coordinator", LONG).await.unwrap().unwrap();
+    assert!(store.plan_batches(running, job.attempt, 0, 2).await.unwrap());
+    let block = store.claim_batch("a", LONG, None).await.unwrap().unwrap();
+    assert!(store.delete(running).await.unwrap());
+    assert!(store.get(running).await.unwrap().is_none());
+    assert_eq!(store.heartbeat(running, job.attempt, 0.5, LONG).await.unwrap(), Lease::Lost);
+    assert!(!store.complete(running, job.attempt, &tiny_result(running)).await.unwrap());
+    assert!(!store.fail(running, job.attempt, "late").await.unwrap());
+    assert!(!store.mark_cancelled(running, job.attempt).await.unwrap());
+    assert!(store.result(running).await.unwrap().is_none(), "no result written for a deleted job");
+    assert_eq!(store.heartbeat_batch(block.key, block.attempt, LONG).await.unwrap(), Lease::Lost);
+    assert!(!store.complete_batch(block.key, block.attempt, &block_moments(1.0)).await.unwrap());
+    assert_eq!(store.batch_summary(running, 0).await.unwrap().total, 0, "its blocks are gone");
+    assert!(store.claim_batch("b", LONG, None).await.unwrap().is_none());
+    assert!(store.batch_moments(BatchKey { job: running, solver: 0, block: 0 }).await.unwrap().is_none());
+
+    // A succeeded job: its result goes with it.
+    let done = submit_one(&store, 100).await.unwrap();
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert!(store.complete(done, c.attempt, &tiny_result(done)).await.unwrap());
+    assert!(store.delete(done).await.unwrap());
+    assert!(store.result(done).await.unwrap().is_none());
+    assert!(!store.delete(done).await.unwrap(), "a second delete finds nothing");
+    assert!(!store.delete(Uuid::now_v7()).await.unwrap(), "an unknown id finds nothing");
+
+    // A queued job: deleting it frees its place in the queue.
+    let queued = submit_one(&store, 1).await.unwrap();
+    assert!(matches!(submit_one(&store, 1).await, Err(StoreError::QueueFull(1))));
+    assert!(store.delete(queued).await.unwrap());
+    submit_one(&store, 1).await.unwrap();
+    let list = store.list(None, 10, None).await.unwrap();
+    assert_eq!(list.jobs.len(), 1, "only the last job is left: {:?}", list.jobs);
+}
+
+#[tokio::test]
+async fn purging_removes_only_finished_jobs_that_ended_before_the_cutoff_in_batches() {
+    let (_dir, store, first) = store_with_job(1).await;
+    let mut old = vec![first];
+    for _ in 0..2 {
+        old.push(submit_one(&store, 100).await.unwrap());
+    }
+    // Three old finished jobs, one of each terminal status.
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert!(store.complete(c.id, c.attempt, &tiny_result(c.id)).await.unwrap());
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert!(store.fail(c.id, c.attempt, "diverged").await.unwrap());
+    store.cancel(old[2]).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let cutoff = chrono::Utc::now();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    // After the cutoff: a job that just finished, a running one and a queued one stay.
+    let recent = submit_one(&store, 100).await.unwrap();
+    let c = store.claim("a", LONG).await.unwrap().unwrap();
+    assert!(store.complete(recent, c.attempt, &tiny_result(recent)).await.unwrap());
+    let running = submit_one(&store, 100).await.unwrap();
+    store.claim("a", LONG).await.unwrap().unwrap();
+    let queued = submit_one(&store, 100).await.unwrap();
+
+    assert_eq!(store.purge_finished(cutoff - chrono::Duration::days(1), 500).await.unwrap(), 0);
+    assert_eq!(store.purge_finished(cutoff, 2).await.unwrap(), 2, "batches of at most the limit");
+    assert_eq!(store.purge_finished(cutoff, 2).await.unwrap(), 1);
+    assert_eq!(store.purge_finished(cutoff, 2).await.unwrap(), 0);
+    for id in &old {
+        assert!(store.get(*id).await.unwrap().is_none(), "old job {id} purged");
+        assert!(store.result(*id).await.unwrap().is_none());
+    }
+    let mut kept = Vec::new();
+    for id in [recent, running, queued] {
+        kept.push(store.get(id).await.unwrap().expect("kept").status);
+    }
+    assert_eq!(kept, [JobStatus::Succeeded, JobStatus::Running, JobStatus::Queued]);
+    assert_eq!(store.result(recent).await.unwrap().unwrap(), tiny_result(recent));
+}
