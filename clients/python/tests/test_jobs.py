@@ -115,6 +115,15 @@ def test_cancel_of_a_running_job_ends_cancelled(client: Client) -> None:
     assert caught.value.status == 409 and caught.value.type == "urn:gearuq:problem:result-not-ready"
 
 
+def test_delete_removes_a_job_and_later_requests_are_not_found(client: Client) -> None:
+    job = client.submit(long_spec())
+    assert job.delete() is None
+    with pytest.raises(gearuq.NotFound):
+        job.refresh()
+    with pytest.raises(gearuq.NotFound):
+        job.delete()
+
+
 def test_idempotency_key_returns_the_same_job(client: Client, quick_spec: dict) -> None:
     key = f"python-client-{uuid.uuid4()}"
     first = client.submit(quick_spec, idempotency_key=key)

@@ -109,6 +109,13 @@ class Job:
         self._update(self.client._request("POST", f"/v1/jobs/{self.id}/cancel").json())
         return self
 
+    def delete(self) -> None:
+        """Deletes the job with its result; a queued or running one is stopped first and stores nothing.
+
+        Afterwards every request about the job, a second ``delete`` included, raises :class:`NotFound`.
+        """
+        self.client._request("DELETE", f"/v1/jobs/{self.id}")
+
     def events(self, timeout: Optional[float] = None) -> Iterator[JobEvent]:
         """Follows ``GET /v1/jobs/{id}/events``: yields each ``status`` and ``progress`` event's data.
 
