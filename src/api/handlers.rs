@@ -102,6 +102,7 @@ pub struct JobEvent {
                 ("cancel" = (operation_id = "cancel_job", parameters(("id" = "$response.body#/id")), description = "Cancel it")),
             )),
         (status = 400, description = "A malformed Idempotency-Key, or a body that could not be read", body = Problem, content_type = "application/problem+json"),
+        (status = 408, description = "The body did not arrive within the body read timeout", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Refused spec, with every problem in `errors` (also: the Idempotency-Key was used with another body)", body = Problem, content_type = "application/problem+json"),
@@ -278,13 +279,12 @@ async fn result_response(
     format: ResultFormat,
 ) -> Result<Response, ApiError> {
     let view = ResultView::from_query(query)?;
-    let cached = state.cache.get(id);
-    if cached.is_none() {
-        let job = find_job(state, id).await?;
-        if job.status != JobStatus::Succeeded {
-            return Err(ApiError::NotReady(job.status));
-        }
+    // The job is read even on a cache hit: another process may have deleted it.
+    let job = find_job(state, id).await?;
+    if job.status != JobStatus::Succeeded {
+        return Err(ApiError::NotReady(job.status));
     }
+    let cached = state.cache.get(id);
     let etag = view.etag(id, format.name());
     let cache_control = (header::CACHE_CONTROL, HeaderValue::from_static(IMMUTABLE));
     if let Some(tag) = if_none_match(headers, &etag) {
