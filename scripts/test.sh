@@ -6,13 +6,19 @@
 # end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --locked --workspace
+# The suites that stop, kill and time real server processes run on their own, one test at a time: in the
+# one test binary they would otherwise share two cores with the load test, and a starved process can miss
+# the timings they check.
+PROCESS_SUITES=(service_crash:: service_lease:: service_multiprocess::)
+cargo test --locked --workspace -- --skip service_crash:: --skip service_lease:: --skip service_multiprocess::
+cargo test --locked --test it -- --test-threads=1 "${PROCESS_SUITES[@]}"
 if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
   # The suites that go through the store, again on PostgreSQL (service_multiprocess, PostgreSQL-only, ran
   # above). Each TestServer gets a fresh database on the server the URL names.
   echo "== the store and service suites on PostgreSQL"
   GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- store_contract:: service_jobs:: \
-    service_bad_input:: service_crash:: service_lease:: service_load:: service_storage_faults:: spec_fuzz::
+    service_bad_input:: service_load:: service_storage_faults:: spec_fuzz:: service_delete::
+  GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- --test-threads=1 service_crash:: service_lease::
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
 fi
