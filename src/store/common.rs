@@ -26,6 +26,11 @@ pub(super) trait Engine: Database {
     fn int(n: u32) -> Self::Int;
     /// Rows a statement changed.
     fn rows_affected(done: &Self::QueryResult) -> u64;
+    /// The statement that opens a transaction which will write. SQLite's plain `BEGIN` takes the write lock
+    /// only at the first write, and a transaction that has read by then fails at once with "database is
+    /// locked" if another connection wrote meanwhile (its busy timeout does not apply to that upgrade);
+    /// `BEGIN IMMEDIATE` takes the lock first, waiting under the busy timeout.
+    const BEGIN_WRITE: &'static str;
 }
 
 /// The statements of an idempotent submission, in the engine's SQL. Each binds as its doc says.
@@ -113,7 +118,7 @@ where
         // The common case is one statement: the depth check and the insert together, no transaction.
         None => DB::rows_affected(&bind_job::<DB>(sql.insert, row(None, None, None)).execute(writer).await?) == 1,
         Some((key, ttl)) => {
-            let mut tx = writer.begin().await?;
+            let mut tx = writer.begin_with(DB::BEGIN_WRITE).await?;
             if let Some(lock) = sql.lock_key {
                 sqlx::query(lock).bind(key.as_str()).execute(&mut *tx).await?;
             }

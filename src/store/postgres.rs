@@ -529,6 +529,7 @@ impl Engine for Postgres {
     fn int(n: u32) -> i32 {
         n as i32
     }
+    const BEGIN_WRITE: &'static str = "BEGIN";
     fn rows_affected(done: &PgQueryResult) -> u64 {
         done.rows_affected()
     }

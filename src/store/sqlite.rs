@@ -8,7 +8,7 @@ use sqlx::sqlite::{
     SqliteAutoVacuum, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteQueryResult,
     SqliteRow, SqliteSynchronous,
 };
-use sqlx::{Row, Sqlite};
+use sqlx::{Connection, Row, Sqlite};
 use uuid::Uuid;
 
 use super::common::{self, parse_spec_column, Engine, SubmitSql};
@@ -66,16 +66,22 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(30))
-            .foreign_keys(true)
-            // Freed pages go back to the file system after a purge (`PRAGMA incremental_vacuum`). This only
-            // takes effect on a new database file; an older one needs `VACUUM` once (docs/SERVICE.md).
-            .auto_vacuum(SqliteAutoVacuum::Incremental);
+            .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
             .min_connections(1)
             // Writers wait for the single connection; under a burst of submissions that is the queue.
             .acquire_timeout(Duration::from_secs(120))
-            .connect_with(options.clone())
+            // A statement that fails with SQLITE_FULL may roll its transaction back inside SQLite; sqlx's
+            // rollback then fails and its transaction count stays at 1, so the next `BEGIN IMMEDIATE` would be
+            // refused ("non-zero transaction depth"). Such a connection is replaced rather than reused
+            // (`service_storage_faults`).
+            .before_acquire(|conn, _| Box::pin(async move { Ok(!conn.is_in_transaction()) }))
+            // Freed pages go back to the file system after a purge (`PRAGMA incremental_vacuum`). This only
+            // takes effect on a new database file; an older one needs `VACUUM` once (docs/SERVICE.md). Only the
+            // writer sets it: setting it opens a write transaction, which on a reader's connect would take the
+            // write lock from under the writer's transactions.
+            .connect_with(options.clone().auto_vacuum(SqliteAutoVacuum::Incremental))
             .await?;
         sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
@@ -84,6 +90,11 @@ impl SqliteStore {
             .connect_with(options)
             .await?;
         Ok(SqliteStore { writer, reader })
+    }
+
+    /// A transaction of the writer that holds the write lock from its start ([`Engine::BEGIN_WRITE`]).
+    async fn begin_write(&self) -> Result<sqlx::Transaction<'static, Sqlite>, sqlx::Error> {
+        self.writer.begin_with(<Sqlite as Engine>::BEGIN_WRITE).await
     }
 
     async fn ping_db(&self) -> Result<(), StoreError> {
@@ -124,7 +135,7 @@ impl SqliteStore {
 
     async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
         let key = id.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'")
             .bind(now_ms())
             .bind(&key)
@@ -141,7 +152,7 @@ impl SqliteStore {
     async fn delete_job(&self, id: Uuid) -> Result<bool, StoreError> {
         let key = id.to_string();
         // The single writer serialises this with a worker's fenced writes: after it, they find no row.
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         sqlx::query("DELETE FROM mc_batches WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
         sqlx::query("DELETE FROM results WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
         let done = sqlx::query("DELETE FROM jobs WHERE id = ?").bind(&key).execute(&mut *tx).await?;
@@ -150,7 +161,7 @@ impl SqliteStore {
     }
 
     async fn purge_finished_jobs(&self, before_ms: i64, limit: u32) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         for table in ["mc_batches", "results"] {
             sqlx::query(&format!("DELETE FROM {table} WHERE job_id IN ({PURGE_BATCH})"))
                 .bind(before_ms)
@@ -218,7 +229,7 @@ impl SqliteStore {
         let (meta, data) = codec::encode(result)?;
         let now = now_ms();
         let key = id.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let done = sqlx::query(
             "UPDATE jobs SET status = 'succeeded', progress = 1, finished_at = ?1, lease_owner = NULL,
                  lease_expires_at = NULL, error = NULL
@@ -288,7 +299,7 @@ impl SqliteStore {
         let all = which.takes_live_leases();
         let now = now_ms();
         let stale = "status = 'running' AND (?1 OR lease_expires_at IS NULL OR lease_expires_at < ?2)";
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let cancelled = sqlx::query(&format!(
             "UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = NULL, lease_expires_at = NULL
              WHERE {stale} AND cancel_requested = 1"
@@ -331,7 +342,7 @@ impl SqliteStore {
 
     async fn plan_job_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> Result<bool, StoreError> {
         let key = job.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let ours = sqlx::query("SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'")
             .bind(&key)
             .bind(attempt as i64)
@@ -507,6 +518,7 @@ impl Engine for Sqlite {
     fn int(n: u32) -> i64 {
         n as i64
     }
+    const BEGIN_WRITE: &'static str = "BEGIN IMMEDIATE";
     fn rows_affected(done: &SqliteQueryResult) -> u64 {
         done.rows_affected()
     }

@@ -20,6 +20,7 @@ mod service_multiprocess;
 mod service_storage_faults;
 mod spec_fuzz;
 mod store_contract;
+mod store_sqlite_locks;
 mod toolchain;
 mod truth;
 mod uq_adaptive;
