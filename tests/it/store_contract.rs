@@ -9,7 +9,8 @@ use gearuq::jobs::{JobResult, JobSpec, Limits};
 use gearuq::store::{JobStatus, JobStore, Lease, NewJob, Reclaim, StoreError};
 use uuid::Uuid;
 
-fn spec() -> JobSpec {
+/// A small valid spec (also the other store suites').
+pub(crate) fn spec() -> JobSpec {
     gearuq::jobs::parse_spec(
         br#"{"uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1, "std": 0.1}}],
              "solvers": [{"method": "pc", "order": 2}]}"#,

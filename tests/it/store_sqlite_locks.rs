@@ -7,19 +7,10 @@
 
 use std::time::Duration;
 
-use gearuq::jobs::{JobSpec, Limits};
+use crate::store_contract::spec;
 use gearuq::store::NewJob;
 use sqlx::{Connection, Executor, SqliteConnection};
 use uuid::Uuid;
-
-fn spec() -> JobSpec {
-    gearuq::jobs::parse_spec(
-        br#"{"uncertain": [{"parameter": "wheel_radius", "distribution": {"kind": "normal", "mean": 1, "std": 0.1}}],
-             "solvers": [{"method": "pc", "order": 2}]}"#,
-        &Limits::default(),
-    )
-    .unwrap()
-}
 
 fn keyed(key: &str) -> NewJob {
     let idempotency = Some((key.to_string(), Duration::from_secs(3600)));
