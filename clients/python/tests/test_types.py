@@ -4,8 +4,10 @@ Every TypedDict of :mod:`gearuq.types` is compared with its schema in ``openapi/
 property names, the same required ones (for what the service answers; spec types may require fewer, since
 the service fills in defaults), and the same JSON type for each property, down to array items and the
 schema a ``$ref`` names. The client's dataclasses have the fields of their TypedDicts. Every schema of the
-document must be covered, so a new one fails here until the client knows it. The last tests check the
-live service: that it serves this very document, and answers with exactly these keys.
+document must be covered, so a new one fails here until the client knows it. Schemas the document inlines
+(an uncertain parameter and its distribution, one variant per group of parameters inside ``JobSpec``) are
+named by where they sit, and each inline variant is checked against its TypedDict too. The last tests check
+the live service: that it serves this very document, and answers with exactly these keys.
 """
 
 from __future__ import annotations
@@ -43,20 +45,21 @@ RESPONSES = {
     T.PresetParameter: "PresetParameter",
 }
 # What a client submits: the service fills in defaults, so the client may require fewer keys.
-SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec", T.UncertainSpec: "UncertainSpec"}
+SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec"}
 # Tagged unions (serde's internally tagged enums, oneOf in the document): the tag, and a TypedDict per variant.
 TAGGED = {
-    "DistributionSpec": ("kind", [T.NormalDistribution, T.UniformDistribution]),
     "SolverSpec": ("method", [T.PcSolver, T.McSolver, T.CollocationSolver, T.AdaptiveSolver, T.StabilitySolver]),
 }
 # String enums, as Literal types.
 ENUMS = {"JobStatus": T.JobStatus, "StabilityScheme": T.StabilityScheme}
 NAME_OF = {**RESPONSES, **SPECS}
 
-# The OpenAPI document became as strict as the validator (per-parameter `uncertain` variants inlined, `name`
-# not nullable) after these types were written; the client's types have not followed yet. Strict xfail: these
-# report as xfailed, and fail the run the moment the types match again, so the marks cannot outlive the lag.
-SCHEMA_LAG = pytest.mark.xfail(strict=True, reason="client types lag the stricter OpenAPI schema (issue 17)")
+# Schemas inlined in others, named by their place: `[]` is an array's items. JobSpec.uncertain's items are a
+# oneOf with one variant per group of parameters (the groups differ only in the ranges of the values).
+UNCERTAIN = "JobSpec.uncertain[]"
+DISTRIBUTION = "JobSpec.uncertain[].distribution"
+INLINE = {T.ModelSpec: "JobSpec.model", T.UncertainSpec: UNCERTAIN}
+INLINE_TAGGED = {DISTRIBUTION: ("kind", [T.NormalDistribution, T.UniformDistribution])}
 
 
 def is_typeddict(tp: Any) -> bool:
@@ -67,7 +70,9 @@ def schema_name(tp: Any) -> str:
     """The schema a TypedDict (or a union of tagged variants) stands for."""
     if tp in NAME_OF:
         return NAME_OF[tp]
-    for name, (_, variants) in TAGGED.items():
+    if tp in INLINE:
+        return INLINE[tp]
+    for name, (_, variants) in {**TAGGED, **INLINE_TAGGED}.items():
         if tp in variants or set(typing.get_args(tp)) == set(variants):
             return name
     raise AssertionError(f"{tp} stands for no schema")
@@ -96,27 +101,36 @@ def python_kinds(tp: Any) -> set:
     return {{str: "string", float: "number", int: "integer", bool: "boolean"}[tp]}
 
 
-def schema_kinds(prop: dict) -> set:
-    """The JSON types a schema property allows, in the notation of :func:`python_kinds`."""
+def is_inline_object(prop: dict) -> bool:
+    """An object schema written out in place (with properties), or a oneOf of such: no name but its place."""
+    if "oneOf" in prop:
+        return all(is_inline_object(p) for p in prop["oneOf"])
+    return prop.get("type") == "object" and "properties" in prop
+
+
+def schema_kinds(prop: dict, where: str) -> set:
+    """The JSON types a schema property at ``where`` allows, in the notation of :func:`python_kinds`."""
     if "$ref" in prop:
         name = prop["$ref"].rsplit("/", 1)[-1]
         target = SCHEMAS[name]
         return {f"enum{sorted(target['enum'])}"} if "enum" in target else {f"object:{name}"}
+    if is_inline_object(prop):
+        return {f"object:{where}"}
     if "oneOf" in prop:
-        return set().union(*(schema_kinds(p) for p in prop["oneOf"]))
+        return set().union(*(schema_kinds(p, where) for p in prop["oneOf"]))
     if "enum" in prop:
         return {f"enum{sorted(prop['enum'])}"}
     types = prop["type"] if isinstance(prop["type"], list) else [prop["type"]]
     kinds = set()
     for t in types:
         if t == "array":
-            kinds.add(f"array<{'|'.join(sorted(schema_kinds(prop['items'])))}>")
+            kinds.add(f"array<{'|'.join(sorted(schema_kinds(prop['items'], where + '[]')))}>")
         else:
             kinds.add(t)
     return kinds
 
 
-def assert_matches(tp: Any, schema: dict, exact_required: bool) -> None:
+def assert_matches(tp: Any, schema: dict, exact_required: bool, where: str) -> None:
     hints = typing.get_type_hints(tp)
     properties = schema["properties"]
     assert set(hints) == set(properties), f"{tp.__name__}: keys differ from the schema's"
@@ -126,36 +140,60 @@ def assert_matches(tp: Any, schema: dict, exact_required: bool) -> None:
     else:
         assert set(tp.__required_keys__) <= required, f"{tp.__name__}: requires a key the schema does not"
     for key, annotation in hints.items():
-        assert python_kinds(annotation) == schema_kinds(properties[key]), f"{tp.__name__}.{key}"
+        assert python_kinds(annotation) == schema_kinds(properties[key], f"{where}.{key}"), f"{tp.__name__}.{key}"
+
+
+def assert_tagged(tag: str, variants: list, schemas: list, where: str) -> None:
+    """One TypedDict per value of the tag, each matching the schema of its variant."""
+    by_tag = {typing.get_args(typing.get_type_hints(v)[tag])[0]: v for v in variants}
+    by_value = {s["properties"][tag]["enum"][0]: s for s in schemas}
+    assert set(by_tag) == set(by_value), f"{where}: variants differ"
+    for value, schema in by_value.items():
+        assert_matches(by_tag[value], schema, exact_required=False, where=where)
+        assert tag in by_tag[value].__required_keys__
 
 
 @pytest.mark.parametrize("tp", list(RESPONSES), ids=lambda t: t.__name__)
 def test_response_types_equal_their_schemas(tp: Any) -> None:
-    assert_matches(tp, SCHEMAS[RESPONSES[tp]], exact_required=True)
+    assert_matches(tp, SCHEMAS[RESPONSES[tp]], exact_required=True, where=RESPONSES[tp])
 
 
-@pytest.mark.parametrize(
-    "tp",
-    [pytest.param(t, marks=SCHEMA_LAG) if t in (T.JobSpec, T.UncertainSpec) else t for t in SPECS],
-    ids=lambda t: t.__name__,
-)
+@pytest.mark.parametrize("tp", list(SPECS), ids=lambda t: t.__name__)
 def test_spec_types_equal_their_schemas(tp: Any) -> None:
-    assert_matches(tp, SCHEMAS[SPECS[tp]], exact_required=False)
+    assert_matches(tp, SCHEMAS[SPECS[tp]], exact_required=False, where=SPECS[tp])
 
 
-@pytest.mark.parametrize(
-    "name", [pytest.param(n, marks=SCHEMA_LAG) if n == "DistributionSpec" else n for n in TAGGED]
-)
+@pytest.mark.parametrize("name", list(TAGGED))
 def test_tagged_unions_have_a_type_per_variant(name: str) -> None:
     tag, variants = TAGGED[name]
-    by_tag = {typing.get_args(typing.get_type_hints(v)[tag])[0]: v for v in variants}
-    schemas = {s["properties"][tag]["enum"][0]: s for s in SCHEMAS[name]["oneOf"]}
-    assert set(by_tag) == set(schemas), f"{name}: variants differ"
-    for value, schema in schemas.items():
-        assert_matches(by_tag[value], schema, exact_required=False)
-        assert tag in by_tag[value].__required_keys__
+    assert_tagged(tag, variants, SCHEMAS[name]["oneOf"], where=name)
     union = getattr(T, name)
     assert set(typing.get_args(union)) == set(variants)
+
+
+def test_model_spec_matches_its_inline_schema() -> None:
+    assert_matches(T.ModelSpec, SCHEMAS["JobSpec"]["properties"]["model"], exact_required=False, where="JobSpec.model")
+
+
+def test_uncertain_spec_matches_every_inline_variant() -> None:
+    """Each per-parameter-group variant of JobSpec.uncertain's items is an UncertainSpec, the parameter
+    names of all groups together are UncertainParameter's, and each group's distribution is DistributionSpec."""
+    variants = SCHEMAS["JobSpec"]["properties"]["uncertain"]["items"]["oneOf"]
+    assert len(variants) > 1
+    names: List[str] = []
+    for variant in variants:
+        group = variant["properties"]["parameter"]["enum"]
+        names += group
+        # The parameter's kind is this group's enum; everything else is what UncertainSpec says.
+        hints = typing.get_type_hints(T.UncertainSpec)
+        assert set(hints) == set(variant["properties"])
+        assert set(T.UncertainSpec.__required_keys__) == set(variant["required"])
+        assert schema_kinds(variant["properties"]["distribution"], DISTRIBUTION) == python_kinds(hints["distribution"])
+        tag, distributions = INLINE_TAGGED[DISTRIBUTION]
+        assert_tagged(tag, distributions, variant["properties"]["distribution"]["oneOf"], where=DISTRIBUTION)
+    assert len(names) == len(set(names)), "a parameter in two groups"
+    assert set(names) == set(typing.get_args(T.UncertainParameter))
+    assert set(typing.get_args(T.DistributionSpec)) == set(INLINE_TAGGED[DISTRIBUTION][1])
 
 
 @pytest.mark.parametrize("name", list(ENUMS))
@@ -163,7 +201,6 @@ def test_enums_have_the_same_values(name: str) -> None:
     assert set(typing.get_args(ENUMS[name])) == set(SCHEMAS[name]["enum"])
 
 
-@SCHEMA_LAG
 def test_every_schema_is_covered() -> None:
     covered = set(RESPONSES.values()) | set(SPECS.values()) | set(TAGGED) | set(ENUMS)
     assert covered == set(SCHEMAS)

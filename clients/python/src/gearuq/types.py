@@ -34,8 +34,58 @@ class TimeSpec(TypedDict, total=False):
     steps_per_period: int
 
 
+UncertainParameter = Literal[
+    "density",
+    "bearing_stiffness_x1",
+    "bearing_stiffness_y1",
+    "bearing_stiffness_x2",
+    "bearing_stiffness_y2",
+    "shaft_stiffness_1",
+    "shaft_stiffness_2",
+    "module",
+    "width",
+    "mesh_stiffness_mean",
+    "wheel_radius",
+    "motor_torque",
+    "rayleigh_alpha",
+    "rayleigh_beta",
+    "pressure_angle_deg",
+]
+"""The API names of the parameters that may be uncertain (docs/MODEL.md)."""
+
+Output = Literal["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22"]
+"""The coordinates a job can report, in the order of Q."""
+
+PresetName = Literal["guerine2015"]
+"""The presets a spec can start from."""
+
+
+class ModelSpec(TypedDict, total=False):
+    """Overrides of a preset's values by API name (docs/MODEL.md has units and domains); any subset."""
+
+    bearing_stiffness_x1: float
+    bearing_stiffness_x2: float
+    bearing_stiffness_y1: float
+    bearing_stiffness_y2: float
+    contact_ratio: float
+    density: float
+    mesh_stiffness_mean: float
+    module: float
+    motor_speed_rpm: float
+    motor_torque: float
+    pressure_angle_deg: float
+    rayleigh_alpha: float
+    rayleigh_beta: float
+    shaft_stiffness_1: float
+    shaft_stiffness_2: float
+    teeth_pinion: int
+    teeth_wheel: int
+    wheel_radius: float
+    width: float
+
+
 class NormalDistribution(TypedDict):
-    """A Gaussian distribution."""
+    """A Gaussian distribution; mean +/- 5 std must stay inside the parameter's domain."""
 
     kind: Literal["normal"]
     mean: float
@@ -43,7 +93,7 @@ class NormalDistribution(TypedDict):
 
 
 class UniformDistribution(TypedDict):
-    """A uniform distribution on [low, high]."""
+    """A uniform distribution on [low, high], low < high."""
 
     kind: Literal["uniform"]
     low: float
@@ -55,9 +105,14 @@ DistributionSpec = Union[NormalDistribution, UniformDistribution]
 
 
 class UncertainSpec(TypedDict):
-    """One uncertain parameter: its API name and its distribution, in its own units."""
+    """One uncertain parameter: its API name and its distribution, in its own units.
 
-    parameter: str
+    The document has no schema of this name: it inlines one variant per group of parameters in
+    ``JobSpec.uncertain`` (the groups differ only in the ranges their values may take, which a type does not
+    express), and this one type stands for all of them.
+    """
+
+    parameter: UncertainParameter
     distribution: DistributionSpec
 
 
@@ -127,13 +182,13 @@ SolverSpec = Union[PcSolver, McSolver, CollocationSolver, AdaptiveSolver, Stabil
 class JobSpec(TypedDict, total=False):
     """A job spec: the gear (a preset and overrides), the uncertain parameters, the solvers, the outputs."""
 
-    name: Optional[str]
-    preset: str
-    model: Dict[str, float]
+    name: str
+    preset: PresetName
+    model: ModelSpec
     time: TimeSpec
     uncertain: List[UncertainSpec]
     solvers: List[SolverSpec]
-    outputs: List[str]
+    outputs: List[Output]
 
 
 # --- jobs and events -------------------------------------------------------------------------------------
