@@ -14,6 +14,7 @@ mod handlers;
 pub mod metrics;
 mod openapi;
 pub mod results;
+pub mod umbridge;
 
 use std::future::Future;
 use std::sync::{Arc, OnceLock};
@@ -166,7 +167,12 @@ pub fn app(state: AppState) -> Router {
     // API answers change (a job's status, an unfinished result): none is stored by caches unless its handler
     // says otherwise (a finished result is immutable).
     let no_store = SetResponseHeaderLayer::if_not_present(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    // UM-Bridge is left out of the OpenAPI document on purpose: its shapes and errors are the UM-Bridge
+    // protocol's (not problem+json), its clients read that protocol, not this document, and the document's
+    // conformance checks (the fuzzer) hold every route to problem+json errors. docs/API.md describes it.
+    let umbridge = umbridge::router(state.pool.settings.workers);
     api.layer(no_store)
+        .merge(umbridge)
         .merge(dashboard::router())
         .fallback(handlers::no_route)
         .method_not_allowed_fallback(handlers::method_not_allowed)

@@ -10,4 +10,6 @@ mod validate;
 pub use result::{JobResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
-pub use validate::{parse_spec, validate_value, FieldError};
+/// The JSON kind of a value for messages ("a string", "null"), as the validator words it.
+pub(crate) use validate::kind as json_kind;
+pub use validate::{parse_spec, validate_gear, validate_value, FieldError, PRESETS};

@@ -97,7 +97,7 @@ pub(super) fn join(path: &str, key: &str) -> String {
 }
 
 /// What a JSON value is, for messages.
-pub(super) fn kind(v: &Value) -> &'static str {
+pub(crate) fn kind(v: &Value) -> &'static str {
     match v {
         Value::Null => "null",
         Value::Bool(_) => "a boolean",

@@ -13,7 +13,8 @@ use std::collections::BTreeMap;
 use super::spec::{DistributionSpec, JobSpec, Limits, TimeSpec};
 use crate::model::{Parameter, TimeGrid, COORDINATES};
 use crate::uq::Distribution;
-use checker::{kind, Checker};
+pub(crate) use checker::kind;
+use checker::Checker;
 
 /// One problem with a spec: where (`solvers[0].order`) and why.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -61,12 +62,7 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
     if root.contains_key("preset") && !PRESETS.contains(&preset.as_str()) {
         c.error("preset", format!("unknown preset {preset:?}; known: {}", PRESETS.join(", ")));
     }
-    let model = validate_model(&mut c, root);
-    let time = validate_time(&mut c, root);
-    let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
-    if steps > limits.max_steps {
-        c.error("time", format!("{steps} steps exceed the limit of {} (max_steps)", limits.max_steps));
-    }
+    let (model, time, steps) = validate_gear_fields(&mut c, root, limits);
 
     let uncertain = uncertain::validate_uncertain(&mut c, root, limits);
     let outputs = validate_outputs(&mut c, root);
@@ -82,6 +78,36 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
     } else {
         Err(c.errors)
     }
+}
+
+/// Validates the gear of a document as a job spec's: its `model` overrides and its `time` grid (under
+/// `max_steps`), any other field left to the caller. What the UM-Bridge model's `config` shares with a job.
+pub fn validate_gear(
+    root: &Map<String, Value>,
+    limits: &Limits,
+) -> Result<(BTreeMap<String, f64>, TimeSpec), Vec<FieldError>> {
+    let mut c = Checker { errors: Vec::new() };
+    let (model, time, _) = validate_gear_fields(&mut c, root, limits);
+    if c.errors.is_empty() {
+        Ok((model, time))
+    } else {
+        Err(c.errors)
+    }
+}
+
+/// `model` and `time`, and the grid's steps (checked against `max_steps`).
+fn validate_gear_fields(
+    c: &mut Checker,
+    root: &Map<String, Value>,
+    limits: &Limits,
+) -> (BTreeMap<String, f64>, TimeSpec, u64) {
+    let model = validate_model(c, root);
+    let time = validate_time(c, root);
+    let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
+    if steps > limits.max_steps {
+        c.error("time", format!("{steps} steps exceed the limit of {} (max_steps)", limits.max_steps));
+    }
+    (model, time, steps)
 }
 
 /// The standard germ of a distribution's family (what sizes of rules and partitions depend on).
