@@ -2,6 +2,7 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::{ModelError, Parameter, ParameterSet};
 use crate::dynamics::{LinearSystem, Schedule};
+use crate::uq::qoi::Mesh;
 use crate::uq::{ParametricSystem, Smoothness};
 
 /// A generalised coordinate of the gear, in the order of Q.
@@ -109,6 +110,19 @@ pub fn gear_system(p: &ParameterSet) -> Result<LinearSystem, ModelError> {
     })
 }
 
+/// The mesh of one parameter set for the gear quantities: the line of action, the stiffness levels `kmax`
+/// and `kmin` (in the schedule's level order), `L^T Qs` of `system`'s static deflection, and `Cm / rb12`.
+pub fn gear_mesh(p: &ParameterSet, system: &LinearSystem) -> Mesh {
+    use Parameter::*;
+    let g = geometry(p);
+    let (kc, eps) = (p.get(MeshStiffnessMean), p.get(ContactRatio));
+    let line: Vec<f64> = g.line_of_action.iter().copied().collect();
+    let mut mesh = Mesh { line, stiffness: vec![2.0 * kc / eps, kc / eps], static_deflection: 0.0, static_force: 0.0 };
+    mesh.static_deflection = mesh.dte(system.reference.as_slice());
+    mesh.static_force = p.get(MotorTorque) / g.rb12;
+    mesh
+}
+
 /// Solves `K_bar Qs = F` on the complement of the rigid torsional mode (both shafts turning together), which
 /// K_bar does not see and F does not load: adding `gamma r r^T` makes the matrix regular and picks the solution
 /// with no rigid component.
@@ -182,6 +196,10 @@ impl ParametricSystem for GearModel {
 
     fn input_name(&self, input: usize) -> String {
         self.uncertain[input].name().to_string()
+    }
+
+    fn mesh(&self, values: &[f64], system: &LinearSystem) -> Option<Mesh> {
+        Some(gear_mesh(&self.parameters_at(values), system))
     }
 }
 

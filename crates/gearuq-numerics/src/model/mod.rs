@@ -3,7 +3,7 @@
 mod gear;
 mod params;
 
-pub use gear::{gear_system, schedule, Coordinate, GearModel, TimeGrid, COORDINATES};
+pub use gear::{gear_mesh, gear_system, schedule, Coordinate, GearModel, TimeGrid, COORDINATES};
 pub use params::{Domain, Parameter, ParameterSet, Variability};
 
 /// Why a parameter set does not describe a gear the model can integrate.

@@ -11,6 +11,7 @@ pub mod collocation;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
+pub mod qoi;
 pub mod quadrature;
 pub mod reference;
 mod sampling;
@@ -44,6 +45,12 @@ pub trait ParametricSystem: Sync {
     fn smoothness(&self, input: usize) -> Smoothness;
     /// The name of input `i`, for messages.
     fn input_name(&self, input: usize) -> String;
+    /// The mesh of the system at `values` (built as `system`), for the gear quantities; None for a system
+    /// without one (then `dte`, `mesh_force`, `dynamic_factor` and `contact_loss` are not available).
+    fn mesh(&self, values: &[f64], system: &LinearSystem) -> Option<qoi::Mesh> {
+        let _ = (values, system);
+        None
+    }
 }
 
 /// Progress reports and cancellation, polled by the solvers.

@@ -1,0 +1,87 @@
+//! Gear quantities and quantities of interest (QoIs).
+//!
+//! Two derived series besides the coordinates, computed from a sample's dynamic component `q(t_j)`:
+//! - `dte`, the dynamic transmission error `L^T q` along the line of action;
+//! - `mesh_force`, the total mesh force `k_j L^T Q = k_j (L^T q + L^T Qs)`, static load included.
+//!
+//! A QoI is one number per run: a statistic of one output over a window of mesh periods (`rms`,
+//! `peak_to_peak`, `max`, `min`, `max_abs`), the `dynamic_factor` (peak mesh force over the static one), or
+//! `contact_loss` (the share of the window's steps where `L^T Q < 0`, where real teeth would separate).
+//! [`Accumulator`] streams one run's steps into a QoI's value without keeping the path, so a Monte Carlo run
+//! keeps one number per sample and QoI; [`evaluate`] applies it to one recorded trajectory,
+//! [`evaluate_at`] to one deterministic run of a [`ParametricSystem`](super::ParametricSystem) at given inputs.
+
+mod definition;
+mod evaluate;
+#[cfg(test)]
+mod tests;
+
+pub use definition::{Output, Qoi, Quantity, Statistic, Window};
+pub use evaluate::{evaluate, evaluate_at, series, Accumulator};
+
+/// What the derived outputs need of one sample's system: its line of action, mesh stiffness levels and
+/// static state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh {
+    /// The line of action L, one entry per degree of freedom.
+    pub line: Vec<f64>,
+    /// The mesh stiffness of each stiffness level of the schedule (`kmax`, `kmin` for the gear).
+    pub stiffness: Vec<f64>,
+    /// The static mesh deflection `L^T Qs` (m).
+    pub static_deflection: f64,
+    /// The static mesh force `Cm / rb12` (N), the dynamic factor's denominator.
+    pub static_force: f64,
+}
+
+impl Mesh {
+    /// The dynamic transmission error `L^T q` of the dynamic component `q`.
+    #[inline]
+    pub fn dte(&self, q: &[f64]) -> f64 {
+        let mut sum = 0.0;
+        for (l, x) in self.line.iter().zip(q) {
+            sum = l.mul_add(*x, sum);
+        }
+        sum
+    }
+
+    /// The total mesh deflection `L^T Q = L^T q + L^T Qs`; negative where the teeth would separate.
+    #[inline]
+    pub fn deflection(&self, q: &[f64]) -> f64 {
+        self.dte(q) + self.static_deflection
+    }
+
+    /// The total mesh force `k_level L^T Q` (N) at stiffness level `level`.
+    #[inline]
+    pub fn force(&self, level: usize, q: &[f64]) -> f64 {
+        self.stiffness[level] * self.deflection(q)
+    }
+}
+
+/// Why a QoI cannot be evaluated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum QoiError {
+    /// The QoI needs the mesh (a gear quantity) and the system has none.
+    #[error("{0} needs a mesh (line of action and stiffness levels), and this system has none")]
+    NoMesh(String),
+    /// The window lies outside the run or is empty.
+    #[error("the window, steps {first} to {last}, is not inside the run's {steps} steps or is empty")]
+    Window {
+        /// The first step of the window.
+        first: usize,
+        /// The last step of the window (inclusive).
+        last: usize,
+        /// The run's number of steps.
+        steps: usize,
+    },
+    /// A coordinate that the system does not have.
+    #[error("coordinate {0} does not exist")]
+    Coordinate(usize),
+    /// The trajectory does not have the schedule's shape.
+    #[error("the trajectory has {got} values, the schedule needs {expected}")]
+    Shape {
+        /// Values given.
+        got: usize,
+        /// Values needed.
+        expected: usize,
+    },
+}
