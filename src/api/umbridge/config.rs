@@ -12,6 +12,7 @@ use serde_json::{Map, Value};
 use super::UmbridgeError;
 use crate::jobs::{self, json_kind as kind, DistributionSpec, JobSpec, Limits, SolverSpec, TimeSpec, UncertainSpec};
 use crate::model::{Parameter, Variability, COORDINATES};
+use crate::uq::qoi;
 
 /// The keys a `config` may have.
 const CONFIG_KEYS: &[&str] = &["parameters", "outputs", "model", "time"];
@@ -21,15 +22,45 @@ const DEFAULT_PARAMETERS: &[&str] = &["wheel_radius"];
 const DEFAULT_OUTPUTS: &[&str] = &["rms(dte)"];
 /// The label of the one solver of an evaluation's job.
 const SOLVER_LABEL: &str = "umbridge";
-/// Derived outputs (quantities of interest and the series they are taken of) that this build does not
-/// evaluate yet: asked for, they get `UnsupportedFeature` rather than `InvalidInput`.
-const QOI_OUTPUTS: &[&str] = &["rms(dte)", "dynamic_factor", "dte", "mesh_force"];
+/// The gear quantities that are series, by name.
+const GEAR_SERIES: &[(&str, qoi::Output)] = &[("dte", qoi::Output::Dte), ("mesh_force", qoi::Output::MeshForce)];
 
 /// One requested output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
-    /// A coordinate of Q, by its index: a series over the whole grid.
+    /// A coordinate of Q, by its index: a series over the whole grid, from the job's run.
     Coordinate(usize),
+    /// A gear quantity (`dte`, `mesh_force`): a series over the whole grid, along the run's trajectory.
+    GearSeries(qoi::Output),
+    /// A quantity of interest over the default window (the last 20 % of the mesh periods): one number.
+    Qoi(qoi::Quantity),
+}
+
+impl Output {
+    /// The output of an API name: a coordinate, `dte`, `mesh_force`, `dynamic_factor`, `contact_loss`, or
+    /// `STATISTIC(SERIES)` such as `rms(dte)` or `max_abs(x1)`.
+    fn from_name(name: &str) -> Option<Output> {
+        let series = |n: &str| -> Option<qoi::Output> {
+            match COORDINATES.iter().position(|c| *c == n) {
+                Some(i) => Some(qoi::Output::Coordinate(i)),
+                None => GEAR_SERIES.iter().find(|(s, _)| *s == n).map(|&(_, o)| o),
+            }
+        };
+        match name {
+            "dynamic_factor" => return Some(Output::Qoi(qoi::Quantity::DynamicFactor)),
+            "contact_loss" => return Some(Output::Qoi(qoi::Quantity::ContactLoss)),
+            _ => {}
+        }
+        if let Some((statistic, rest)) = name.split_once('(') {
+            let statistic = qoi::Statistic::from_name(statistic)?;
+            let output = series(rest.strip_suffix(')')?)?;
+            return Some(Output::Qoi(qoi::Quantity::Statistic { output, statistic }));
+        }
+        match series(name)? {
+            qoi::Output::Coordinate(i) => Some(Output::Coordinate(i)),
+            gear => Some(Output::GearSeries(gear)),
+        }
+    }
 }
 
 /// A validated `config`: what the model's sizes and evaluations depend on.
@@ -80,9 +111,20 @@ impl GearConfig {
         self.outputs
             .iter()
             .map(|o| match o {
-                Output::Coordinate(_) => self.points(),
+                Output::Coordinate(_) | Output::GearSeries(_) => self.points(),
+                Output::Qoi(_) => 1,
             })
             .collect()
+    }
+
+    /// The QoI of an [`Output::Qoi`] quantity: over the default window of the config's grid.
+    pub fn qoi(&self, quantity: qoi::Quantity) -> qoi::Qoi {
+        qoi::Qoi { quantity, window: qoi::Window::default_for(self.time.mesh_periods, self.time.steps_per_period) }
+    }
+
+    /// Whether any output is taken along the run's trajectory (a gear series or a QoI).
+    pub fn needs_trajectory(&self) -> bool {
+        self.outputs.iter().any(|o| !matches!(o, Output::Coordinate(_)))
     }
 
     /// The job spec of the evaluation at `values` (one per parameter, already checked by [`check_input`]).
@@ -99,8 +141,7 @@ impl GearConfig {
             .collect();
         let mut coordinates: Vec<String> = Vec::new();
         for o in &self.outputs {
-            let Output::Coordinate(i) = *o;
-            if !coordinates.iter().any(|c| c == COORDINATES[i]) {
+            if let Output::Coordinate(i) = *o {
                 coordinates.push(COORDINATES[i].to_string());
             }
         }
@@ -146,7 +187,7 @@ pub fn check_input(input: Option<&Value>, config: &GearConfig) -> Result<Vec<f64
         let Some(x) = item.as_f64() else {
             return Err(invalid(format!("input[0][{i}] ({p}) must be a number, not {}", kind(item))));
         };
-        p.check(x).map_err(|why| invalid(format!("input[0][{i}] ({p}) = {x}: {why} ({})", p.unit())))?;
+        p.check(x).map_err(|why| invalid(format!("input[0][{i}] ({p}) = {x}: {why}{}", unit(*p))))?;
         values.push(x);
     }
     Ok(values)
@@ -193,7 +234,7 @@ fn parameters(
     Ok(out)
 }
 
-/// `config.outputs`: coordinates, in the order asked (QoIs are named but not evaluated yet).
+/// `config.outputs`: series and QoIs, each once, in the order asked.
 fn outputs(v: Option<&Value>) -> Result<Vec<Output>, UmbridgeError> {
     let default: Vec<Value> = DEFAULT_OUTPUTS.iter().map(|&s| Value::from(s)).collect();
     let (items, prefix) = match v {
@@ -210,20 +251,13 @@ fn outputs(v: Option<&Value>) -> Result<Vec<Output>, UmbridgeError> {
     for (i, item) in items.iter().enumerate() {
         let path = if v.is_some() { format!("{prefix}[{i}]") } else { prefix.to_string() };
         let name = item.as_str().ok_or_else(|| invalid(format!("{path} must be a string, not {}", kind(item))))?;
-        let output = if let Some(c) = COORDINATES.iter().position(|c| *c == name) {
-            Output::Coordinate(c)
-        } else if QOI_OUTPUTS.contains(&name) {
-            return Err(UmbridgeError::UnsupportedFeature(format!(
-                "{path}: {name} is a quantity of interest, which this service cannot evaluate yet; ask for \
-                 coordinates ({})",
+        let output = Output::from_name(name).ok_or_else(|| {
+            invalid(format!(
+                "{path}: unknown output {name:?}; expected a coordinate ({}), dte, mesh_force, dynamic_factor, \
+                 contact_loss, or rms, peak_to_peak, max, min or max_abs of a series, as in rms(dte)",
                 COORDINATES.join(", ")
-            )));
-        } else {
-            return Err(invalid(format!(
-                "{path}: unknown output {name:?}; expected one of {}",
-                COORDINATES.join(", ")
-            )));
-        };
+            ))
+        })?;
         if out.contains(&output) {
             return Err(invalid(format!("{path}: {name} is listed twice")));
         }
@@ -235,6 +269,14 @@ fn outputs(v: Option<&Value>) -> Result<Vec<Output>, UmbridgeError> {
 /// `InvalidInput` with a message.
 fn invalid(message: impl Into<String>) -> UmbridgeError {
     UmbridgeError::InvalidInput(message.into())
+}
+
+/// The parameter's unit for a message, none for a dimensionless one.
+fn unit(p: Parameter) -> String {
+    match p.unit() {
+        "1" => String::new(),
+        u => format!(" ({u})"),
+    }
 }
 
 /// Comma-separated parameter names.

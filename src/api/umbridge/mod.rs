@@ -11,6 +11,7 @@
 //! [`router`] is a router of its own so that a middleware (authentication) can wrap all of `/umbridge`.
 
 mod config;
+mod evaluate;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -25,8 +26,8 @@ use serde_json::{json, Map, Value};
 use tokio::sync::Semaphore;
 
 use super::AppState;
-use crate::jobs::{self, JobControl, RunError};
-use config::{check_input, GearConfig, Output};
+use crate::jobs;
+use config::{check_input, GearConfig};
 
 /// The protocol version this server speaks.
 const PROTOCOL_VERSION: f64 = 1.0;
@@ -42,7 +43,7 @@ pub enum UmbridgeError {
     /// The request, its config or its input is malformed or out of range, or the model diverged there.
     #[error("{0}")]
     InvalidInput(String),
-    /// The model does not do what was asked (gradients, Jacobians, Hessians, outputs not built yet).
+    /// The model does not do what was asked (gradients, Jacobians, Hessians).
     #[error("{0}")]
     UnsupportedFeature(String),
     /// The evaluation failed on the server's side (logged; the message says no more than that).
@@ -130,41 +131,15 @@ async fn evaluate(
     let request = request(&body)?;
     let config = config_of(&request, &state)?;
     let values = check_input(request.get("input"), &config)?;
-    let spec = config.job_spec(&values);
     let _slot = slots.acquire_owned().await.map_err(|_| UmbridgeError::Internal("the service is stopping".into()))?;
     // A client that hangs up cancels its evaluation: the guard flips the flag the run polls.
     let cancel = Arc::new(AtomicBool::new(false));
     let _guard = CancelOnDrop(cancel.clone());
-    let run = tokio::task::spawn_blocking(move || {
-        jobs::run_job(&spec, "umbridge", &JobControl::local(&|_| {}, &cancel)).map(|result| (spec, result))
-    });
-    let (spec, result) = match run.await {
-        Ok(Ok(done)) => done,
-        Ok(Err(RunError::Solver { source, .. })) => {
-            return Err(UmbridgeError::InvalidInput(format!("the model failed at input {values:?}: {source}")))
-        }
-        Ok(Err(e)) => {
-            tracing::error!(error = %e, "umbridge evaluation failed");
-            return Err(UmbridgeError::Internal("the evaluation failed; the service's log has why".into()));
-        }
-        Err(e) => {
+    let output =
+        tokio::task::spawn_blocking(move || evaluate::evaluate(&config, &values, &cancel)).await.map_err(|e| {
             tracing::error!(error = %e, "umbridge evaluation panicked");
-            return Err(UmbridgeError::Internal("the evaluation failed; the service's log has why".into()));
-        }
-    };
-    let solver = result.solvers.first().ok_or_else(|| UmbridgeError::Internal("the run gave no solver".into()))?;
-    let mut output = Vec::with_capacity(config.outputs.len());
-    for o in &config.outputs {
-        match *o {
-            Output::Coordinate(i) => {
-                let name = crate::model::COORDINATES[i];
-                let series = solver.series.get(name).ok_or_else(|| {
-                    UmbridgeError::Internal(format!("the run of {:?} gave no series {name}", spec.outputs))
-                })?;
-                output.push(json!(series.mean));
-            }
-        }
-    }
+            UmbridgeError::Internal("the evaluation failed; the service's log has why".into())
+        })??;
     Ok(Json(json!({"output": output})))
 }
 
