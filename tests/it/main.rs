@@ -22,4 +22,5 @@ mod spec_fuzz;
 mod store_contract;
 mod toolchain;
 mod truth;
+mod umbridge;
 mod uq_adaptive;
