@@ -2,17 +2,19 @@
 
 An evaluation must equal ``gearuq run`` of the same deterministic case (each parameter normal about its
 value, one collocation node: the mean is that one run) bit for bit, and bad input must raise, with
-UM-Bridge's error type and the field in the message.
+UM-Bridge's error type and the field in the message. The README's UM-Bridge example runs as written.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from pathlib import Path
 
 import pytest
 import umbridge
+from conftest import REPO
 
 TIME = {"mesh_periods": 5, "steps_per_period": 12}
 
@@ -86,3 +88,17 @@ def test_bad_input_raises_with_the_field(model: umbridge.HTTPModel, parameters: 
 def test_an_unknown_model_is_refused(service: str) -> None:
     with pytest.raises(Exception, match="not supported by server"):
         umbridge.HTTPModel(service + "/umbridge", "beam")
+
+
+def test_the_readme_example_runs(service: str) -> None:
+    """The repository README's UM-Bridge example, as written, on the default grid."""
+    text = (REPO / "README.md").read_text()
+    section = text.split("\n## UM-Bridge\n", 1)[1].split("\n## ", 1)[0]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    assert match, "the UM-Bridge section has no python example"
+    code = match.group(1)
+    assert '"http://127.0.0.1:8080/umbridge"' in code
+    names: dict = {}
+    exec(code.replace("http://127.0.0.1:8080", service), names)  # noqa: S102 - the README's own code
+    assert len(names["rms_dte"]) == 1 and names["rms_dte"][0] > 0.0
+    assert len(names["x1"]) == 100 * 100 + 1
