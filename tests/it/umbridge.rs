@@ -165,6 +165,8 @@ async fn bad_input_gets_umbridges_error_naming_the_field() {
     let cases: Vec<(&str, Vec<u8>, &str, &str)> = vec![
         ("Evaluate", b"{not json".to_vec(), "InvalidInput", "not valid JSON"),
         ("Evaluate", b"[1]".to_vec(), "InvalidInput", "JSON object"),
+        // Over --body-limit (256 KiB by default): still UM-Bridge's shape, not a bare 413.
+        ("Evaluate", vec![b' '; 300_000], "InvalidInput", "the body could not be read"),
         ("Evaluate", br#"{"input": [[1.0]]}"#.to_vec(), "InvalidInput", "name is required"),
         ("Evaluate", br#"{"name": "beam", "input": [[1.0]]}"#.to_vec(), "ModelNotFound", "\"beam\""),
         ("ModelInfo", br#"{"name": 3}"#.to_vec(), "InvalidInput", "name must be a string"),

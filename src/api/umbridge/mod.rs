@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use axum::body::Bytes;
-use axum::extract::{Extension, State};
+use axum::extract::{Extension, FromRequest, Request, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -103,22 +103,21 @@ async fn info() -> Json<Value> {
 }
 
 /// `POST /umbridge/ModelInfo`: what the model supports.
-async fn model_info(body: Bytes) -> Result<Json<Value>, UmbridgeError> {
-    request(&body)?;
+async fn model_info(_: Body) -> Result<Json<Value>, UmbridgeError> {
     Ok(Json(json!({
         "support": {"Evaluate": true, "Gradient": false, "ApplyJacobian": false, "ApplyHessian": false}
     })))
 }
 
 /// `POST /umbridge/InputSizes`: one input vector, of the config's parameter count.
-async fn input_sizes(State(state): State<AppState>, body: Bytes) -> Result<Json<Value>, UmbridgeError> {
-    let config = config_of(&request(&body)?, &state)?;
+async fn input_sizes(State(state): State<AppState>, Body(body): Body) -> Result<Json<Value>, UmbridgeError> {
+    let config = config_of(&body, &state)?;
     Ok(Json(json!({"inputSizes": [config.parameters.len()]})))
 }
 
 /// `POST /umbridge/OutputSizes`: one length per output (1 for a QoI, the grid's points for a series).
-async fn output_sizes(State(state): State<AppState>, body: Bytes) -> Result<Json<Value>, UmbridgeError> {
-    let config = config_of(&request(&body)?, &state)?;
+async fn output_sizes(State(state): State<AppState>, Body(body): Body) -> Result<Json<Value>, UmbridgeError> {
+    let config = config_of(&body, &state)?;
     Ok(Json(json!({"outputSizes": config.output_sizes()})))
 }
 
@@ -126,9 +125,8 @@ async fn output_sizes(State(state): State<AppState>, body: Bytes) -> Result<Json
 async fn evaluate(
     State(state): State<AppState>,
     Extension(Slots(slots)): Extension<Slots>,
-    body: Bytes,
+    Body(request): Body,
 ) -> Result<Json<Value>, UmbridgeError> {
-    let request = request(&body)?;
     let config = config_of(&request, &state)?;
     let values = check_input(request.get("input"), &config)?;
     let _slot = slots.acquire_owned().await.map_err(|_| UmbridgeError::Internal("the service is stopping".into()))?;
@@ -152,8 +150,23 @@ impl Drop for CancelOnDrop {
     }
 }
 
-/// A request body: a JSON object naming the `gear` model (`name`); other fields are the route's.
-fn request(body: &[u8]) -> Result<Map<String, Value>, UmbridgeError> {
+/// A request body: a JSON object naming the `gear` model (`name`); other fields are the route's. Any failure to
+/// read it (too large, cut off) is an `InvalidInput` too, so a UM-Bridge client always gets its error shape.
+struct Body(Map<String, Value>);
+
+impl<S: Send + Sync> FromRequest<S> for Body {
+    type Rejection = UmbridgeError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state)
+            .await
+            .map_err(|e| UmbridgeError::InvalidInput(format!("the body could not be read: {}", e.body_text())))?;
+        parse(&bytes).map(Body)
+    }
+}
+
+/// The body's object, when it is one and names the model.
+fn parse(body: &[u8]) -> Result<Map<String, Value>, UmbridgeError> {
     let value: Value = serde_json::from_slice(body)
         .map_err(|e| UmbridgeError::InvalidInput(format!("the body is not valid JSON: {e}")))?;
     let Value::Object(map) = value else {
