@@ -23,4 +23,5 @@ mod store_contract;
 mod store_sqlite_locks;
 mod toolchain;
 mod truth;
+mod umbridge;
 mod uq_adaptive;
