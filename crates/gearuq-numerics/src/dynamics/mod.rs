@@ -3,12 +3,15 @@
 //!
 //! [`newmark`] is the reference integrator, generic over the system's size (one 8-DOF sample or the coupled
 //! Galerkin system); [`batch`] is the same scheme specialised for many small systems at once (Monte Carlo).
+//! [`backlash`] is the reference integrator with a backlash mesh (teeth that separate), beside the linear one.
 
+pub mod backlash;
 pub mod batch;
 pub mod newmark;
 mod system;
 pub(crate) mod trajectory;
 
+pub use backlash::{integrate_backlash, BacklashIntegrator, BacklashSystem, BacklashTrajectory, Contact, MeshPoint};
 pub use newmark::{integrate, Integrator};
 pub use system::{LinearSystem, Schedule};
 
@@ -34,6 +37,14 @@ pub enum DynamicsError {
     /// The matrices do not fit together.
     #[error("inconsistent system: {0}")]
     Shape(String),
+    /// The contact state of a backlash mesh did not settle within `solves` linear solves.
+    #[error("the contact state of step {step} did not settle in {solves} solves")]
+    ContactUnsettled {
+        /// The step whose state did not settle.
+        step: usize,
+        /// The solves tried.
+        solves: usize,
+    },
     /// The caller asked to stop.
     #[error("cancelled")]
     Cancelled,
