@@ -5,8 +5,11 @@
 
 use rayon::prelude::*;
 
-use super::quadrature::TensorRule;
-use super::sampling::{describe_failures, nominal_reference, Failure, Runner};
+use super::qoi::{
+    draw_germs, rule_moments, rule_probability, surrogate_summaries, Request, TensorInterpolant, Tracker, Tracking,
+};
+use super::quadrature::{gauss, TensorRule};
+use super::sampling::{checked_request, describe_failures, nominal_derived, nominal_reference, Failure, Runner};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 
@@ -22,14 +25,44 @@ pub fn rule_statistics(
     control: &dyn Control,
     progress: (f64, f64),
 ) -> Result<(Vec<Series>, Vec<String>), SolveError> {
+    let out = rule_statistics_with(problem, &Request::default(), rule, control, progress)?;
+    Ok((out.series, out.warnings))
+}
+
+/// What a rule gives: the coordinates' and derived outputs' series, each node's tracked QoI values (None
+/// where its system could not be built), and warnings.
+pub struct RuleOutput {
+    /// One series per coordinate output.
+    pub series: Vec<Series>,
+    /// One series per derived output of the request.
+    pub derived: Vec<Series>,
+    /// Per node, the values of [`Request::tracked_qois`].
+    pub node_values: Vec<Option<Vec<f64>>>,
+    /// Caveats.
+    pub warnings: Vec<String>,
+}
+
+/// [`rule_statistics`] with the derived outputs and tracked QoIs of `request` (checked against the problem).
+pub fn rule_statistics_with(
+    problem: &Problem,
+    request: &Request,
+    rule: &TensorRule,
+    control: &dyn Control,
+    progress: (f64, f64),
+) -> Result<RuleOutput, SolveError> {
     let n = problem.system.dof();
     let points = problem.schedule.points();
     let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+    let request = checked_request(problem, request, &nominal)?;
     let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
     let reference = nominal_reference(problem);
+    let derived_reference = nominal_derived(problem, &request.outputs, &reference);
+    let qois = request.tracked_qois();
+    let tracking = Tracking { outputs: &request.outputs, reference: &derived_reference, qois: &qois };
+    let nd = request.outputs.len();
     let blocks: Vec<(usize, usize)> = (0..rule.len()).step_by(32).map(|s| (s, (s + 32).min(rule.len()))).collect();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    type Block = (Moments, Vec<(Failure, f64)>);
+    type Block = (Moments, Option<Moments>, Vec<(usize, Vec<f64>)>, Vec<(Failure, f64)>);
     let results: Vec<Result<Block, SolveError>> = blocks
         .par_iter()
         .map(|&(s, e)| {
@@ -50,7 +83,15 @@ pub fn rule_statistics(
                     Err(e) => failures.push((Failure { index: q as u64, values, reason: e.to_string() }, f64::NAN)),
                 }
             }
-            let outcomes = runner.accumulate_batch(&systems, &weights, &reference, &mut sums);
+            let mut tracker = (!tracking.is_empty()).then(|| {
+                let meshes = kept.iter().zip(&systems).map(|((_, v), sys)| problem.system.mesh(v, sys)).collect();
+                Tracker::new(tracking, problem.schedule, meshes, &weights)
+            });
+            let outcomes = runner.accumulate_batch_tracked(&systems, &weights, &reference, &mut sums, tracker.as_mut());
+            let node_values: Vec<(usize, Vec<f64>)> = match &tracker {
+                Some(t) => kept.iter().enumerate().map(|(run, (q, _))| (*q, t.qoi_values(run).collect())).collect(),
+                None => Vec::new(),
+            };
             for ((q, values), outcome) in kept.into_iter().zip(outcomes) {
                 if let Err(e) = outcome {
                     let magnitude = match e {
@@ -62,14 +103,23 @@ pub fn rule_statistics(
             }
             let finished = done.fetch_add(e - s, std::sync::atomic::Ordering::Relaxed) + (e - s);
             control.report(progress.0 + progress.1 * finished as f64 / rule.len() as f64);
-            Ok((Moments::from_power_sums(&sums, &reference), failures))
+            let derived = tracker.map(|t| Moments::from_power_sums(&t.sums, &derived_reference));
+            Ok((Moments::from_power_sums(&sums, &reference), derived, node_values, failures))
         })
         .collect();
     let mut total = Moments::empty(points * n);
+    let mut total_derived = Moments::empty(points * nd);
     let mut failures = Vec::new();
+    let mut node_values = vec![None; rule.len()];
     for r in results {
-        let (m, f) = r?;
+        let (m, d, v, f) = r?;
         total.merge(&m);
+        if let Some(d) = d {
+            total_derived.merge(&d);
+        }
+        for (q, values) in v {
+            node_values[q] = Some(values);
+        }
         failures.extend(f);
     }
     let mut warnings = Vec::new();
@@ -94,11 +144,29 @@ pub fn rule_statistics(
         .iter()
         .map(|&i| Series { mean: pick(&mean, i), std: pick(&std, i), ..Series::default() })
         .collect();
-    Ok((series, warnings))
+    let derived = if nd == 0 {
+        Vec::new()
+    } else {
+        let (mean, std) = total_derived.quadrature_statistics();
+        let pick = |v: &[f64], k: usize| -> Vec<f64> { v.iter().skip(k).step_by(nd).copied().collect() };
+        (0..nd).map(|k| Series { mean: pick(&mean, k), std: pick(&std, k), ..Series::default() }).collect()
+    };
+    Ok(RuleOutput { series, derived, node_values, warnings })
 }
 
 /// Solves the problem by collocation with `nodes` Gauss nodes per germ.
 pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, &Request::default(), nodes, control)
+}
+
+/// [`solve`], with the derived outputs, QoIs and contact check of `request`: QoI moments by the rule, their
+/// distribution by draws of the tensor interpolant through the nodes.
+pub fn solve_with(
+    problem: &Problem,
+    request: &Request,
+    nodes: usize,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     if nodes == 0 {
         return Err(SolveError::Invalid("collocation needs at least one node".into()));
     }
@@ -106,7 +174,8 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
     let d = families.len();
     let rule = TensorRule::gauss(&families, &vec![nodes; d]);
     let fine_share = if nodes > 1 { 0.6 } else { 1.0 };
-    let (series, mut warnings) = rule_statistics(problem, &rule, control, (0.0, fine_share))?;
+    let fine = rule_statistics_with(problem, request, &rule, control, (0.0, fine_share))?;
+    let (series, mut warnings) = (fine.series, fine.warnings);
     let mut runs = rule.len() as u64;
     let error_estimate = if nodes > 1 {
         let coarse_rule = TensorRule::gauss(&families, &vec![nodes - 1; d]);
@@ -118,7 +187,7 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
     } else {
         None
     };
-    Ok(SolverOutput {
+    let mut out = SolverOutput {
         series,
         samples: None,
         runs,
@@ -126,5 +195,51 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
         system_size: problem.system.dof(),
         warnings,
         details: None,
-    })
+        derived: fine.derived,
+        ..SolverOutput::default()
+    };
+    let tracked = fine.node_values.iter().flatten().next().map_or(0, Vec::len);
+    if tracked > 0 {
+        let axes: Vec<Vec<f64>> = families.iter().map(|&f| gauss(f, nodes).nodes).collect();
+        interpolant_quantities(problem, request, &rule, &axes, &fine.node_values, &mut out);
+    }
+    out.warn_contact_loss();
+    Ok(out)
+}
+
+/// The QoI summaries and contact probability of a collocation rule: moments by the rule over the nodes
+/// that ran, distributions by draws of the tensor interpolant through them.
+fn interpolant_quantities(
+    problem: &Problem,
+    request: &Request,
+    rule: &TensorRule,
+    axes: &[Vec<f64>],
+    node_values: &[Option<Vec<f64>>],
+    out: &mut SolverOutput,
+) {
+    let tracked = node_values.iter().flatten().next().map_or(0, Vec::len);
+    let (mut columns, mut weights) = (vec![Vec::new(); tracked], Vec::new());
+    let mut table = vec![0.0; rule.len() * tracked];
+    for (q, v) in node_values.iter().enumerate() {
+        if let Some(v) = v {
+            weights.push(rule.weights[q]);
+            for (k, x) in v.iter().enumerate() {
+                columns[k].push(*x);
+                table[q * tracked + k] = *x;
+            }
+        }
+    }
+    let wanted = request.quantities.len();
+    let moments: Vec<(f64, f64)> = columns[..wanted].iter().map(|c| rule_moments(c, &weights)).collect();
+    if request.contact_window.is_some() {
+        out.contact_probability = Some(rule_probability(&columns[tracked - 1], &weights));
+    }
+    if wanted == 0 {
+        return;
+    }
+    let interpolant = TensorInterpolant::new(axes.to_vec());
+    let germs = draw_germs(problem, request.seed, request.draws);
+    let drawn: Vec<Vec<f64>> = germs.par_iter().map(|xi| interpolant.eval(&table, tracked, xi)).collect();
+    let draws: Vec<Vec<f64>> = (0..wanted).map(|k| drawn.iter().map(|v| v[k]).collect()).collect();
+    out.quantities = surrogate_summaries(request, &moments, &draws);
 }

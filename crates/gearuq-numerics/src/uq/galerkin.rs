@@ -9,6 +9,8 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::basis::Basis;
+use super::pc_quantities::PcQuantities;
+use super::qoi::Request;
 use super::quadrature::TensorRule;
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::{DynamicsError, Integrator, LinearSystem};
@@ -126,7 +128,18 @@ fn add_block(target: &mut DMatrix<f64>, row: usize, col: usize, c: f64, block: &
 
 /// Solves the problem by intrusive PC of total order `order`.
 pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, &Request::default(), order, control)
+}
+
+/// [`solve`], with the derived outputs, QoIs and contact check of `request` (see [`super::pc_quantities`]).
+pub fn solve_with(
+    problem: &Problem,
+    request: &Request,
+    order: usize,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     let projection = project(problem, order)?;
+    let mut extras = PcQuantities::new(problem, request, &projection.basis)?;
     let integrator = Integrator::new(&projection.system, problem.schedule).map_err(SolveError::Dynamics)?;
     let n = problem.system.dof();
     let nb = projection.basis.len();
@@ -154,6 +167,9 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
             series[o].mean.push(u[i]);
             series[o].std.push(var.sqrt());
             truncated_std[o].push((var - var_top).max(0.0).sqrt());
+        }
+        if let Some(x) = extras.as_mut() {
+            x.observe(j, u.as_slice());
         }
         if j % report_every == 0 {
             control.report(j as f64 / points as f64);
@@ -186,7 +202,7 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
             .collect();
         Some(super::relative_l2(&truncated, &series))
     };
-    Ok(SolverOutput {
+    let mut out = SolverOutput {
         series,
         samples: None,
         runs: 1,
@@ -194,5 +210,11 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
         system_size: n * nb,
         warnings: Vec::new(),
         details: None,
-    })
+        ..SolverOutput::default()
+    };
+    if let Some(x) = extras {
+        x.finish(&mut out);
+    }
+    out.warn_contact_loss();
+    Ok(out)
 }

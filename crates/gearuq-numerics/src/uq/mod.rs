@@ -11,6 +11,7 @@ pub mod collocation;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
+mod pc_quantities;
 pub mod qoi;
 pub mod quadrature;
 pub mod reference;
@@ -169,6 +170,25 @@ pub struct SolverOutput {
     pub warnings: Vec<String>,
     /// Method-specific results (adaptive elements, stability maps).
     pub details: Option<Details>,
+    /// One series per derived output asked for ([`qoi::Request::outputs`]), in order.
+    pub derived: Vec<Series>,
+    /// One distribution per QoI asked for ([`qoi::Request::quantities`]), in order.
+    pub quantities: Vec<qoi::Summary>,
+    /// `P(contact_loss > 0)` over the request's contact window, where it was checked.
+    pub contact_probability: Option<f64>,
+}
+
+impl SolverOutput {
+    /// Adds the contact-loss warning when `P(contact_loss > 0)` exceeds [`qoi::CONTACT_WARNING`].
+    pub fn warn_contact_loss(&mut self) {
+        if let Some(p) = self.contact_probability.filter(|&p| p > qoi::CONTACT_WARNING) {
+            self.warnings.push(format!(
+                "contact loss: P(contact_loss > 0) = {p:.4} over the steady-state window; the linear mesh lets the \
+                 mesh force go negative where real teeth would separate, so these numbers are outside the model's \
+                 validity (model.mesh_contact = \"backlash\" represents it)"
+            ));
+        }
+    }
 }
 
 /// Method-specific results beyond the series.
@@ -207,6 +227,17 @@ pub enum SolveError {
 
 /// Runs one solver on one problem: the narrow entry point the service calls.
 pub fn solve(problem: &Problem, method: &Method, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, method, &qoi::Request::default(), control)
+}
+
+/// [`solve`], with the derived outputs, QoI distributions and contact check of `request` (the stability
+/// scan, which integrates no distribution, ignores it).
+pub fn solve_with(
+    problem: &Problem,
+    method: &Method,
+    request: &qoi::Request,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     if problem.inputs.len() != problem.system.dimension() {
         return Err(SolveError::Invalid(format!(
             "{} distributions for {} inputs",
@@ -218,11 +249,11 @@ pub fn solve(problem: &Problem, method: &Method, control: &dyn Control) -> Resul
         return Err(SolveError::Invalid(format!("output {bad} does not exist")));
     }
     match *method {
-        Method::Pc { order } => galerkin::solve(problem, order, control),
-        Method::MonteCarlo { samples, seed } => monte_carlo::solve(problem, samples, seed, control),
-        Method::Collocation { nodes } => collocation::solve(problem, nodes, control),
+        Method::Pc { order } => galerkin::solve_with(problem, request, order, control),
+        Method::MonteCarlo { samples, seed } => monte_carlo::solve_with(problem, request, samples, seed, control),
+        Method::Collocation { nodes } => collocation::solve_with(problem, request, nodes, control),
         Method::Adaptive { tolerance, max_runs } => {
-            adaptive::solve(problem, adaptive::Settings { tolerance, max_runs }, control)
+            adaptive::solve_with(problem, request, adaptive::Settings { tolerance, max_runs }, control)
         }
         Method::Stability { points, sigmas, newmark } => {
             stability::solve(problem, stability::Settings { points, sigmas, newmark }, control)

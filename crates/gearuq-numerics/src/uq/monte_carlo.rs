@@ -9,7 +9,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::sampling::{describe_failures, nominal_reference, Failure, Runner};
+use super::qoi::{summarize, Qoi, Request, Source, Tracker, Tracking};
+use super::sampling::{checked_request, describe_failures, nominal_derived, nominal_reference, Failure, Runner};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::DynamicsError;
@@ -32,16 +33,17 @@ fn classify(e: DynamicsError) -> String {
     }
 }
 
-/// Runs samples `[start, end)` and returns their moments (and failures).
-fn run_chunk(
-    problem: &Problem,
-    runner: &Runner,
-    reference: &[f64],
-    seed: u64,
-    start: u64,
-    end: u64,
-    control: &dyn Control,
-) -> Result<(Moments, Vec<Failure>), SolveError> {
+/// What a chunk or block of samples hands back: its moments (coordinates, then the derived outputs, then
+/// the contact-loss indicator when there is one), each tracked QoI's values in sample order, the failures.
+struct Chunk {
+    moments: Moments,
+    values: Vec<Vec<f64>>,
+    failures: Vec<Failure>,
+}
+
+/// Runs samples `[start, end)` and returns their moments, QoI values and failures.
+fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> Result<Chunk, SolveError> {
+    let Sampler { problem, runner, reference, seed, .. } = sampler;
     let n = problem.system.dof();
     let mut sums = PowerSums::new(problem.schedule.points(), n);
     let mut failures = Vec::new();
@@ -51,7 +53,7 @@ fn run_chunk(
         if control.cancelled() {
             return Err(SolveError::Cancelled);
         }
-        let values = problem.values_at(&sample_germs(problem, seed, index));
+        let values = problem.values_at(&sample_germs(problem, *seed, index));
         match system_at(problem, &values) {
             Ok(system) => {
                 systems.push(system);
@@ -61,22 +63,64 @@ fn run_chunk(
         }
     }
     let weights = vec![1.0; systems.len()];
-    let outcomes = runner.accumulate_batch(&systems, &weights, reference, &mut sums);
-    for ((index, values), outcome) in accepted.into_iter().zip(outcomes) {
-        if let Err(e) = outcome {
-            failures.push(Failure { index, values, reason: classify(e) });
+    let tracking = sampler.tracking();
+    let mut tracker = (!tracking.is_empty()).then(|| {
+        let meshes = accepted.iter().zip(&systems).map(|((_, v), s)| problem.system.mesh(v, s)).collect();
+        Tracker::new(tracking, problem.schedule, meshes, &weights)
+    });
+    let outcomes = runner.accumulate_batch_tracked(&systems, &weights, reference, &mut sums, tracker.as_mut());
+    let mut kept = Vec::with_capacity(accepted.len());
+    for (run, ((index, values), outcome)) in accepted.into_iter().zip(outcomes).enumerate() {
+        match outcome {
+            Ok(()) => kept.push(run),
+            Err(e) => failures.push(Failure { index, values, reason: classify(e) }),
         }
     }
-    Ok((Moments::from_power_sums(&sums, reference), failures))
+    let mut moments = Moments::from_power_sums(&sums, reference);
+    let mut values = vec![Vec::with_capacity(kept.len()); sampler.qois.len()];
+    if let Some(t) = &tracker {
+        moments = moments.concat(&Moments::from_power_sums(&t.sums, &sampler.derived));
+        for &run in &kept {
+            for (column, v) in values.iter_mut().zip(t.qoi_values(run)) {
+                column.push(v);
+            }
+        }
+        if sampler.request.contact_window.is_some() {
+            let lost = values.last().expect("the contact QoI is tracked last");
+            moments = moments.concat(&indicator_moments(lost));
+        }
+    }
+    Ok(Chunk { moments, values, failures })
+}
+
+/// The moments of the indicator `contact_loss > 0` of each sample: its mean is the share that lost contact.
+fn indicator_moments(lost: &[f64]) -> Moments {
+    let mut sums = PowerSums::new(1, 1);
+    for &share in lost {
+        sums.add_point(0, &[if share > 0.0 { 1.0 } else { 0.0 }], &[0.0], 1.0);
+        sums.finish_trajectory(1.0);
+    }
+    Moments::from_power_sums(&sums, &[0.0])
 }
 
 /// Solves the problem by Monte Carlo with `samples` samples.
 pub fn solve(problem: &Problem, samples: u64, seed: u64, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, &Request::default(), samples, seed, control)
+}
+
+/// [`solve`], with the derived outputs, QoIs and contact check of `request`.
+pub fn solve_with(
+    problem: &Problem,
+    request: &Request,
+    samples: u64,
+    seed: u64,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     if samples < 2 {
         return Err(SolveError::Invalid("Monte Carlo needs at least 2 samples".into()));
     }
-    let moments = moments(problem, samples, seed, control)?;
-    Ok(output(problem, &moments))
+    let (moments, values) = moments_with(problem, request, samples, seed, control)?;
+    Ok(output_with(problem, request, &moments, Some(&values)))
 }
 
 /// Chunks per block. A block is the unit a run can be split into (one batch of a split run per block); its
@@ -104,20 +148,36 @@ pub fn block_range(samples: u64, block: u64) -> (u64, u64) {
 /// hands back its block's moments ([`block_moments`]) and the merge folds the blocks in index order
 /// ([`fold_blocks`]). Failures of every block are reported together once all ran.
 pub fn moments(problem: &Problem, samples: u64, seed: u64, control: &dyn Control) -> Result<Moments, SolveError> {
-    let sampler = Sampler::new(problem, seed)?;
+    Ok(moments_with(problem, &Request::default(), samples, seed, control)?.0)
+}
+
+/// [`moments`] with `request`'s derived outputs and contact check appended to the moments, and the values
+/// of every tracked QoI ([`Request::tracked_qois`]), one per sample in sample order.
+pub fn moments_with(
+    problem: &Problem,
+    request: &Request,
+    samples: u64,
+    seed: u64,
+    control: &dyn Control,
+) -> Result<(Moments, Vec<Vec<f64>>), SolveError> {
+    let sampler = Sampler::new(problem, request, seed)?;
     let total_chunks = samples.div_ceil(CHUNK);
     let mut blocks_moments = Vec::new();
     let mut failures = Vec::new();
+    let mut values = vec![Vec::new(); sampler.qois.len()];
     for block in 0..blocks(samples) {
         let (first, end) = block_range(samples, block);
-        let (m, f) = sampler.run(first, end, control, (first / CHUNK, total_chunks))?;
-        blocks_moments.push(m);
-        failures.extend(f);
+        let chunk = sampler.run(first, end, control, (first / CHUNK, total_chunks))?;
+        blocks_moments.push(chunk.moments);
+        failures.extend(chunk.failures);
+        for (all, v) in values.iter_mut().zip(chunk.values) {
+            all.extend(v);
+        }
     }
     if !failures.is_empty() {
         return Err(SolveError::Diverged(describe_failures(problem, &failures, samples, "sample")));
     }
-    Ok(fold_blocks(sampler.entries(), &blocks_moments))
+    Ok((fold_blocks(sampler.entries(), &blocks_moments), values))
 }
 
 /// The moments of block `block` of a run of `samples`: what one batch of a split run computes. Fails with the
@@ -129,18 +189,32 @@ pub fn block_moments(
     seed: u64,
     control: &dyn Control,
 ) -> Result<Moments, SolveError> {
+    block_moments_with(problem, &Request::default(), samples, block, seed, control)
+}
+
+/// [`block_moments`] with `request`'s derived outputs and contact check appended, as [`moments_with`]
+/// appends them (the QoIs' values stay behind: a split run gives no QoI distributions).
+pub fn block_moments_with(
+    problem: &Problem,
+    request: &Request,
+    samples: u64,
+    block: u64,
+    seed: u64,
+    control: &dyn Control,
+) -> Result<Moments, SolveError> {
     let (first, end) = block_range(samples, block);
     if first >= end {
         return Err(SolveError::Invalid(format!("block {block} is past the run's {samples} samples")));
     }
-    let sampler = Sampler::new(problem, seed)?;
-    let (m, failures) = sampler.run(first, end, control, (0, (end - first).div_ceil(CHUNK)))?;
+    let sampler = Sampler::new(problem, request, seed)?;
+    let chunk = sampler.run(first, end, control, (0, (end - first).div_ceil(CHUNK)))?;
+    let failures = chunk.failures;
     if !failures.is_empty() {
         let what =
             format!("{}; samples {first} to {}", describe_failures(problem, &failures, end - first, "sample"), end - 1);
         return Err(SolveError::Diverged(what));
     }
-    Ok(m)
+    Ok(chunk.moments)
 }
 
 /// Folds block moments in the order given, as one run does: with every block of a run in index order, the
@@ -153,62 +227,90 @@ pub fn fold_blocks<'a>(entries: usize, blocks: impl IntoIterator<Item = &'a Mome
     total
 }
 
-/// What every chunk of a run shares: the fast runner and the nominal trajectory the power sums are taken
-/// about.
+/// What every chunk of a run shares: the fast runner, the nominal trajectory the power sums are taken
+/// about (coordinates and derived outputs), and what to track.
 struct Sampler<'a> {
     problem: &'a Problem<'a>,
     runner: Runner<'a>,
     reference: Vec<f64>,
+    derived: Vec<f64>,
+    request: Request,
+    qois: Vec<Qoi>,
     seed: u64,
 }
 
 impl<'a> Sampler<'a> {
-    fn new(problem: &'a Problem<'a>, seed: u64) -> Result<Self, SolveError> {
+    fn new(problem: &'a Problem<'a>, request: &Request, seed: u64) -> Result<Self, SolveError> {
         let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
         let runner = Runner::new(problem.schedule, nominal.stiffness.len(), problem.system.dof());
-        Ok(Sampler { problem, runner, reference: nominal_reference(problem), seed })
+        let request = checked_request(problem, request, &nominal)?;
+        let reference = nominal_reference(problem);
+        let derived = nominal_derived(problem, &request.outputs, &reference);
+        let qois = request.tracked_qois();
+        Ok(Sampler { problem, runner, reference, derived, request, qois, seed })
     }
 
+    fn tracking(&self) -> Tracking<'_> {
+        Tracking { outputs: &self.request.outputs, reference: &self.derived, qois: &self.qois }
+    }
+
+    /// Entries of the moments: coordinates, derived outputs, and the contact indicator.
     fn entries(&self) -> usize {
-        self.problem.schedule.points() * self.problem.system.dof()
+        let points = self.problem.schedule.points();
+        points * (self.problem.system.dof() + self.request.outputs.len())
+            + usize::from(self.request.contact_window.is_some())
     }
 
     /// Runs the chunks of samples `[first, end)` in parallel waves and folds their moments in chunk order;
-    /// returns them with the samples that failed. Progress is reported as `done_before` plus the chunks done
-    /// here, out of `total_chunks`.
+    /// returns them with the QoI values and the samples that failed. Progress is reported as `done_before`
+    /// plus the chunks done here, out of `total_chunks`.
     fn run(
         &self,
         first: u64,
         end: u64,
         control: &dyn Control,
         (done_before, total_chunks): (u64, u64),
-    ) -> Result<(Moments, Vec<Failure>), SolveError> {
+    ) -> Result<Chunk, SolveError> {
         let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
         let wave = rayon::current_num_threads().max(1) * 2;
         let mut total = Moments::empty(self.entries());
         let mut failures = Vec::new();
+        let mut values = vec![Vec::new(); self.qois.len()];
         for (w, group) in chunks.chunks(wave).enumerate() {
-            let results: Vec<_> = group
-                .par_iter()
-                .map(|&(s, e)| run_chunk(self.problem, &self.runner, &self.reference, self.seed, s, e, control))
-                .collect();
+            let results: Vec<_> = group.par_iter().map(|&(s, e)| run_chunk(self, s, e, control)).collect();
             for r in results {
-                let (m, f) = r?;
-                total.merge(&m);
-                failures.extend(f);
+                let chunk = r?;
+                total.merge(&chunk.moments);
+                failures.extend(chunk.failures);
+                for (all, v) in values.iter_mut().zip(chunk.values) {
+                    all.extend(v);
+                }
             }
             let done = done_before + ((w + 1) * wave).min(chunks.len()) as u64;
             control.report(done as f64 / total_chunks.max(1) as f64);
         }
-        Ok((total, failures))
+        Ok(Chunk { moments: total, values, failures })
     }
 }
 
 /// The Monte Carlo output of merged moments.
 pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
+    output_with(problem, &Request::default(), moments, None)
+}
+
+/// The Monte Carlo output of merged moments laid out as [`moments_with`] makes them for `request`, with
+/// the QoI distributions when the tracked QoIs' values are given (a run split into blocks has none).
+pub fn output_with(
+    problem: &Problem,
+    request: &Request,
+    moments: &Moments,
+    values: Option<&[Vec<f64>]>,
+) -> SolverOutput {
     let n = problem.system.dof();
+    let points = problem.schedule.points();
     let st = moments.sample_statistics();
-    let pick = |v: &[f64], i: usize| -> Vec<f64> { v.iter().skip(i).step_by(n).copied().collect() };
+    let coordinates = points * n;
+    let pick = |v: &[f64], i: usize| -> Vec<f64> { v[..coordinates].iter().skip(i).step_by(n).copied().collect() };
     let series = problem
         .outputs
         .iter()
@@ -219,7 +321,31 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
             std_stderr: Some(pick(&st.std_stderr, i)),
         })
         .collect();
-    SolverOutput {
+    let nd = request.outputs.len();
+    let derived_part = |v: &[f64], k: usize| -> Vec<f64> {
+        v[coordinates..coordinates + points * nd].iter().skip(k).step_by(nd).copied().collect()
+    };
+    // A system without a mesh has no contact check, whatever the request says (see `checked_request`).
+    let has_contact = moments.mean.len() > coordinates + points * nd;
+    let derived = (0..if moments.mean.len() >= coordinates + points * nd { nd } else { 0 })
+        .map(|k| Series {
+            mean: derived_part(&st.mean, k),
+            std: derived_part(&st.std, k),
+            mean_stderr: Some(derived_part(&st.mean_stderr, k)),
+            std_stderr: Some(derived_part(&st.std_stderr, k)),
+        })
+        .collect();
+    let contact_probability = has_contact.then(|| *st.mean.last().expect("the contact indicator"));
+    let quantities = match values {
+        Some(values) if !values.is_empty() && values[0].len() >= 2 => request
+            .quantities
+            .iter()
+            .zip(values)
+            .map(|(wanted, v)| summarize(v, wanted, &request.probabilities, Source::Samples, None))
+            .collect(),
+        _ => Vec::new(),
+    };
+    let mut out = SolverOutput {
         series,
         samples: Some(moments.count),
         runs: moments.count,
@@ -227,5 +353,10 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
         system_size: n,
         warnings: Vec::new(),
         details: None,
-    }
+        derived,
+        quantities,
+        contact_probability,
+    };
+    out.warn_contact_loss();
+    out
 }

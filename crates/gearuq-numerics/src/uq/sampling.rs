@@ -2,9 +2,11 @@
 //! runner that integrates many systems into weighted power sums, the nominal trajectory those sums are taken
 //! about, and the record and description of the runs that failed.
 
+use super::qoi::{Output, Request, Tracker};
 use super::statistics::PowerSums;
 use super::Problem;
-use crate::dynamics::batch::{accumulate_batch, StepPlan, Stepper};
+use super::SolveError;
+use crate::dynamics::batch::{accumulate_batch, accumulate_batch_observed, Observed, StepPlan, Stepper};
 use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
 
 /// A trajectory accumulator for systems of the problem's size: the fast fixed-size stepper for the sizes that
@@ -22,13 +24,16 @@ impl<'a> Runner<'a> {
     }
 
     /// Integrates a batch of systems together (the fast path tiles time across them) and adds their weighted
-    /// power sums about `reference` into `sums`; one outcome per system, in order.
-    pub(crate) fn accumulate_batch(
+    /// power sums about `reference` into `sums`; one outcome per system, in order. With a `tracker` (whose runs
+    /// are the batch's systems, in order) it also sees every state it needs: the same power sums bit for bit,
+    /// plus derived outputs and QoIs.
+    pub(crate) fn accumulate_batch_tracked(
         &self,
         systems: &[LinearSystem],
         weights: &[f64],
         reference: &[f64],
         sums: &mut PowerSums,
+        tracker: Option<&mut Tracker>,
     ) -> Vec<Result<(), DynamicsError>> {
         fn fixed<const N: usize>(
             runner: &Runner,
@@ -36,17 +41,34 @@ impl<'a> Runner<'a> {
             weights: &[f64],
             reference: &[f64],
             sums: &mut PowerSums,
+            mut tracker: Option<&mut Tracker>,
         ) -> Vec<Result<(), DynamicsError>> {
             let built: Vec<Result<Stepper<N>, DynamicsError>> =
                 systems.iter().map(|s| Stepper::<N>::new(s, runner.schedule)).collect();
-            let (mut steppers, mut kept) = (Vec::new(), Vec::new());
-            for (b, &w) in built.iter().zip(weights) {
+            let (mut steppers, mut kept, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+            for (run, (b, &w)) in built.iter().zip(weights).enumerate() {
                 if let Ok(s) = b {
                     steppers.push(s.clone());
                     kept.push(w);
+                    runs.push(run);
                 }
             }
-            let mut outcomes = accumulate_batch(&steppers, &kept, &runner.plan, reference, &mut sums.sums).into_iter();
+            let wanted = tracker.as_ref().and_then(|t| t.points(runner.schedule));
+            let outcomes = match (tracker.as_deref_mut(), wanted) {
+                (Some(t), Some(points)) => {
+                    let mut observe = |seen: Observed<'_, N>| t.observe_lanes(seen, &runs);
+                    accumulate_batch_observed(
+                        &steppers,
+                        &kept,
+                        &runner.plan,
+                        reference,
+                        &mut sums.sums,
+                        (points, &mut observe),
+                    )
+                }
+                _ => accumulate_batch(&steppers, &kept, &runner.plan, reference, &mut sums.sums),
+            };
+            let mut outcomes = outcomes.into_iter();
             built
                 .into_iter()
                 .zip(weights)
@@ -54,40 +76,53 @@ impl<'a> Runner<'a> {
                     let outcome = b.and_then(|_| outcomes.next().expect("one outcome per stepper"));
                     if outcome.is_ok() {
                         sums.finish_trajectory(w);
+                        if let Some(t) = tracker.as_deref_mut() {
+                            t.finish(w);
+                        }
                     }
                     outcome
                 })
                 .collect()
         }
         match self.dof {
-            8 => fixed::<8>(self, systems, weights, reference, sums),
-            1 => fixed::<1>(self, systems, weights, reference, sums),
-            2 => fixed::<2>(self, systems, weights, reference, sums),
-            _ => systems.iter().zip(weights).map(|(s, &w)| self.accumulate(s, reference, w, sums)).collect(),
+            8 => fixed::<8>(self, systems, weights, reference, sums, tracker),
+            1 => fixed::<1>(self, systems, weights, reference, sums, tracker),
+            2 => fixed::<2>(self, systems, weights, reference, sums, tracker),
+            _ => {
+                let mut tracker = tracker;
+                systems
+                    .iter()
+                    .zip(weights)
+                    .enumerate()
+                    .map(|(run, (s, &w))| self.accumulate_general(s, reference, w, sums, tracker.as_deref_mut(), run))
+                    .collect()
+            }
         }
     }
 
-    /// Integrates `system` and adds its weighted power sums about `reference` into `sums`.
-    pub(crate) fn accumulate(
+    /// The reference integrator's path for systems without a fixed-size stepper, tracked as run `run`.
+    fn accumulate_general(
         &self,
         system: &LinearSystem,
         reference: &[f64],
         weight: f64,
         sums: &mut PowerSums,
+        mut tracker: Option<&mut Tracker>,
+        run: usize,
     ) -> Result<(), DynamicsError> {
-        match self.dof {
-            8 => Stepper::<8>::new(system, self.schedule)?.accumulate(&self.plan, reference, weight, &mut sums.sums)?,
-            1 => Stepper::<1>::new(system, self.schedule)?.accumulate(&self.plan, reference, weight, &mut sums.sums)?,
-            2 => Stepper::<2>::new(system, self.schedule)?.accumulate(&self.plan, reference, weight, &mut sums.sums)?,
-            n => {
-                let integrator = crate::dynamics::Integrator::new(system, self.schedule)?;
-                integrator.run(self.schedule, |j, q| {
-                    sums.add_point(j, q.as_slice(), &reference[j * n..(j + 1) * n], weight);
-                    true
-                })?;
+        let n = self.dof;
+        let integrator = crate::dynamics::Integrator::new(system, self.schedule)?;
+        integrator.run(self.schedule, |j, q| {
+            sums.add_point(j, q.as_slice(), &reference[j * n..(j + 1) * n], weight);
+            if let Some(t) = tracker.as_deref_mut() {
+                t.observe(run, j, q.as_slice());
             }
-        }
+            true
+        })?;
         sums.finish_trajectory(weight);
+        if let Some(t) = tracker {
+            t.finish(weight);
+        }
         Ok(())
     }
 }
@@ -103,6 +138,57 @@ pub(crate) fn nominal_reference(problem: &Problem) -> Vec<f64> {
         Ok(path) => path.iter().flat_map(|q| q.iter().copied()).collect(),
         Err(_) => zero,
     }
+}
+
+/// The derived outputs' series along the nominal trajectory `coordinates` (point-major, as
+/// [`nominal_reference`] gives it): the reference their power sums are taken about. Zero without a mesh.
+pub(crate) fn nominal_derived(problem: &Problem, outputs: &[Output], coordinates: &[f64]) -> Vec<f64> {
+    let points = problem.schedule.points();
+    let zero = vec![0.0; points * outputs.len()];
+    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let Ok(system) = problem.system.system_at(&values) else { return zero };
+    let Some(mesh) = problem.system.mesh(&values, &system) else { return zero };
+    let n = problem.system.dof();
+    let mut out = Vec::with_capacity(zero.len());
+    for j in 0..points {
+        let q = &coordinates[j * n..(j + 1) * n];
+        out.extend(outputs.iter().map(|o| o.value(Some(&mesh), problem.schedule.level(j), q)));
+    }
+    out
+}
+
+/// `request` checked against the problem (whose nominal system is `nominal`): every output and window must
+/// exist; a system without a mesh refuses the gear quantities and drops the contact check.
+pub(crate) fn checked_request(
+    problem: &Problem,
+    request: &Request,
+    nominal: &LinearSystem,
+) -> Result<Request, SolveError> {
+    let mut request = request.clone();
+    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let has_mesh = problem.system.mesh(&values, nominal).is_some();
+    if !has_mesh {
+        request.contact_window = None;
+    }
+    let dof = problem.system.dof();
+    for output in &request.outputs {
+        if output.needs_mesh() && !has_mesh {
+            return Err(SolveError::Invalid(format!("{output:?} needs a system with a mesh")));
+        }
+    }
+    for qoi in request.tracked_qois() {
+        let label = qoi.label(&[]);
+        if qoi.quantity.needs_mesh() && !has_mesh {
+            return Err(SolveError::Invalid(format!("{label} needs a system with a mesh")));
+        }
+        if let crate::uq::qoi::Quantity::Statistic { output: Output::Coordinate(i), .. } = qoi.quantity {
+            if i >= dof {
+                return Err(SolveError::Invalid(format!("{label}: coordinate {i} does not exist")));
+            }
+        }
+        qoi.window.check(problem.schedule).map_err(|e| SolveError::Invalid(format!("{label}: {e}")))?;
+    }
+    Ok(request)
 }
 
 /// A sample or node whose system could not be built or integrated.

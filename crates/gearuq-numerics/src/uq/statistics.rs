@@ -106,6 +106,20 @@ impl Moments {
         out
     }
 
+    /// `self`'s entries followed by `other`'s, for moments of the same runs (same weight and count).
+    pub fn concat(mut self, other: &Moments) -> Moments {
+        debug_assert!(self.count == other.count || other.mean.is_empty() || self.mean.is_empty());
+        if self.mean.is_empty() {
+            self.weight = other.weight;
+            self.count = other.count;
+        }
+        self.mean.extend_from_slice(&other.mean);
+        self.m2.extend_from_slice(&other.m2);
+        self.m3.extend_from_slice(&other.m3);
+        self.m4.extend_from_slice(&other.m4);
+        self
+    }
+
     /// Merges `other` into `self` (Chan et al. for M2, Pebay 2008 for M3 and M4).
     pub fn merge(&mut self, other: &Moments) {
         if other.weight == 0.0 {

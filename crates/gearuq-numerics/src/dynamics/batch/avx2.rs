@@ -16,7 +16,7 @@
 //! AVX-512 kernel's all-increments-then-update order; the arithmetic is the same.
 
 use super::driver::Tile;
-use super::lanes::{Aligned, Dense, Lanes, SplitLanes, State};
+use super::lanes::{Aligned, Coords, Dense, Lanes, SplitLanes, State};
 use std::arch::x86_64::*;
 
 /// Lanes `4 h .. 4 h + 4` of a row (`h` is 0 or 1).
@@ -101,13 +101,15 @@ fn finish(state: &mut State<8>, u: &[__m256d; 8], v: &[__m256d; 8], h: usize) {
     }
 }
 
-/// The dense step (the portable `dense_step`, tile by tile), one half of the lanes after the other.
+/// The dense step (the portable `dense_step`, tile by tile), one half of the lanes after the other; with
+/// `TRACE`, each step's state also goes to `trace`, an extra store that changes no arithmetic.
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn dense(
+pub(super) fn dense<const TRACE: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
 ) {
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
@@ -143,6 +145,11 @@ pub(super) fn dense(
                 }
                 u = next;
                 add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if TRACE {
+                    for i in 0..8 {
+                        store4(half_mut(&mut trace[j - start][i], h), u[i]);
+                    }
+                }
             }
         }
         finish(state, &u, &v, h);
@@ -163,11 +170,12 @@ fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m256d; 8], h: usize) -> __m256d {
 
 /// The split step (the portable `split_step`, tile by tile), one half of the lanes after the other.
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn split(
+pub(super) fn split<const TRACE: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
 ) {
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
@@ -212,6 +220,11 @@ pub(super) fn split(
                     }
                 }
                 add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if TRACE {
+                    for i in 0..8 {
+                        store4(half_mut(&mut trace[j - start][i], h), u[i]);
+                    }
+                }
             }
         }
         finish(state, &u, &v, h);

@@ -16,7 +16,7 @@
 //! into the fused multiply-adds as memory operands, which need no alignment.
 
 use super::driver::Tile;
-use super::lanes::{Aligned, Dense, Lanes, SplitLanes, State};
+use super::lanes::{Aligned, Coords, Dense, Lanes, SplitLanes, State};
 use std::arch::x86_64::*;
 
 /// One row of eight lanes into a register.
@@ -81,13 +81,15 @@ fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
     }
 }
 
-/// The dense step (the portable `dense_step`, tile by tile).
+/// The dense step (the portable `dense_step`, tile by tile); with `TRACE`, each step's state also goes to
+/// `trace` (one row per step of the tile), an extra store that changes no arithmetic.
 #[target_feature(enable = "avx512f")]
-pub(super) fn dense(
+pub(super) fn dense<const TRACE: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
 ) {
     let (mut u, mut v) = load_state(state);
     let w = load8(&state.weight);
@@ -122,6 +124,11 @@ pub(super) fn dense(
             }
             u = next;
             add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if TRACE {
+                for i in 0..8 {
+                    store8(&mut trace[j - start][i], u[i]);
+                }
+            }
         }
     }
     finish(state, &u, &v);
@@ -140,11 +147,12 @@ fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
 
 /// The split step (the portable `split_step`, tile by tile).
 #[target_feature(enable = "avx512f")]
-pub(super) fn split(
+pub(super) fn split<const TRACE: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
 ) {
     let (mut u, mut v) = load_state(state);
     let w = load8(&state.weight);
@@ -187,6 +195,11 @@ pub(super) fn split(
                 u[i] = _mm512_add_pd(u[i], increment[i]);
             }
             add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if TRACE {
+                for i in 0..8 {
+                    store8(&mut trace[j - start][i], u[i]);
+                }
+            }
         }
     }
     finish(state, &u, &v);

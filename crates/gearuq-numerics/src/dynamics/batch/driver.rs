@@ -2,10 +2,10 @@
 //! batch, and the kernel that runs each tile (the instruction set chosen for the batch: see [`super::isa`]).
 
 use super::isa::{active_isa, Kernel};
-use super::lanes::{Aligned, Group, Lanes, LANES};
+use super::lanes::{Aligned, Coords, Group, Lanes, LANES};
 use super::{portable, Stepper};
 use crate::dynamics::{DynamicsError, Schedule};
-use std::ops::Range;
+use std::ops::{Range, RangeInclusive};
 
 /// Which operators each step uses, precomputed once per schedule.
 #[derive(Debug, Clone)]
@@ -106,6 +106,36 @@ pub fn accumulate_batch<const N: usize>(
     accumulate_batch_with(steppers, weights, plan, reference, sums, kernel, Form::Best)
 }
 
+/// One group's state at one grid point, as a traced batch reports it to its observer.
+pub struct Observed<'a, const N: usize> {
+    /// The index in the batch of the group's first system: lane l is system `first + l`.
+    pub first: usize,
+    /// How many lanes hold a system.
+    pub used: usize,
+    /// The grid point.
+    pub point: usize,
+    /// The dynamic component q: `lanes[i][l]` is coordinate i of lane l's system.
+    pub lanes: &'a [[f64; LANES]; N],
+}
+
+/// An observer of a traced batch, and the grid points it wants to see.
+pub type Observer<'a, const N: usize> = (RangeInclusive<usize>, &'a mut dyn FnMut(Observed<'_, N>));
+
+/// [`accumulate_batch`], also handing each group's state at every point of `observer.0` to `observer.1`
+/// (derived outputs, quantities of interest). The power sums and outcomes are bit for bit those of
+/// [`accumulate_batch`]: tiles with a wanted point run the same kernels with one extra store per step.
+pub fn accumulate_batch_observed<const N: usize>(
+    steppers: &[Stepper<N>],
+    weights: &[f64],
+    plan: &StepPlan,
+    reference: &[f64],
+    sums: &mut [f64],
+    observer: Observer<'_, N>,
+) -> Vec<Result<(), DynamicsError>> {
+    let kernel = Kernel::for_isa(active_isa()).expect("the active instruction set runs on this CPU");
+    run_batch(steppers, weights, plan, reference, sums, kernel, Form::Best, Some(observer))
+}
+
 /// [`accumulate_batch`] with the kernel and the form chosen (tests compare them). A kernel this CPU cannot run
 /// falls back to the portable one.
 pub(super) fn accumulate_batch_with<const N: usize>(
@@ -116,6 +146,21 @@ pub(super) fn accumulate_batch_with<const N: usize>(
     sums: &mut [f64],
     kernel: Kernel,
     form: Form,
+) -> Vec<Result<(), DynamicsError>> {
+    run_batch(steppers, weights, plan, reference, sums, kernel, form, None)
+}
+
+/// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one.
+#[allow(clippy::too_many_arguments)]
+fn run_batch<const N: usize>(
+    steppers: &[Stepper<N>],
+    weights: &[f64],
+    plan: &StepPlan,
+    reference: &[f64],
+    sums: &mut [f64],
+    kernel: Kernel,
+    form: Form,
+    mut observer: Option<Observer<'_, N>>,
 ) -> Vec<Result<(), DynamicsError>> {
     let steps = plan.steps();
     let points = steps + 1;
@@ -141,7 +186,15 @@ pub(super) fn accumulate_batch_with<const N: usize>(
             block[3][i] += w * d * d * d * d;
         }
     }
+    if let Some((wanted, observe)) = observer.as_mut() {
+        if wanted.contains(&0) {
+            for (g, group) in groups.iter().enumerate() {
+                observe(Observed { first: g * LANES, used: group.used, point: 0, lanes: &group.state.u.0 });
+            }
+        }
+    }
     let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); TILE_STEPS];
+    let mut trace = vec![Aligned([[0.0; LANES]; N]); if observer.is_some() { TILE_STEPS } else { 0 }];
     let mut tile_start = 0;
     while tile_start < steps {
         let tile_end = (tile_start + TILE_STEPS).min(steps);
@@ -151,22 +204,23 @@ pub(super) fn accumulate_batch_with<const N: usize>(
         for block in lane_sums.iter_mut() {
             **block = [[[0.0; LANES]; N]; 4];
         }
-        for group in groups.iter_mut() {
-            match (group as &mut dyn std::any::Any).downcast_mut::<Group<8>>() {
-                // The gear's size gets the hot loop compiled per instruction set; other sizes the portable build.
-                Some(eight) => {
-                    let (ref8, _) = reference.as_flattened().as_chunks::<8>();
-                    let lanes8 = (&mut lane_sums as &mut dyn std::any::Any)
-                        .downcast_mut::<Vec<Aligned<[[Lanes; 8]; 4]>>>()
-                        .expect("same N");
-                    tile_eight(
-                        eight,
-                        Tile { segments, start: tile_start, end: tile_end, reference: ref8, half_a2 },
-                        lanes8,
-                        kernel,
-                    )
+        // Points tile_start + 1 ..= tile_end are this tile's; it is traced if the observer wants one of them.
+        let traced = match &observer {
+            Some((wanted, _)) => *wanted.start() <= tile_end && *wanted.end() > tile_start,
+            None => false,
+        };
+        for (g, group) in groups.iter_mut().enumerate() {
+            if traced {
+                group_tile::<N, true>(group, tile, &mut lane_sums, &mut trace, kernel);
+                let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
+                for (offset, row) in trace[..tile_end - tile_start].iter().enumerate() {
+                    let point = tile_start + 1 + offset;
+                    if wanted.contains(&point) {
+                        observe(Observed { first: g * LANES, used: group.used, point, lanes: &row.0 });
+                    }
                 }
-                None => portable_tile(group, tile, &mut lane_sums, kernel),
+            } else {
+                group_tile::<N, false>(group, tile, &mut lane_sums, &mut trace, kernel);
             }
         }
         for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
@@ -200,8 +254,38 @@ pub(super) fn accumulate_batch_with<const N: usize>(
     outcomes
 }
 
+/// One tile of one group in `kernel`: the gear's size gets the hot loop compiled per instruction set, other
+/// sizes the portable build. With `TRACE` each step's state also goes to `trace`.
+#[inline(always)]
+fn group_tile<const N: usize, const TRACE: bool>(
+    group: &mut Group<N>,
+    tile: Tile<'_, N>,
+    lane_sums: &mut Vec<Aligned<[[Lanes; N]; 4]>>,
+    trace: &mut Vec<Coords<N>>,
+    kernel: Kernel,
+) {
+    match (group as &mut dyn std::any::Any).downcast_mut::<Group<8>>() {
+        Some(eight) => {
+            let (ref8, _) = tile.reference.as_flattened().as_chunks::<8>();
+            let lanes8 =
+                (lane_sums as &mut dyn std::any::Any).downcast_mut::<Vec<Aligned<[[Lanes; 8]; 4]>>>().expect("same N");
+            let trace8 = (trace as &mut dyn std::any::Any).downcast_mut::<Vec<Coords<8>>>().expect("same N");
+            let Tile { segments, start, end, half_a2, .. } = tile;
+            let tile8 = Tile { segments, start, end, reference: ref8, half_a2 };
+            tile_eight::<TRACE>(eight, tile8, lanes8, trace8, kernel)
+        }
+        None => portable_tile::<N, TRACE>(group, tile, lane_sums, trace, kernel),
+    }
+}
+
 /// [`portable::tile`] for N = 8, in the vector kernel of `kernel` if this CPU has it.
-fn tile_eight(g: &mut Group<8>, tile: Tile<'_, 8>, lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>], kernel: Kernel) {
+fn tile_eight<const TRACE: bool>(
+    g: &mut Group<8>,
+    tile: Tile<'_, 8>,
+    lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
+    kernel: Kernel,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         use super::{avx2, avx512, lanes::Ops};
@@ -210,35 +294,36 @@ fn tile_eight(g: &mut Group<8>, tile: Tile<'_, 8>, lane_sums: &mut [Aligned<[[La
             let Group { ops, state, .. } = g;
             match (kernel, ops) {
                 // SAFETY: `avx512::dense` needs nothing but AVX-512F, which `supported` has found on this CPU.
-                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense(d, state, tile, lane_sums) },
+                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense::<TRACE>(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx512::split` needs nothing but AVX-512F, found on this CPU just above.
-                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split(s, state, tile, lane_sums) },
+                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split::<TRACE>(s, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::dense` needs nothing but AVX2 and FMA, which `supported` has found on this CPU.
-                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums) },
+                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense::<TRACE>(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
-                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums) },
+                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split::<TRACE>(s, state, tile, lane_sums, trace) },
                 (Kernel::PortableFma | Kernel::Portable, _) => unreachable!("a vector kernel"),
             }
             return;
         }
     }
-    portable_tile(g, tile, lane_sums, kernel)
+    portable_tile::<8, TRACE>(g, tile, lane_sums, trace, kernel)
 }
 
 /// [`portable::tile`], in its FMA build when `kernel` asks for it (or a vector kernel was asked for: they all
 /// need FMA) and this CPU has FMA.
-fn portable_tile<const N: usize>(
+fn portable_tile<const N: usize, const TRACE: bool>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+    trace: &mut [Coords<N>],
     kernel: Kernel,
 ) {
     #[cfg(target_arch = "x86_64")]
     if kernel != Kernel::Portable && Kernel::PortableFma.supported() {
         // SAFETY: `portable::tile_fma` needs nothing but FMA, which `supported` has just found on this CPU.
-        unsafe { portable::tile_fma(g, tile, lane_sums) };
+        unsafe { portable::tile_fma::<N, TRACE>(g, tile, lane_sums, trace) };
         return;
     }
     let _ = kernel; // (only x86-64 has two builds)
-    portable::tile(g, tile, lane_sums)
+    portable::tile::<N, TRACE>(g, tile, lane_sums, trace)
 }

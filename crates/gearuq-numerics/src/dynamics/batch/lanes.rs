@@ -5,7 +5,7 @@ use super::split::Fused;
 use super::Stepper;
 
 /// Systems integrated side by side: lane l of every array belongs to system l of the group.
-pub(super) const LANES: usize = 8;
+pub const LANES: usize = 8;
 /// One coordinate of a group: its value in each lane.
 pub(super) type Lanes = [f64; LANES];
 

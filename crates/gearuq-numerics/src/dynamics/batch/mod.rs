@@ -45,8 +45,9 @@ mod split;
 #[cfg(test)]
 mod tests;
 
-pub use driver::{accumulate_batch, StepPlan};
+pub use driver::{accumulate_batch, accumulate_batch_observed, Observed, Observer, StepPlan};
 pub use isa::{active_isa, set_isa, Isa, IsaError};
+pub use lanes::LANES;
 
 use super::{DynamicsError, Integrator, LinearSystem, Schedule};
 use split::Fused;

@@ -8,11 +8,17 @@
 //! always has FMA, so there [`tile`] has the instruction inline.
 
 use super::driver::{Segment, Tile};
-use super::lanes::{Aligned, Dense, Group, Lanes, Ops, SplitLanes, LANES};
+use super::lanes::{Aligned, Coords, Dense, Group, Lanes, Ops, SplitLanes, LANES};
 
-/// One tile of one group, segment by segment.
+/// One tile of one group, segment by segment; with `TRACE`, each step's state also goes to `trace` (one row
+/// per step of the tile), a copy that changes no arithmetic.
 #[inline(always)]
-pub(super) fn tile<const N: usize>(g: &mut Group<N>, tile: Tile<'_, N>, lane_sums: &mut [Aligned<[[Lanes; N]; 4]>]) {
+pub(super) fn tile<const N: usize, const TRACE: bool>(
+    g: &mut Group<N>,
+    tile: Tile<'_, N>,
+    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+    trace: &mut [Coords<N>],
+) {
     let Group { ops, state, .. } = g;
     let (mut u, mut v) = (state.u.0, state.v.0);
     let w = state.weight.0;
@@ -20,12 +26,15 @@ pub(super) fn tile<const N: usize>(g: &mut Group<N>, tile: Tile<'_, N>, lane_sum
     for (seg, steps) in tile.runs() {
         let refs = &reference[steps.start + 1..steps.end + 1];
         let acc = &mut lane_sums[steps.start - start..steps.end - start];
-        for (rf, block) in refs.iter().zip(acc.iter_mut()) {
+        for (k, (rf, block)) in refs.iter().zip(acc.iter_mut()).enumerate() {
             match ops {
                 Ops::Dense(d) => dense_step(d, seg, &mut u, &mut v, half_a2),
                 Ops::Split(s) => split_step(s, seg, &mut u, &mut v, half_a2),
             }
             add_powers(&u, &w, rf, block);
+            if TRACE {
+                trace[steps.start - start + k].0 = u;
+            }
         }
     }
     // Divergence is judged on |u| at tile ends: exponential growth cannot pass the bound and fall back within
@@ -43,12 +52,13 @@ pub(super) fn tile<const N: usize>(g: &mut Group<N>, tile: Tile<'_, N>, lane_sum
 /// `vfmadd`. Callers check the CPU first (`portable_tile` in [`super::driver`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
-pub(super) fn tile_fma<const N: usize>(
+pub(super) fn tile_fma<const N: usize, const TRACE: bool>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+    trace: &mut [Coords<N>],
 ) {
-    self::tile(g, tile, lane_sums)
+    self::tile::<N, TRACE>(g, tile, lane_sums, trace)
 }
 
 /// Adds one point's weighted powers of `u - reference` into its block of the tile.

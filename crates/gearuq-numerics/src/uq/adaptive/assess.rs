@@ -86,7 +86,7 @@ pub(super) struct Assessment {
 /// The statistics of the global sums and the error bound, the unresolved mass included.
 pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
     let entries = ctx.entries;
-    let outputs = ctx.problem.outputs.len();
+    let outputs = ctx.columns;
     let (u1, u2) = global.unresolved();
     let mut e1: Vec<f64> = vec![u1; entries];
     let mut e2: Vec<f64> = vec![u2; entries];
@@ -153,7 +153,7 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
 
 /// A leaf's share of the bound: the larger of its mean and std parts, over the outputs (relative L2).
 pub(super) fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64 {
-    let outputs = ctx.problem.outputs.len();
+    let outputs = ctx.columns;
     let mut m = vec![0.0; outputs];
     let mut s = vec![0.0; outputs];
     for e in 0..ctx.entries {

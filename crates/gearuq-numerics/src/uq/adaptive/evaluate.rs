@@ -5,13 +5,14 @@ use rayon::prelude::*;
 
 use super::{Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::trajectory::trajectory;
-use crate::dynamics::DynamicsError;
+use crate::dynamics::{DynamicsError, LinearSystem};
+use crate::uq::qoi::evaluate;
 use crate::uq::quadrature::kronrod_interval;
 use crate::uq::sampling::Failure;
 use crate::uq::{system_at, Control, Distribution, SolveError};
 
 /// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
-type IntervalRule = Vec<(f64, f64, f64)>;
+pub(super) type IntervalRule = Vec<(f64, f64, f64)>;
 
 /// An evaluated element: its box, probability, Kronrod moments and per-germ Gauss-Kronrod differences.
 pub(super) struct Leaf {
@@ -30,6 +31,8 @@ pub(super) struct Leaf {
     pub(super) indicator: f64,
     /// Largest |d| at any node of the outer band of a Gaussian germ.
     pub(super) peak: f64,
+    /// The tracked QoIs' values at every node, node-major (empty when none are tracked).
+    pub(super) qoi_values: Vec<f64>,
 }
 
 /// An element that could not be used: a node diverged.
@@ -52,6 +55,10 @@ struct Acc {
     g1: Vec<Vec<f64>>,
     g2: Vec<Vec<f64>>,
     buffer: Vec<f64>,
+    /// The whole state of a tracked node's run (`points * dof`).
+    full: Vec<f64>,
+    /// Tracked nodes' QoI values, by node index.
+    qoi: Vec<(usize, Vec<f64>)>,
     failures: Vec<Failure>,
     runs: u64,
     peak: f64,
@@ -95,8 +102,11 @@ impl Context<'_> {
         let values = self.problem.values_at(&xi);
         acc.runs += 1;
         let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
-            trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
-                .map_err(node_failure)
+            if self.request.is_empty() {
+                return trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
+                    .map_err(node_failure);
+            }
+            self.run_tracked(&sys, &values, index, acc)
         });
         if let Err(reason) = outcome {
             acc.failures.push(Failure { index: index as u64, values, reason });
@@ -106,9 +116,41 @@ impl Context<'_> {
     }
 }
 
+impl Context<'_> {
+    /// A node's run when derived outputs or QoIs are asked: the whole state is recorded, the assessed columns
+    /// (the chosen coordinates, then the derived outputs) are copied out of it, and the node's QoIs are kept.
+    fn run_tracked(&self, sys: &LinearSystem, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
+        let schedule = self.problem.schedule;
+        let n = sys.dof();
+        let all: Vec<usize> = (0..n).collect();
+        acc.full.resize(schedule.points() * n, 0.0);
+        trajectory(sys, schedule, &self.plan, &all, &mut acc.full).map_err(node_failure)?;
+        let mesh = self.problem.system.mesh(values, sys);
+        let columns = self.columns;
+        for j in 0..schedule.points() {
+            let q = &acc.full[j * n..(j + 1) * n];
+            let row = &mut acc.buffer[j * columns..(j + 1) * columns];
+            let picked = self.problem.outputs.len();
+            for (x, &i) in row.iter_mut().zip(self.problem.outputs) {
+                *x = q[i];
+            }
+            for (x, output) in row[picked..].iter_mut().zip(&self.request.outputs) {
+                *x = output.value(mesh.as_ref(), schedule.level(j), q);
+            }
+        }
+        let qois = self
+            .qois
+            .iter()
+            .map(|qoi| evaluate(qoi, mesh.as_ref(), schedule, &acc.full).map_err(|e| e.to_string()))
+            .collect::<Result<Vec<f64>, String>>()?;
+        acc.qoi.push((index, qois));
+        Ok(())
+    }
+}
+
 /// Node `index` of the tensor rule (the last germ varies fastest): its germ point, its Kronrod weight, and
 /// for each germ k its weight with Gauss in germ k and Kronrod in the others.
-fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<f64>) {
+pub(super) fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<f64>) {
     let dim = rules.len();
     let mut xi = vec![0.0; dim];
     let mut wk = 1.0;
@@ -145,6 +187,8 @@ impl Acc {
             g1: vec![vec![0.0; entries]; dim],
             g2: vec![vec![0.0; entries]; dim],
             buffer: vec![0.0; entries],
+            full: Vec::new(),
+            qoi: Vec::new(),
             failures: Vec::new(),
             runs: 0,
             peak: 0.0,
@@ -190,6 +234,7 @@ impl Acc {
             }
         }
         self.failures.extend(b.failures);
+        self.qoi.extend(b.qoi);
         self.runs += b.runs;
         self.peak = self.peak.max(b.peak);
     }
@@ -218,7 +263,10 @@ impl Acc {
             }
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
+        let mut qoi = self.qoi;
+        qoi.sort_by_key(|(index, _)| *index);
         Evaluated::Leaf(Leaf {
+            qoi_values: qoi.into_iter().flat_map(|(_, v)| v).collect(),
             germ: germ.clone(),
             probability,
             k1: self.k1.iter().map(|&x| x as f32).collect(),

@@ -37,13 +37,15 @@
 
 mod assess;
 mod evaluate;
+mod quantities;
 mod refine;
 mod report;
 
 use rayon::prelude::*;
 
+use super::qoi::{Qoi, Request};
 use super::quadrature::KRONROD_NODES;
-use super::sampling::nominal_reference;
+use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
 use crate::dynamics::batch::StepPlan;
 use crate::dynamics::DIVERGENCE_FACTOR;
@@ -109,6 +111,12 @@ struct Context<'a> {
     /// Nominal trajectory, outputs only, point-major.
     reference: Vec<f64>,
     entries: usize,
+    /// Columns of the assessed series: the coordinate outputs, then the derived ones.
+    columns: usize,
+    /// The derived outputs, QoIs and contact check asked for (checked against the problem).
+    request: Request,
+    /// The QoIs each node evaluates ([`Request::tracked_qois`]).
+    qois: Vec<Qoi>,
     /// Deterministic runs per box: `15^d`.
     per_box: u64,
     /// The integrator's divergence bound B, from the nominal system.
@@ -120,17 +128,22 @@ struct Context<'a> {
 
 impl<'a> Context<'a> {
     /// The nominal system's trajectory, step plan and divergence bound.
-    fn new(problem: &'a Problem<'a>, settings: Settings) -> Result<Self, SolveError> {
+    fn new(problem: &'a Problem<'a>, settings: Settings, request: &Request) -> Result<Self, SolveError> {
         let dim = problem.inputs.len();
         let n = problem.system.dof();
-        let outputs = problem.outputs.len();
         let points = problem.schedule.points();
         let nominal = system_at(problem, &problem.values_at(&vec![0.0; dim]))?;
+        let request = checked_request(problem, request, &nominal)?;
+        // The derived outputs are more columns of the assessed series: the tolerance governs them too.
+        let outputs = problem.outputs.len() + request.outputs.len();
         let full = nominal_reference(problem);
-        let reference: Vec<f64> = (0..points)
-            .flat_map(|j| problem.outputs.iter().map(move |&i| (j, i)))
-            .map(|(j, i)| full[j * n + i])
-            .collect();
+        let derived = nominal_derived(problem, &request.outputs, &full);
+        let nd = request.outputs.len();
+        let mut reference = Vec::with_capacity(points * outputs);
+        for j in 0..points {
+            reference.extend(problem.outputs.iter().map(|&i| full[j * n + i]));
+            reference.extend_from_slice(&derived[j * nd..(j + 1) * nd]);
+        }
         let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
         let nominal_rms = nominal_rms(&reference, outputs, points);
         Ok(Context {
@@ -139,6 +152,9 @@ impl<'a> Context<'a> {
             plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
             reference,
             entries: points * outputs,
+            columns: outputs,
+            qois: request.tracked_qois(),
+            request,
             per_box: NODES.pow(dim as u32) as u64,
             bound,
             nominal_rms,
@@ -201,8 +217,20 @@ fn progress(first: f64, estimate: f64, runs: u64, settings: Settings) -> f64 {
 
 /// Solves the problem by adaptive multi-element collocation.
 pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, &Request::default(), settings, control)
+}
+
+/// [`solve`], with the derived outputs (assessed with the coordinates, so the tolerance governs them), QoIs
+/// (moments by the elements' Kronrod rules, distributions by draws of each element's interpolant) and contact
+/// check of `request`.
+pub fn solve_with(
+    problem: &Problem,
+    request: &Request,
+    settings: Settings,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     check(problem, settings)?;
-    let ctx = Context::new(problem, settings)?;
+    let ctx = Context::new(problem, settings, request)?;
     let mut global = Global::new(&ctx);
     let mut partition = Partition::new(initial_boxes(problem.inputs));
     let mut first_estimate: Option<f64> = None;

@@ -54,10 +54,13 @@ pub(super) fn output(
 ) -> SolverOutput {
     let problem = ctx.problem;
     let outputs = problem.outputs.len();
-    let pick = |v: &[f64], i: usize| -> Vec<f64> { v.iter().skip(i).step_by(outputs).copied().collect() };
-    let series = (0..outputs)
-        .map(|i| Series { mean: pick(&assessment.mean, i), std: pick(&assessment.std, i), ..Series::default() })
-        .collect();
+    let columns = ctx.columns;
+    let pick = |v: &[f64], i: usize| -> Vec<f64> { v.iter().skip(i).step_by(columns).copied().collect() };
+    let column =
+        |i: usize| Series { mean: pick(&assessment.mean, i), std: pick(&assessment.std, i), ..Series::default() };
+    let series = (0..outputs).map(column).collect();
+    let derived = (outputs..columns).map(column).collect();
+    let (quantities, contact_probability) = super::quantities::summaries(ctx, &partition.leaves);
     let to_parameter = |g: &GermBox| -> Vec<(f64, f64)> {
         g.iter().zip(problem.inputs).map(|(&(a, b), d)| (d.from_germ(a), d.from_germ(b))).collect()
     };
@@ -94,7 +97,7 @@ pub(super) fn output(
         tail_probability: global.tail,
         excluded_probability: excluded.iter().map(|b| b.probability).sum::<f64>() + 0.0,
     };
-    SolverOutput {
+    let mut out = SolverOutput {
         series,
         samples: None,
         runs,
@@ -102,5 +105,10 @@ pub(super) fn output(
         system_size: problem.system.dof(),
         warnings: Vec::new(),
         details: Some(crate::uq::Details::Adaptive(details)),
-    }
+        derived,
+        quantities,
+        contact_probability,
+    };
+    out.warn_contact_loss();
+    out
 }

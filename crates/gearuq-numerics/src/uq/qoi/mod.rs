@@ -13,11 +13,24 @@
 
 mod definition;
 mod evaluate;
+mod request;
+#[cfg(test)]
+mod solver_tests;
+mod summary;
+mod surrogate;
 #[cfg(test)]
 mod tests;
+mod track;
 
 pub use definition::{Output, Qoi, Quantity, Statistic, Window};
 pub use evaluate::{evaluate, evaluate_at, series, Accumulator};
+pub use request::{
+    Exceedance, Histogram, Quantile, Request, Source, Summary, Wanted, CONTACT_WARNING, DEFAULT_DRAWS,
+    DEFAULT_PROBABILITIES,
+};
+pub use summary::{histogram, quantile, quantile_interval, sample_moments, summarize, wilson, HISTOGRAM_BINS};
+pub(crate) use surrogate::{draw_germs, rule_moments, rule_probability, surrogate_summaries, TensorInterpolant};
+pub(crate) use track::{Tracker, Tracking};
 
 /// What the derived outputs need of one sample's system: its line of action, mesh stiffness levels and
 /// static state.

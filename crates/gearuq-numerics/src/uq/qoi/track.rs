@@ -1,0 +1,115 @@
+//! Streaming the gear quantities and QoIs of many runs at once: the derived outputs' power sums and each
+//! run's QoI accumulators, fed point by point by the sampling engine (never a stored path).
+
+use std::ops::RangeInclusive;
+
+use super::{Accumulator, Mesh, Output, Qoi};
+use crate::dynamics::batch::{Observed, LANES};
+use crate::dynamics::Schedule;
+use crate::uq::statistics::PowerSums;
+
+/// What to track in a batch of runs: derived series (their nominal values as the power sums' reference) and
+/// QoIs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Tracking<'a> {
+    /// The derived outputs whose mean and std series are wanted.
+    pub outputs: &'a [Output],
+    /// Their nominal series, `points * outputs.len()`, point-major.
+    pub reference: &'a [f64],
+    /// The QoIs wanted of every run.
+    pub qois: &'a [Qoi],
+}
+
+impl Tracking<'_> {
+    /// Whether there is anything to track.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.outputs.is_empty() && self.qois.is_empty()
+    }
+
+    /// The grid points the tracker must see, or None if none.
+    pub(crate) fn points(&self, schedule: &Schedule) -> Option<RangeInclusive<usize>> {
+        if !self.outputs.is_empty() {
+            return Some(0..=schedule.steps);
+        }
+        let first = self.qois.iter().map(|q| q.window.first).min()?;
+        let last = self.qois.iter().map(|q| q.window.last).max()?;
+        Some(first..=last)
+    }
+}
+
+/// The tracked state of one batch: derived power sums and one accumulator per (run, QoI).
+pub(crate) struct Tracker<'a> {
+    what: Tracking<'a>,
+    schedule: &'a Schedule,
+    meshes: Vec<Option<Mesh>>,
+    weights: Vec<f64>,
+    /// Power sums of the derived outputs about their reference.
+    pub sums: PowerSums,
+    /// `accumulators[run * qois + k]`.
+    accumulators: Vec<Accumulator>,
+    values: Vec<f64>,
+}
+
+impl<'a> Tracker<'a> {
+    /// A tracker for runs with these meshes and weights (one each, in batch order).
+    pub(crate) fn new(what: Tracking<'a>, schedule: &'a Schedule, meshes: Vec<Option<Mesh>>, weights: &[f64]) -> Self {
+        let accumulators =
+            meshes.iter().flat_map(|_| what.qois.iter().map(|q| Accumulator::new(*q))).collect::<Vec<_>>();
+        Tracker {
+            what,
+            schedule,
+            sums: PowerSums::new(schedule.points(), what.outputs.len()),
+            weights: weights.to_vec(),
+            meshes,
+            accumulators,
+            values: vec![0.0; what.outputs.len()],
+        }
+    }
+
+    /// The grid points this tracker must see, or None if none.
+    pub(crate) fn points(&self, schedule: &Schedule) -> Option<RangeInclusive<usize>> {
+        self.what.points(schedule)
+    }
+
+    /// Adds run `run`'s state `q` at grid point `point`.
+    #[inline]
+    pub(crate) fn observe(&mut self, run: usize, point: usize, q: &[f64]) {
+        let level = self.schedule.level(point);
+        let mesh = self.meshes[run].as_ref();
+        if !self.what.outputs.is_empty() {
+            for (y, output) in self.values.iter_mut().zip(self.what.outputs) {
+                *y = output.value(mesh, level, q);
+            }
+            let o = self.what.outputs.len();
+            let reference = &self.what.reference[point * o..(point + 1) * o];
+            self.sums.add_point(point, &self.values, reference, self.weights[run]);
+        }
+        let k = self.what.qois.len();
+        for acc in &mut self.accumulators[run * k..(run + 1) * k] {
+            acc.observe(point, level, q, mesh);
+        }
+    }
+
+    /// Adds one group's lanes at a point, as the batch stepper reports them; `runs[b]` maps the batch's
+    /// system b to this tracker's run.
+    pub(crate) fn observe_lanes<const N: usize>(&mut self, seen: Observed<'_, N>, runs: &[usize]) {
+        let mut q = [0.0; N];
+        for l in 0..seen.used.min(LANES) {
+            for (i, x) in q.iter_mut().enumerate() {
+                *x = seen.lanes[i][l];
+            }
+            self.observe(runs[seen.first + l], seen.point, &q);
+        }
+    }
+
+    /// Counts a finished run of weight `w` in the derived sums (call once per run that succeeded).
+    pub(crate) fn finish(&mut self, w: f64) {
+        self.sums.finish_trajectory(w);
+    }
+
+    /// The QoI values of run `run`, one per QoI.
+    pub(crate) fn qoi_values(&self, run: usize) -> impl Iterator<Item = f64> + '_ {
+        let k = self.what.qois.len();
+        self.accumulators[run * k..(run + 1) * k].iter().map(|a| a.value())
+    }
+}
