@@ -103,7 +103,7 @@ pub fn served(doc: utoipa::openapi::OpenApi, limits: &Limits) -> Value {
 /// The values `outputs=` accepts: coordinates separated by commas, spaces and empty items allowed, at least
 /// one coordinate (`ResultView::from_query`).
 fn outputs_pattern() -> String {
-    let name = format!("({})", crate::model::COORDINATES.join("|"));
+    let name = format!("({})", crate::model::OUTPUTS.join("|"));
     format!("^[ ,]*{name}( *,[ ,]*{name})*[ ,]*$")
 }
 

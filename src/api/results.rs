@@ -11,7 +11,7 @@ use uuid::Uuid;
 
 use super::error::ApiError;
 use crate::jobs::{JobResult, SeriesResult};
-use crate::model::COORDINATES;
+use crate::model::OUTPUTS;
 
 /// How a client wants a result: some outputs, at most some points.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -32,12 +32,12 @@ impl ResultView {
                     let names: Vec<String> =
                         value.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::to_owned).collect();
                     if names.is_empty() {
-                        return Err(ApiError::bad_field("outputs", "must list at least one coordinate"));
+                        return Err(ApiError::bad_field("outputs", "must list at least one output"));
                     }
-                    if let Some(bad) = names.iter().find(|n| !COORDINATES.contains(&n.as_str())) {
+                    if let Some(bad) = names.iter().find(|n| !OUTPUTS.contains(&n.as_str())) {
                         return Err(ApiError::bad_field(
                             "outputs",
-                            format!("unknown coordinate {bad:?}; expected some of {}", COORDINATES.join(",")),
+                            format!("unknown output {bad:?}; expected some of {}", OUTPUTS.join(",")),
                         ));
                     }
                     view.outputs = Some(names);

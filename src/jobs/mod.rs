@@ -1,13 +1,16 @@
 //! Jobs: the spec clients send (parsing and validation), and the runner that turns a valid spec into calls of
 //! the numerics and a [`JobResult`]. No HTTP or SQL here either: the CLI and the service both use this layer.
 
+pub mod quantities;
 pub mod result;
 pub mod runner;
 mod schema;
 pub mod spec;
 mod validate;
 
-pub use result::{JobResult, SeriesResult, SolverResult};
+pub use result::{JobResult, QuantityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
-pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
+pub use spec::{
+    DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec, WindowSpec,
+};
 pub use validate::{parse_spec, validate_value, FieldError};

@@ -51,6 +51,73 @@ pub struct SolverResult {
     /// The stability maps of the other uncertain parameters, each scanned with the rest at their means.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stability_others: Option<Vec<StabilityResult>>,
+    /// The distribution of each quantity of the spec, by label (absent when the spec has none, and for a
+    /// Monte Carlo run split over workers, which keeps no per-sample values).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub quantities: Option<IndexMap<String, QuantityResult>>,
+}
+
+/// The distribution of one quantity of interest over the uncertain inputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct QuantityResult {
+    /// The mean: of the samples (mc), or by the method's own rule (pc, collocation, adaptive).
+    pub mean: f64,
+    /// The standard deviation (n - 1 form for samples), likewise.
+    pub std: f64,
+    /// The quantile of each probability, keyed by the probability's shortest decimal form (`"0.05"`), from the
+    /// samples or draws by linear interpolation between order statistics.
+    #[schema(value_type = Object)]
+    pub quantiles: IndexMap<String, f64>,
+    /// 95 % intervals of the quantiles from order statistics, same keys (mc only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub quantiles_ci95: Option<IndexMap<String, [f64; 2]>>,
+    /// A density histogram of the samples or draws.
+    pub histogram: HistogramResult,
+    /// `P(QoI > threshold)` for each threshold of the spec.
+    pub exceedance: Vec<ExceedanceResult>,
+    /// `samples` (mc) or `surrogate` (draws of the method's surrogate).
+    pub from: String,
+    /// Samples or draws the distribution was taken from.
+    pub draws: u64,
+}
+
+/// A density histogram: 40 equal bins from the smallest to the largest value, the last bin closed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct HistogramResult {
+    /// Bin edges (one more than the bins).
+    pub edges: Vec<f64>,
+    /// Density of each bin (it integrates to 1).
+    pub density: Vec<f64>,
+}
+
+/// One exceedance probability.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ExceedanceResult {
+    /// The threshold.
+    pub threshold: f64,
+    /// `P(QoI > threshold)`, strict.
+    pub probability: f64,
+    /// Wilson's 95 % interval (mc only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ci95: Option<[f64; 2]>,
+}
+
+impl QuantityResult {
+    /// Every number of it, for the finiteness check.
+    fn numbers(&self) -> impl Iterator<Item = f64> + '_ {
+        [self.mean, self.std]
+            .into_iter()
+            .chain(self.quantiles.values().copied())
+            .chain(self.quantiles_ci95.iter().flat_map(|m| m.values().flatten().copied()))
+            .chain(self.histogram.edges.iter().chain(&self.histogram.density).copied())
+            .chain(
+                self.exceedance
+                    .iter()
+                    .flat_map(|e| [e.threshold, e.probability].into_iter().chain(e.ci95.into_iter().flatten())),
+            )
+    }
 }
 
 /// One element of an adaptive partition.
@@ -148,6 +215,7 @@ impl SolverResult {
             adaptive,
             stability,
             stability_others,
+            quantities,
         } = self;
         SolverResult {
             label: label.clone(),
@@ -163,6 +231,7 @@ impl SolverResult {
             adaptive: adaptive.clone(),
             stability: stability.clone(),
             stability_others: stability_others.clone(),
+            quantities: quantities.clone(),
         }
     }
 }
@@ -175,7 +244,7 @@ impl JobResult {
                 s.series.values().all(|r| {
                     r.mean.iter().chain(&r.std).all(|x| x.is_finite())
                         && r.mean_stderr.iter().chain(&r.std_stderr).flatten().all(|x| x.is_finite())
-                })
+                }) && s.quantities.iter().flat_map(|q| q.values()).all(|q| q.numbers().all(f64::is_finite))
             })
     }
 }

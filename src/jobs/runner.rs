@@ -9,7 +9,7 @@ use super::result::{
     AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
 };
 use super::spec::{DistributionSpec, JobSpec, SolverSpec};
-use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
+use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
 
@@ -103,6 +103,8 @@ pub struct Prepared {
     pub schedule: crate::dynamics::Schedule,
     /// Coordinate indices to report.
     pub outputs: Vec<usize>,
+    /// The derived outputs, quantities and contact check every solver computes besides.
+    pub request: uq::qoi::Request,
 }
 
 impl Prepared {
@@ -137,11 +139,13 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     let outputs = spec
         .outputs
         .iter()
+        .filter(|o| !matches!(output_by_name(o), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce)))
         .map(|o| {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
         .collect::<Result<_, _>>()?;
-    Ok(Prepared { model: GearModel { base, uncertain }, inputs, schedule, outputs })
+    let request = super::quantities::request(spec).map_err(RunError::Invalid)?;
+    Ok(Prepared { model: GearModel { base, uncertain }, inputs, schedule, outputs, request })
 }
 
 /// The numerics' method for a solver spec.
@@ -244,32 +248,45 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     for (index, (solver, c)) in spec.solvers.iter().zip(&costs).enumerate() {
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
+        // A split run's blocks hand back moments only: a spec with quantities (one value per sample) runs here.
         let split = match (solver, control.blocks) {
-            (&SolverSpec::Mc { samples, .. }, Some(blocks)) if monte_carlo::blocks(samples) > 1 => {
+            (&SolverSpec::Mc { samples, .. }, Some(blocks))
+                if monte_carlo::blocks(samples) > 1 && spec.quantities.is_empty() =>
+            {
                 Some((blocks, samples))
             }
             _ => None,
         };
+        let request = &prepared.request;
         let mut out = match split {
             Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
-                Ok(moments) => monte_carlo::output(&problem, &moments),
+                Ok(moments) => monte_carlo::output_with(&problem, request, &moments, None),
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
-            None => uq::solve(&problem, &method(solver), &ctl).map_err(|e| RunError::of_solver(solver.label(), e))?,
+            None => uq::solve_with(&problem, &method(solver), request, &ctl)
+                .map_err(|e| RunError::of_solver(solver.label(), e))?,
         };
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
         let (elements, adaptive, stability, stability_others) = details(out.details.take());
+        // The spec's outputs in its order: coordinates from the series, dte and mesh_force from the derived ones
+        // (a solver without series, the stability scan, has neither).
+        let (mut coordinates, mut derived) = (out.series.into_iter(), std::mem::take(&mut out.derived).into_iter());
         let series: IndexMap<String, SeriesResult> = spec
             .outputs
             .iter()
-            .cloned()
-            .zip(out.series)
-            .map(|(name, s)| {
-                (name, SeriesResult { mean: s.mean, std: s.std, mean_stderr: s.mean_stderr, std_stderr: s.std_stderr })
+            .filter_map(|name| {
+                let s = match output_by_name(name) {
+                    Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce) => derived.next(),
+                    _ => coordinates.next(),
+                }?;
+                let result =
+                    SeriesResult { mean: s.mean, std: s.std, mean_stderr: s.mean_stderr, std_stderr: s.std_stderr };
+                Some((name.clone(), result))
             })
             .collect();
+        let quantities = super::quantities::results(spec, std::mem::take(&mut out.quantities));
         solvers.push(SolverResult {
             label: solver.label().to_string(),
             method: solver.method().to_string(),
@@ -284,6 +301,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             adaptive,
             stability,
             stability_others,
+            quantities,
         });
     }
     (control.on_progress)(1.0);
@@ -298,5 +316,6 @@ pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Contro
     };
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
-    monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|e| RunError::of_solver(label, e))
+    monte_carlo::block_moments_with(&problem, &prepared.request, samples, block, seed, control)
+        .map_err(|e| RunError::of_solver(label, e))
 }

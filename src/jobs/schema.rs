@@ -7,7 +7,8 @@ use utoipa::openapi::schema::{AdditionalProperties, ArrayBuilder, ObjectBuilder,
 use utoipa::openapi::RefOr;
 
 use super::validate::PRESETS;
-use crate::model::{Domain, Parameter, Variability, COORDINATES};
+use crate::model::{Domain, Parameter, Variability, OUTPUTS};
+use crate::uq::qoi::Statistic;
 
 /// An object schema that refuses unknown fields (the validator names each unknown field).
 fn closed_object() -> ObjectBuilder {
@@ -47,13 +48,38 @@ pub fn model() -> impl Into<RefOr<Schema>> {
     object
 }
 
-/// `outputs`: coordinate names, at least one, each once.
+/// `outputs`: output names (coordinates, `dte`, `mesh_force`), at least one, each once.
 pub fn outputs() -> impl Into<RefOr<Schema>> {
     ArrayBuilder::new()
-        .items(ObjectBuilder::new().schema_type(Type::String).enum_values(Some(COORDINATES)))
+        .items(ObjectBuilder::new().schema_type(Type::String).enum_values(Some(OUTPUTS)))
         .min_items(Some(1))
         .unique_items(true)
-        .description(Some("Coordinates to report, each once; reported in the order of Q (all eight when left out)."))
+        .description(Some(
+            "Outputs to report, each once: coordinates, `dte`, `mesh_force`; reported in the order of Q, then `dte` \
+             and `mesh_force` (the eight coordinates when left out).",
+        ))
+}
+
+/// The names a quantity's `output` may take: every output, `dynamic_factor` and `contact_loss`.
+pub const QUANTITY_ONLY: [&str; 2] = ["dynamic_factor", "contact_loss"];
+
+/// `quantities[].output`.
+pub fn quantity_output() -> impl Into<RefOr<Schema>> {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(OUTPUTS.iter().chain(&QUANTITY_ONLY).copied()))
+        .description(Some("A coordinate, `dte`, `mesh_force`, `dynamic_factor` or `contact_loss`."))
+}
+
+/// The statistics a quantity may take of a series.
+pub const STATISTICS: [Statistic; 5] =
+    [Statistic::Rms, Statistic::PeakToPeak, Statistic::Max, Statistic::Min, Statistic::MaxAbs];
+
+/// `quantities[].statistic`.
+pub fn statistic() -> impl Into<RefOr<Schema>> {
+    ObjectBuilder::new().schema_type(Type::String).enum_values(Some(STATISTICS.iter().map(|s| s.name()))).description(
+        Some("`rms`, `peak_to_peak`, `max`, `min` or `max_abs`; required for a series output, refused for `dynamic_factor` and `contact_loss`."),
+    )
 }
 
 /// The distributions a parameter of `domain` may have: each bound (and a normal's mean) inside the domain.

@@ -34,9 +34,63 @@ pub struct JobSpec {
     /// The solvers to run, each with a unique label.
     #[schema(min_items = 1)]
     pub solvers: Vec<SolverSpec>,
-    /// Coordinates to report, each once; reported in the order of Q (all eight when left out).
+    /// Outputs to report, each once: coordinates, `dte`, `mesh_force`; reported in the order of Q, then `dte`
+    /// and `mesh_force` (the eight coordinates when left out).
     #[schema(schema_with = schema::outputs, required = false)]
     pub outputs: Vec<String>,
+    /// Quantities of interest, one number per run, whose distributions every solver reports (none when left
+    /// out); labels are unique.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(required = false, max_items = 64)]
+    pub quantities: Vec<QuantitySpec>,
+    /// Probabilities of the quantiles reported, each in (0, 1) (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99 when left
+    /// out; filled in only when there are quantities).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false, min_items = 1, max_items = 99, value_type = Vec<f64>)]
+    pub probabilities: Option<Vec<f64>>,
+    /// Surrogate draws of pc, collocation and adaptive solvers for the QoI distributions (20,000 when left out;
+    /// filled in only when there are quantities).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false, minimum = 100, maximum = 1000000, value_type = u64)]
+    pub draws: Option<u64>,
+}
+
+/// One quantity of interest: a statistic of an output over a window of mesh periods, or `dynamic_factor` or
+/// `contact_loss` (which take no statistic).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct QuantitySpec {
+    /// A coordinate, `dte`, `mesh_force`, `dynamic_factor` or `contact_loss`.
+    #[schema(schema_with = schema::quantity_output)]
+    pub output: String,
+    /// `rms`, `peak_to_peak`, `max`, `min` or `max_abs`; required for a series output, refused for
+    /// `dynamic_factor` and `contact_loss`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false, schema_with = schema::statistic)]
+    pub statistic: Option<String>,
+    /// The mesh periods it is taken over (the last 20 %, from floor(0.8 mesh_periods), when left out).
+    #[schema(required = false)]
+    pub window: WindowSpec,
+    /// Thresholds t of the exceedance probabilities P(QoI > t), finite (none when left out).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(required = false, max_items = 64)]
+    pub thresholds: Vec<f64>,
+    /// Unique among the quantities (`rms(dte)`, `dynamic_factor`, ... when left out).
+    #[schema(required = false, min_length = 1, max_length = 64)]
+    pub label: String,
+}
+
+/// A window of whole mesh periods: steps from `from_period * steps_per_period` to `to_period *
+/// steps_per_period`, inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WindowSpec {
+    /// First mesh period, at least 0 and below `to_period`.
+    #[schema(minimum = 0)]
+    pub from_period: u32,
+    /// Last mesh period, at most the job's `mesh_periods`.
+    #[schema(minimum = 1)]
+    pub to_period: u32,
 }
 
 /// The time grid: whole mesh periods, a whole number of steps in each.

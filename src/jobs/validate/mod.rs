@@ -3,6 +3,7 @@
 //! (their checks are in [`uncertain`] and [`solvers`]).
 
 mod checker;
+mod quantities;
 mod solvers;
 mod uncertain;
 
@@ -11,7 +12,7 @@ use serde_json::{Map, Value};
 use std::collections::BTreeMap;
 
 use super::spec::{DistributionSpec, JobSpec, Limits, TimeSpec};
-use crate::model::{Parameter, TimeGrid, COORDINATES};
+use crate::model::{Parameter, TimeGrid, OUTPUTS};
 use crate::uq::Distribution;
 use checker::{kind, Checker};
 
@@ -28,7 +29,8 @@ pub struct FieldError {
 pub const PRESETS: &[&str] = &["guerine2015"];
 
 /// The top-level fields of a spec.
-const FIELDS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
+const FIELDS: &[&str] =
+    &["name", "preset", "model", "time", "uncertain", "solvers", "outputs", "quantities", "probabilities", "draws"];
 /// Longest job name, in characters.
 const MAX_NAME_CHARS: usize = 200;
 /// Most mesh periods, and most steps in each (whatever `max_steps` allows in all).
@@ -76,9 +78,11 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
         germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
     }
     let solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let q = quantities::validate_quantities(&mut c, root, time.mesh_periods);
 
     if c.errors.is_empty() {
-        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs })
+        let (quantities, probabilities, draws) = (q.quantities, q.probabilities, q.draws);
+        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs, quantities, probabilities, draws })
     } else {
         Err(c.errors)
     }
@@ -135,21 +139,21 @@ fn validate_time(c: &mut Checker, root: &Map<String, Value>) -> TimeSpec {
     time
 }
 
-/// The coordinates to report, in the order of Q (all of them when `outputs` is absent).
+/// The outputs to report, in the order of [`OUTPUTS`] (the eight coordinates when `outputs` is absent).
 fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
-    let all: Vec<String> = COORDINATES.iter().map(|s| s.to_string()).collect();
+    let all: Vec<String> = OUTPUTS[..8].iter().map(|s| s.to_string()).collect();
     let Some(v) = root.get("outputs") else { return all };
     let Some(items) = v.as_array() else {
-        c.error("outputs", format!("must be an array of coordinate names, not {}", kind(v)));
+        c.error("outputs", format!("must be an array of output names, not {}", kind(v)));
         return all;
     };
     if items.is_empty() {
-        c.error("outputs", "must name at least one coordinate");
+        c.error("outputs", "must name at least one output");
     }
     let mut out = Vec::new();
     for (i, item) in items.iter().enumerate() {
         match item.as_str() {
-            Some(name) if COORDINATES.contains(&name) => {
+            Some(name) if OUTPUTS.contains(&name) => {
                 if out.iter().any(|o| o == name) {
                     c.error(format!("outputs[{i}]"), format!("{name} is listed twice"));
                 } else {
@@ -158,13 +162,13 @@ fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
             }
             Some(name) => c.error(
                 format!("outputs[{i}]"),
-                format!("unknown coordinate {name:?}; expected one of {}", COORDINATES.join(", ")),
+                format!("unknown output {name:?}; expected one of {}", OUTPUTS.join(", ")),
             ),
             None => c.error(format!("outputs[{i}]"), format!("must be a string, not {}", kind(item))),
         }
     }
-    // Report in the order of Q, whatever order they were asked in.
-    out.sort_by_key(|o| COORDINATES.iter().position(|c| c == o));
+    // Report in the order of Q, then dte and mesh_force, whatever order they were asked in.
+    out.sort_by_key(|o| OUTPUTS.iter().position(|c| c == o));
     out
 }
 

@@ -2,7 +2,7 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::{ModelError, Parameter, ParameterSet};
 use crate::dynamics::{LinearSystem, Schedule};
-use crate::uq::qoi::Mesh;
+use crate::uq::qoi::{Mesh, Output};
 use crate::uq::{ParametricSystem, Smoothness};
 
 /// A generalised coordinate of the gear, in the order of Q.
@@ -10,6 +10,20 @@ pub type Coordinate = usize;
 
 /// The output names of Q's coordinates, in order (m, m, m, m, rad, rad, rad, rad).
 pub const COORDINATES: [&str; 8] = ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22"];
+
+/// Every output name, in report order: the coordinates of Q, then the gear quantities `dte` (m) and
+/// `mesh_force` (N).
+pub const OUTPUTS: [&str; 10] =
+    ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force"];
+
+/// The output of an API name: a coordinate, `dte` or `mesh_force`.
+pub fn output_by_name(name: &str) -> Option<Output> {
+    match name {
+        "dte" => Some(Output::Dte),
+        "mesh_force" => Some(Output::MeshForce),
+        _ => COORDINATES.iter().position(|c| *c == name).map(Output::Coordinate),
+    }
+}
 
 /// The time grid: whole mesh periods, a whole number of steps in each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

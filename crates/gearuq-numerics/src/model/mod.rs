@@ -3,7 +3,9 @@
 mod gear;
 mod params;
 
-pub use gear::{gear_mesh, gear_system, schedule, Coordinate, GearModel, TimeGrid, COORDINATES};
+pub use gear::{
+    gear_mesh, gear_system, output_by_name, schedule, Coordinate, GearModel, TimeGrid, COORDINATES, OUTPUTS,
+};
 pub use params::{Domain, Parameter, ParameterSet, Variability};
 
 /// Why a parameter set does not describe a gear the model can integrate.

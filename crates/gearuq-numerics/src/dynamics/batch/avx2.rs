@@ -57,21 +57,23 @@ fn load(row: &Lanes, h: usize) -> __m256d {
 }
 
 /// Adds step `j`'s weighted powers of `u - reference` into half `h` of its block of the tile (the portable
-/// `add_powers`).
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-fn add_powers(u: &[__m256d; 8], w: __m256d, rf: &[f64; 8], block: &mut Aligned<[[Lanes; 8]; 4]>, h: usize) {
-    let [s1, s2, s3, s4] = &mut block.0;
-    for i in 0..8 {
-        let d = _mm256_sub_pd(u[i], _mm256_set1_pd(rf[i]));
-        let wd = _mm256_mul_pd(w, d);
-        let wd2 = _mm256_mul_pd(wd, d);
-        let (o1, o2, o3, o4) = (load(&s1[i], h), load(&s2[i], h), load(&s3[i], h), load(&s4[i], h));
-        store4(half_mut(&mut s1[i], h), _mm256_add_pd(o1, wd));
-        store4(half_mut(&mut s2[i], h), _mm256_add_pd(o2, wd2));
-        store4(half_mut(&mut s3[i], h), _mm256_fmadd_pd(wd2, d, o3));
-        store4(half_mut(&mut s4[i], h), _mm256_fmadd_pd(_mm256_mul_pd(wd2, d), d, o4));
-    }
+/// `add_powers`). A macro, so that it is always inlined into the step loop (see `avx512`'s).
+macro_rules! add_powers {
+    ($u:expr, $w:expr, $rf:expr, $block:expr, $h:expr) => {{
+        let (u, w, rf, h): (&[__m256d; 8], __m256d, &[f64; 8], usize) = ($u, $w, $rf, $h);
+        let block: &mut Aligned<[[Lanes; 8]; 4]> = $block;
+        let [s1, s2, s3, s4] = &mut block.0;
+        for i in 0..8 {
+            let d = _mm256_sub_pd(u[i], _mm256_set1_pd(rf[i]));
+            let wd = _mm256_mul_pd(w, d);
+            let wd2 = _mm256_mul_pd(wd, d);
+            let (o1, o2, o3, o4) = (load(&s1[i], h), load(&s2[i], h), load(&s3[i], h), load(&s4[i], h));
+            store4(half_mut(&mut s1[i], h), _mm256_add_pd(o1, wd));
+            store4(half_mut(&mut s2[i], h), _mm256_add_pd(o2, wd2));
+            store4(half_mut(&mut s3[i], h), _mm256_fmadd_pd(wd2, d, o3));
+            store4(half_mut(&mut s4[i], h), _mm256_fmadd_pd(_mm256_mul_pd(wd2, d), d, o4));
+        }
+    }};
 }
 
 /// Half `h` of the state of a group into registers: displacements, velocities.
@@ -102,15 +104,16 @@ fn finish(state: &mut State<8>, u: &[__m256d; 8], v: &[__m256d; 8], h: usize) {
 }
 
 /// The dense step (the portable `dense_step`, tile by tile), one half of the lanes after the other; with
-/// `TRACE`, each step's state also goes to `trace`, an extra store that changes no arithmetic.
+/// a non-empty `trace`, each step's state also goes there, an extra store that changes no arithmetic.
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn dense<const TRACE: bool>(
+pub(super) fn dense(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
+    let traced = !trace.is_empty();
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
         let w = load(&state.weight, h);
@@ -144,8 +147,8 @@ pub(super) fn dense<const TRACE: bool>(
                     v[i] = _mm256_sub_pd(_mm256_mul_pd(h2, _mm256_sub_pd(next[i], u[i])), v[i]);
                 }
                 u = next;
-                add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
-                if TRACE {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if traced {
                     for i in 0..8 {
                         store4(half_mut(&mut trace[j - start][i], h), u[i]);
                     }
@@ -170,13 +173,14 @@ fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m256d; 8], h: usize) -> __m256d {
 
 /// The split step (the portable `split_step`, tile by tile), one half of the lanes after the other.
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn split<const TRACE: bool>(
+pub(super) fn split(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
+    let traced = !trace.is_empty();
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
         let w = load(&state.weight, h);
@@ -219,8 +223,8 @@ pub(super) fn split<const TRACE: bool>(
                         u[i] = _mm256_add_pd(u[i], x);
                     }
                 }
-                add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
-                if TRACE {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if traced {
                     for i in 0..8 {
                         store4(half_mut(&mut trace[j - start][i], h), u[i]);
                     }

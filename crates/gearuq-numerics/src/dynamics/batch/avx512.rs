@@ -38,21 +38,24 @@ fn store8(x: &mut [f64; 8], value: __m512d) {
 }
 
 /// Adds step `j`'s weighted powers of `u - reference` into its block of the tile (the portable
-/// `add_powers`).
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn add_powers(u: &[__m512d; 8], w: __m512d, rf: &[f64; 8], block: &mut Aligned<[[Lanes; 8]; 4]>) {
-    let [s1, s2, s3, s4] = &mut block.0;
-    for i in 0..8 {
-        let d = _mm512_sub_pd(u[i], _mm512_set1_pd(rf[i]));
-        let wd = _mm512_mul_pd(w, d);
-        let wd2 = _mm512_mul_pd(wd, d);
-        let (o1, o2, o3, o4) = (load8(&s1[i]), load8(&s2[i]), load8(&s3[i]), load8(&s4[i]));
-        store8(&mut s1[i], _mm512_add_pd(o1, wd));
-        store8(&mut s2[i], _mm512_add_pd(o2, wd2));
-        store8(&mut s3[i], _mm512_fmadd_pd(wd2, d, o3));
-        store8(&mut s4[i], _mm512_fmadd_pd(_mm512_mul_pd(wd2, d), d, o4));
-    }
+/// `add_powers`). A macro, not a function, so that it is always inlined into the step loop: as a function
+/// LLVM stopped inlining it once the loop also held the trace store, and the call cost a third of the time.
+macro_rules! add_powers {
+    ($u:expr, $w:expr, $rf:expr, $block:expr) => {{
+        let (u, w, rf): (&[__m512d; 8], __m512d, &[f64; 8]) = ($u, $w, $rf);
+        let block: &mut Aligned<[[Lanes; 8]; 4]> = $block;
+        let [s1, s2, s3, s4] = &mut block.0;
+        for i in 0..8 {
+            let d = _mm512_sub_pd(u[i], _mm512_set1_pd(rf[i]));
+            let wd = _mm512_mul_pd(w, d);
+            let wd2 = _mm512_mul_pd(wd, d);
+            let (o1, o2, o3, o4) = (load8(&s1[i]), load8(&s2[i]), load8(&s3[i]), load8(&s4[i]));
+            store8(&mut s1[i], _mm512_add_pd(o1, wd));
+            store8(&mut s2[i], _mm512_add_pd(o2, wd2));
+            store8(&mut s3[i], _mm512_fmadd_pd(wd2, d, o3));
+            store8(&mut s4[i], _mm512_fmadd_pd(_mm512_mul_pd(wd2, d), d, o4));
+        }
+    }};
 }
 
 /// The state of a group into registers: displacements, velocities.
@@ -81,16 +84,17 @@ fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
     }
 }
 
-/// The dense step (the portable `dense_step`, tile by tile); with `TRACE`, each step's state also goes to
+/// The dense step (the portable `dense_step`, tile by tile); with a non-empty `trace`, each step's state also goes to
 /// `trace` (one row per step of the tile), an extra store that changes no arithmetic.
 #[target_feature(enable = "avx512f")]
-pub(super) fn dense<const TRACE: bool>(
+pub(super) fn dense(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
+    let traced = !trace.is_empty();
     let (mut u, mut v) = load_state(state);
     let w = load8(&state.weight);
     let Tile { start, reference, half_a2, .. } = tile;
@@ -123,8 +127,8 @@ pub(super) fn dense<const TRACE: bool>(
                 v[i] = _mm512_sub_pd(_mm512_mul_pd(h2, _mm512_sub_pd(next[i], u[i])), v[i]);
             }
             u = next;
-            add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
-            if TRACE {
+            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);
                 }
@@ -147,13 +151,14 @@ fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
 
 /// The split step (the portable `split_step`, tile by tile).
 #[target_feature(enable = "avx512f")]
-pub(super) fn split<const TRACE: bool>(
+pub(super) fn split(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
+    let traced = !trace.is_empty();
     let (mut u, mut v) = load_state(state);
     let w = load8(&state.weight);
     let Tile { start, reference, half_a2, .. } = tile;
@@ -194,8 +199,8 @@ pub(super) fn split<const TRACE: bool>(
                 v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
                 u[i] = _mm512_add_pd(u[i], increment[i]);
             }
-            add_powers(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
-            if TRACE {
+            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);
                 }

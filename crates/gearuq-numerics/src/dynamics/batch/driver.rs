@@ -211,7 +211,7 @@ fn run_batch<const N: usize>(
         };
         for (g, group) in groups.iter_mut().enumerate() {
             if traced {
-                group_tile::<N, true>(group, tile, &mut lane_sums, &mut trace, kernel);
+                group_tile(group, tile, &mut lane_sums, &mut trace, kernel);
                 let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
                 for (offset, row) in trace[..tile_end - tile_start].iter().enumerate() {
                     let point = tile_start + 1 + offset;
@@ -220,7 +220,7 @@ fn run_batch<const N: usize>(
                     }
                 }
             } else {
-                group_tile::<N, false>(group, tile, &mut lane_sums, &mut trace, kernel);
+                group_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
             }
         }
         for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
@@ -255,9 +255,9 @@ fn run_batch<const N: usize>(
 }
 
 /// One tile of one group in `kernel`: the gear's size gets the hot loop compiled per instruction set, other
-/// sizes the portable build. With `TRACE` each step's state also goes to `trace`.
+/// sizes the portable build. With a non-empty `trace` each step's state also goes there.
 #[inline(always)]
-fn group_tile<const N: usize, const TRACE: bool>(
+fn group_tile<const N: usize>(
     group: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut Vec<Aligned<[[Lanes; N]; 4]>>,
@@ -272,14 +272,14 @@ fn group_tile<const N: usize, const TRACE: bool>(
             let trace8 = (trace as &mut dyn std::any::Any).downcast_mut::<Vec<Coords<8>>>().expect("same N");
             let Tile { segments, start, end, half_a2, .. } = tile;
             let tile8 = Tile { segments, start, end, reference: ref8, half_a2 };
-            tile_eight::<TRACE>(eight, tile8, lanes8, trace8, kernel)
+            tile_eight(eight, tile8, lanes8, trace8, kernel)
         }
-        None => portable_tile::<N, TRACE>(group, tile, lane_sums, trace, kernel),
+        None => portable_tile::<N>(group, tile, lane_sums, trace, kernel),
     }
 }
 
 /// [`portable::tile`] for N = 8, in the vector kernel of `kernel` if this CPU has it.
-fn tile_eight<const TRACE: bool>(
+fn tile_eight(
     g: &mut Group<8>,
     tile: Tile<'_, 8>,
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
@@ -294,24 +294,24 @@ fn tile_eight<const TRACE: bool>(
             let Group { ops, state, .. } = g;
             match (kernel, ops) {
                 // SAFETY: `avx512::dense` needs nothing but AVX-512F, which `supported` has found on this CPU.
-                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense::<TRACE>(d, state, tile, lane_sums, trace) },
+                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx512::split` needs nothing but AVX-512F, found on this CPU just above.
-                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split::<TRACE>(s, state, tile, lane_sums, trace) },
+                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split(s, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::dense` needs nothing but AVX2 and FMA, which `supported` has found on this CPU.
-                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense::<TRACE>(d, state, tile, lane_sums, trace) },
+                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
-                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split::<TRACE>(s, state, tile, lane_sums, trace) },
+                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums, trace) },
                 (Kernel::PortableFma | Kernel::Portable, _) => unreachable!("a vector kernel"),
             }
             return;
         }
     }
-    portable_tile::<8, TRACE>(g, tile, lane_sums, trace, kernel)
+    portable_tile::<8>(g, tile, lane_sums, trace, kernel)
 }
 
 /// [`portable::tile`], in its FMA build when `kernel` asks for it (or a vector kernel was asked for: they all
 /// need FMA) and this CPU has FMA.
-fn portable_tile<const N: usize, const TRACE: bool>(
+fn portable_tile<const N: usize>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
@@ -321,9 +321,9 @@ fn portable_tile<const N: usize, const TRACE: bool>(
     #[cfg(target_arch = "x86_64")]
     if kernel != Kernel::Portable && Kernel::PortableFma.supported() {
         // SAFETY: `portable::tile_fma` needs nothing but FMA, which `supported` has just found on this CPU.
-        unsafe { portable::tile_fma::<N, TRACE>(g, tile, lane_sums, trace) };
+        unsafe { portable::tile_fma::<N>(g, tile, lane_sums, trace) };
         return;
     }
     let _ = kernel; // (only x86-64 has two builds)
-    portable::tile::<N, TRACE>(g, tile, lane_sums, trace)
+    portable::tile::<N>(g, tile, lane_sums, trace)
 }

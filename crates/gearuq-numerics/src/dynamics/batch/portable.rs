@@ -10,15 +10,16 @@
 use super::driver::{Segment, Tile};
 use super::lanes::{Aligned, Coords, Dense, Group, Lanes, Ops, SplitLanes, LANES};
 
-/// One tile of one group, segment by segment; with `TRACE`, each step's state also goes to `trace` (one row
+/// One tile of one group, segment by segment; with a non-empty `trace`, each step's state also goes to `trace` (one row
 /// per step of the tile), a copy that changes no arithmetic.
 #[inline(always)]
-pub(super) fn tile<const N: usize, const TRACE: bool>(
+pub(super) fn tile<const N: usize>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
     trace: &mut [Coords<N>],
 ) {
+    let traced = !trace.is_empty();
     let Group { ops, state, .. } = g;
     let (mut u, mut v) = (state.u.0, state.v.0);
     let w = state.weight.0;
@@ -32,7 +33,7 @@ pub(super) fn tile<const N: usize, const TRACE: bool>(
                 Ops::Split(s) => split_step(s, seg, &mut u, &mut v, half_a2),
             }
             add_powers(&u, &w, rf, block);
-            if TRACE {
+            if traced {
                 trace[steps.start - start + k].0 = u;
             }
         }
@@ -52,13 +53,13 @@ pub(super) fn tile<const N: usize, const TRACE: bool>(
 /// `vfmadd`. Callers check the CPU first (`portable_tile` in [`super::driver`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
-pub(super) fn tile_fma<const N: usize, const TRACE: bool>(
+pub(super) fn tile_fma<const N: usize>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
     trace: &mut [Coords<N>],
 ) {
-    self::tile::<N, TRACE>(g, tile, lane_sums, trace)
+    self::tile::<N>(g, tile, lane_sums, trace)
 }
 
 /// Adds one point's weighted powers of `u - reference` into its block of the tile.

@@ -63,7 +63,7 @@ impl Accumulator {
     #[inline]
     pub fn add(&mut self, y: f64) {
         self.steps += 1;
-        self.sum_squares = y.mul_add(y, self.sum_squares);
+        self.sum_squares += y * y;
         self.max = self.max.max(y);
         self.min = self.min.min(y);
         self.max_abs = self.max_abs.max(y.abs());

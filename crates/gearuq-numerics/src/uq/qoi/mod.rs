@@ -50,9 +50,11 @@ impl Mesh {
     /// The dynamic transmission error `L^T q` of the dynamic component `q`.
     #[inline]
     pub fn dte(&self, q: &[f64]) -> f64 {
+        // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call a
+        // software fma where the build has no FMA.
         let mut sum = 0.0;
         for (l, x) in self.line.iter().zip(q) {
-            sum = l.mul_add(*x, sum);
+            sum += l * x;
         }
         sum
     }

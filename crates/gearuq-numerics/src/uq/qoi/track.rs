@@ -3,7 +3,7 @@
 
 use std::ops::RangeInclusive;
 
-use super::{Accumulator, Mesh, Output, Qoi};
+use super::{Accumulator, Mesh, Output, Qoi, Quantity};
 use crate::dynamics::batch::{Observed, LANES};
 use crate::dynamics::Schedule;
 use crate::uq::statistics::PowerSums;
@@ -48,6 +48,16 @@ pub(crate) struct Tracker<'a> {
     /// `accumulators[run * qois + k]`.
     accumulators: Vec<Accumulator>,
     values: Vec<f64>,
+    /// Each group's meshes in lane form, built on first use.
+    lanes: Vec<Option<LaneMesh>>,
+}
+
+/// A group's meshes side by side: entry l of each array is lane l's.
+struct LaneMesh {
+    line: Vec<[f64; LANES]>,
+    stiffness: Vec<[f64; LANES]>,
+    static_deflection: [f64; LANES],
+    static_force: [f64; LANES],
 }
 
 impl<'a> Tracker<'a> {
@@ -63,6 +73,7 @@ impl<'a> Tracker<'a> {
             meshes,
             accumulators,
             values: vec![0.0; what.outputs.len()],
+            lanes: Vec::new(),
         }
     }
 
@@ -91,14 +102,58 @@ impl<'a> Tracker<'a> {
     }
 
     /// Adds one group's lanes at a point, as the batch stepper reports them; `runs[b]` maps the batch's
-    /// system b to this tracker's run.
+    /// system b to this tracker's run. The mesh quantities are formed lane by lane, in the order
+    /// [`Mesh::dte`] uses, so they equal [`Tracker::observe`]'s bit for bit.
     pub(crate) fn observe_lanes<const N: usize>(&mut self, seen: Observed<'_, N>, runs: &[usize]) {
-        let mut q = [0.0; N];
-        for l in 0..seen.used.min(LANES) {
-            for (i, x) in q.iter_mut().enumerate() {
-                *x = seen.lanes[i][l];
+        let used = seen.used.min(LANES);
+        let group = &runs[seen.first..seen.first + used];
+        if lane_mesh::<N>(&mut self.lanes, &self.meshes, seen.first / LANES, group).is_none() {
+            let mut q = [0.0; N];
+            for (l, &run) in group.iter().enumerate() {
+                for (i, x) in q.iter_mut().enumerate() {
+                    *x = seen.lanes[i][l];
+                }
+                self.observe(run, seen.point, &q);
             }
-            self.observe(runs[seen.first + l], seen.point, &q);
+            return;
+        }
+        let mesh = self.lanes[seen.first / LANES].as_ref().expect("built above");
+        let level = self.schedule.level(seen.point);
+        let mut dte = [0.0; LANES];
+        for (row, q) in mesh.line.iter().zip(seen.lanes.iter()) {
+            for l in 0..LANES {
+                dte[l] += row[l] * q[l];
+            }
+        }
+        let stiffness = mesh.stiffness[level];
+        let value = |output: Output, l: usize| match output {
+            Output::Coordinate(i) => seen.lanes[i][l],
+            Output::Dte => dte[l],
+            Output::MeshForce => stiffness[l] * (dte[l] + mesh.static_deflection[l]),
+        };
+        let o = self.what.outputs.len();
+        if o > 0 {
+            let reference = &self.what.reference[seen.point * o..(seen.point + 1) * o];
+            for (l, &run) in group.iter().enumerate() {
+                for (y, &output) in self.values.iter_mut().zip(self.what.outputs) {
+                    *y = value(output, l);
+                }
+                self.sums.add_point(seen.point, &self.values, reference, self.weights[run]);
+            }
+        }
+        let k = self.what.qois.len();
+        for (c, qoi) in self.what.qois.iter().enumerate() {
+            if seen.point < qoi.window.first || seen.point > qoi.window.last {
+                continue;
+            }
+            for (l, &run) in group.iter().enumerate() {
+                let acc = &mut self.accumulators[run * k + c];
+                match qoi.quantity {
+                    Quantity::Statistic { output, .. } => acc.add(value(output, l)),
+                    Quantity::DynamicFactor => acc.add(value(Output::MeshForce, l) / mesh.static_force[l]),
+                    Quantity::ContactLoss => acc.add_contact(dte[l] + mesh.static_deflection[l] < 0.0),
+                }
+            }
         }
     }
 
@@ -112,4 +167,33 @@ impl<'a> Tracker<'a> {
         let k = self.what.qois.len();
         self.accumulators[run * k..(run + 1) * k].iter().map(|a| a.value())
     }
+}
+
+/// The meshes of group `g` (its runs `group`) in lane form, built on first use; None if a run has none.
+fn lane_mesh<'l, const N: usize>(
+    lanes: &'l mut Vec<Option<LaneMesh>>,
+    meshes: &[Option<Mesh>],
+    g: usize,
+    group: &[usize],
+) -> Option<&'l LaneMesh> {
+    if lanes.len() <= g {
+        lanes.resize_with(g + 1, || None);
+    }
+    if lanes[g].is_none() {
+        let meshes: Option<Vec<&Mesh>> = group.iter().map(|&r| meshes[r].as_ref()).collect();
+        let meshes = meshes?;
+        let levels = meshes[0].stiffness.len();
+        if meshes.iter().any(|m| m.line.len() != N || m.stiffness.len() != levels) {
+            return None;
+        }
+        let lane =
+            |f: &dyn Fn(&Mesh) -> f64| -> [f64; LANES] { std::array::from_fn(|l| meshes.get(l).map_or(0.0, |m| f(m))) };
+        lanes[g] = Some(LaneMesh {
+            line: (0..N).map(|i| lane(&|m| m.line[i])).collect(),
+            stiffness: (0..levels).map(|v| lane(&|m| m.stiffness[v])).collect(),
+            static_deflection: lane(&|m| m.static_deflection),
+            static_force: lane(&|m| m.static_force),
+        });
+    }
+    lanes[g].as_ref()
 }
