@@ -7,7 +7,9 @@
 use rayon::prelude::*;
 
 use super::basis::Basis;
-use super::qoi::{draw_germs, rule_moments, rule_probability, surrogate_summaries, Accumulator, Mesh, Qoi, Request};
+use super::qoi::{
+    draw_germs, rule_moments, rule_probability, surrogate_summaries, Accumulator, Mesh, Output, Qoi, Quantity, Request,
+};
 use super::quadrature::TensorRule;
 use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::statistics::{Moments, PowerSums};
@@ -182,9 +184,37 @@ impl<'a> PcQuantities<'a> {
         out.quantities = surrogate_summaries(&self.request, &moments, &draws);
     }
 
+    /// Where the mesh does not depend on the germs, each QoI's per-step value is linear in the modes: its
+    /// coefficients at every step of its window (`(step - first) * modes + m`), so that a draw costs one dot
+    /// product of the basis per step.
+    fn coefficients(&self, qoi: &Qoi, mesh: &Mesh) -> Vec<f64> {
+        let (first, n, nb) = (self.window.expect("a window").0, self.problem.system.dof(), self.basis.len());
+        let size = nb * n;
+        let mut out = Vec::with_capacity(qoi.window.len() * nb);
+        for j in qoi.window.first..=qoi.window.last {
+            let u = &self.window_modes[(j - first) * size..(j - first + 1) * size];
+            let k = mesh.stiffness[self.problem.schedule.level(j)];
+            for m in 0..nb {
+                let mode = &u[m * n..(m + 1) * n];
+                let constant = if m == 0 { mesh.static_deflection } else { 0.0 };
+                out.push(match qoi.quantity {
+                    Quantity::Statistic { output: Output::Coordinate(i), .. } => mode[i],
+                    Quantity::Statistic { output: Output::Dte, .. } => mesh.dte(mode),
+                    Quantity::Statistic { output: Output::MeshForce, .. } => k * (mesh.dte(mode) + constant),
+                    Quantity::DynamicFactor => k * (mesh.dte(mode) + constant) / mesh.static_force,
+                    Quantity::ContactLoss => mesh.dte(mode) + constant,
+                });
+            }
+        }
+        out
+    }
+
     /// The first `wanted` QoIs of the expansion at the request's seeded draws, per QoI.
     fn draw(&self, wanted: usize) -> Vec<Vec<f64>> {
         let Some((first, last)) = self.window else { return vec![Vec::new(); wanted] };
+        if let (true, Some(mesh)) = (self.fixed_mesh, self.nominal_mesh.as_ref()) {
+            return self.draw_linear(wanted, mesh);
+        }
         let size = self.basis.len() * self.problem.system.dof();
         let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
         let qois = &self.qois[..wanted];
@@ -222,6 +252,36 @@ impl<'a> PcQuantities<'a> {
                     accs.iter().map(Accumulator::value).collect()
                 },
             )
+            .collect();
+        (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
+    }
+
+    /// [`PcQuantities::draw`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`].
+    fn draw_linear(&self, wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
+        let nb = self.basis.len();
+        let qois = &self.qois[..wanted];
+        let tables: Vec<Vec<f64>> = qois.iter().map(|q| self.coefficients(q, mesh)).collect();
+        let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
+        let per_draw: Vec<Vec<f64>> = germs
+            .par_iter()
+            .map(|xi| {
+                let psi = self.basis.eval(xi);
+                qois.iter()
+                    .zip(&tables)
+                    .map(|(qoi, table)| {
+                        let mut acc = Accumulator::new(*qoi);
+                        for row in table.chunks_exact(nb) {
+                            let y: f64 = row.iter().zip(&psi).map(|(c, p)| c * p).sum();
+                            if qoi.quantity == Quantity::ContactLoss {
+                                acc.add_contact(y < 0.0);
+                            } else {
+                                acc.add(y);
+                            }
+                        }
+                        acc.value()
+                    })
+                    .collect()
+            })
             .collect();
         (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
     }

@@ -17,9 +17,11 @@ pub(super) struct Global {
     /// Probability of excluded boxes.
     pub(super) excluded: f64,
     /// The divergence bound B.
-    bound: f64,
+    /// The divergence bound of each column group (see [`Context::group`]).
+    bounds: Vec<f64>,
     /// Largest |d| met at a node of the outer band so far.
-    peak: f64,
+    /// The peak deviation at outer nodes, per column group.
+    peak: Vec<f64>,
 }
 
 impl Global {
@@ -39,14 +41,16 @@ impl Global {
             s2: vec![0.0; ctx.entries],
             tail: (1.0 - total_box).max(0.0),
             excluded: 0.0,
-            bound: ctx.bound,
-            peak: 0.0,
+            bounds: ctx.bounds.clone(),
+            peak: vec![0.0; ctx.bounds.len()],
         }
     }
 
     /// Adds a new leaf's weighted moments to the sums and its outer-band deviation to the peak.
     pub(super) fn add(&mut self, leaf: &Leaf) {
-        self.peak = self.peak.max(leaf.peak);
+        for (p, l) in self.peak.iter_mut().zip(&leaf.peak) {
+            *p = p.max(*l);
+        }
         for e in 0..self.s1.len() {
             self.s1[e] += leaf.probability * leaf.k1[e] as f64;
             self.s2[e] += leaf.probability * leaf.k2[e] as f64;
@@ -62,9 +66,10 @@ impl Global {
     }
 
     /// Pointwise bounds the unresolved mass adds to E1 and E2.
-    fn unresolved(&self) -> (f64, f64) {
-        let t = TAIL_FACTOR * self.peak;
-        (self.tail * t + self.excluded * self.bound, self.tail * t * t + self.excluded * self.bound * self.bound)
+    fn unresolved(&self, group: usize) -> (f64, f64) {
+        let t = TAIL_FACTOR * self.peak[group];
+        let bound = self.bounds[group];
+        (self.tail * t + self.excluded * bound, self.tail * t * t + self.excluded * bound * bound)
     }
 }
 
@@ -87,9 +92,9 @@ pub(super) struct Assessment {
 pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
     let entries = ctx.entries;
     let outputs = ctx.columns;
-    let (u1, u2) = global.unresolved();
-    let mut e1: Vec<f64> = vec![u1; entries];
-    let mut e2: Vec<f64> = vec![u2; entries];
+    let unresolved: Vec<(f64, f64)> = (0..ctx.bounds.len()).map(|g| global.unresolved(g)).collect();
+    let mut e1: Vec<f64> = (0..entries).map(|e| unresolved[ctx.group(e % outputs)].0).collect();
+    let mut e2: Vec<f64> = (0..entries).map(|e| unresolved[ctx.group(e % outputs)].1).collect();
     const CHUNK: usize = 8192;
     e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
         let offset = c * CHUNK;
@@ -112,6 +117,7 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let mut std_weight = vec![0.0; entries];
     for e in 0..entries {
         let o = e % outputs;
+        let (u1, u2) = unresolved[ctx.group(o)];
         let m = global.s1[e];
         mean[e] = ctx.reference[e] + m;
         let var = (global.s2[e] - m * m).max(0.0);

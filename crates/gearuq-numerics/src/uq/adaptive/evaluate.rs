@@ -29,8 +29,8 @@ pub(super) struct Leaf {
     pub(super) per_germ: Vec<(f64, f64)>,
     /// Share of the error estimate.
     pub(super) indicator: f64,
-    /// Largest |d| at any node of the outer band of a Gaussian germ.
-    pub(super) peak: f64,
+    /// Largest |d| at any node of the outer band of a Gaussian germ, per column group.
+    pub(super) peak: Vec<f64>,
     /// The tracked QoIs' values at every node, node-major (empty when none are tracked).
     pub(super) qoi_values: Vec<f64>,
 }
@@ -61,7 +61,7 @@ struct Acc {
     qoi: Vec<(usize, Vec<f64>)>,
     failures: Vec<Failure>,
     runs: u64,
-    peak: f64,
+    peak: Vec<f64>,
 }
 
 impl Context<'_> {
@@ -74,7 +74,7 @@ impl Context<'_> {
         let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
         let count = NODES.pow(dim as u32);
         let entries = self.entries;
-        let fresh = || Acc::new(entries, dim);
+        let fresh = || Acc::new(entries, dim, self.bounds.len());
         let acc = (0..count)
             .into_par_iter()
             .with_min_len(4)
@@ -112,7 +112,7 @@ impl Context<'_> {
             acc.failures.push(Failure { index: index as u64, values, reason });
             return;
         }
-        acc.add_trajectory(&self.reference, wk, &gk, outer);
+        acc.add_trajectory(self, wk, &gk, outer);
     }
 }
 
@@ -180,7 +180,7 @@ fn node_failure(e: DynamicsError) -> String {
 
 impl Acc {
     /// Empty sums for `entries` values and `dim` germs.
-    fn new(entries: usize, dim: usize) -> Self {
+    fn new(entries: usize, dim: usize, groups: usize) -> Self {
         Acc {
             k1: vec![0.0; entries],
             k2: vec![0.0; entries],
@@ -191,13 +191,14 @@ impl Acc {
             qoi: Vec::new(),
             failures: Vec::new(),
             runs: 0,
-            peak: 0.0,
+            peak: vec![0.0; groups],
         }
     }
 
     /// Turns the trajectory in `buffer` into deviations from `reference` and adds them with the node's Kronrod
     /// weight `wk` and Gauss-in-one-germ weights `gk`; `outer` nodes also raise the peak deviation.
-    fn add_trajectory(&mut self, reference: &[f64], wk: f64, gk: &[f64], outer: bool) {
+    fn add_trajectory(&mut self, ctx: &Context, wk: f64, gk: &[f64], outer: bool) {
+        let reference = &ctx.reference;
         // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call
         // a software fma.
         let Acc { k1, k2, g1, g2, buffer, peak, .. } = self;
@@ -208,7 +209,16 @@ impl Acc {
             *b += wk * d * d;
         }
         if outer {
-            *peak = buffer.iter().fold(*peak, |m, d| m.max(d.abs()));
+            if peak.len() == 1 {
+                peak[0] = buffer.iter().fold(peak[0], |m, d| m.max(d.abs()));
+            } else {
+                // Derived columns are in other units (N for the mesh force): each keeps its own peak.
+                let columns = ctx.columns;
+                for (e, d) in buffer.iter().enumerate() {
+                    let g = ctx.group(e % columns);
+                    peak[g] = peak[g].max(d.abs());
+                }
+            }
         }
         for (m, &g) in gk.iter().enumerate() {
             if g != 0.0 {
@@ -236,7 +246,9 @@ impl Acc {
         self.failures.extend(b.failures);
         self.qoi.extend(b.qoi);
         self.runs += b.runs;
-        self.peak = self.peak.max(b.peak);
+        for (p, q) in self.peak.iter_mut().zip(&b.peak) {
+            *p = p.max(*q);
+        }
     }
 
     /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a

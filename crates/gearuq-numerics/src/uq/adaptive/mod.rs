@@ -43,7 +43,7 @@ mod report;
 
 use rayon::prelude::*;
 
-use super::qoi::{Qoi, Request};
+use super::qoi::{Output, Qoi, Request};
 use super::quadrature::KRONROD_NODES;
 use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
@@ -117,6 +117,9 @@ struct Context<'a> {
     request: Request,
     /// The QoIs each node evaluates ([`Request::tracked_qois`]).
     qois: Vec<Qoi>,
+    /// The divergence bound of each column group: the coordinates share `bound`, each derived column has its
+    /// own, in its units (see [`Context::group`]).
+    bounds: Vec<f64>,
     /// Deterministic runs per box: `15^d`.
     per_box: u64,
     /// The integrator's divergence bound B, from the nominal system.
@@ -146,6 +149,21 @@ impl<'a> Context<'a> {
         }
         let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
         let nominal_rms = nominal_rms(&reference, outputs, points);
+        // A derived column's bound: the coordinates' bound through the line of action (and the stiffness).
+        let values = problem.values_at(&vec![0.0; dim]);
+        let mesh = problem.system.mesh(&values, &nominal);
+        let derived_bounds: Vec<f64> = request
+            .outputs
+            .iter()
+            .map(|o| {
+                let line = mesh.as_ref().map_or(1.0, |m| m.line.iter().map(|l| l.abs()).sum::<f64>());
+                let k = mesh.as_ref().map_or(1.0, |m| m.stiffness.iter().fold(0.0_f64, |a, &b| a.max(b.abs())));
+                match o {
+                    Output::MeshForce => bound * line * k,
+                    _ => bound * line,
+                }
+            })
+            .collect();
         Ok(Context {
             problem,
             settings,
@@ -153,6 +171,7 @@ impl<'a> Context<'a> {
             reference,
             entries: points * outputs,
             columns: outputs,
+            bounds: std::iter::once(bound).chain(derived_bounds).collect(),
             qois: request.tracked_qois(),
             request,
             per_box: NODES.pow(dim as u32) as u64,
@@ -163,6 +182,17 @@ impl<'a> Context<'a> {
 
     /// Whether a broken box of probability `p` is too light to matter: charged the bound B, it would move the
     /// estimate by less than a hundredth of the tolerance.
+    /// The group of column `c`: 0 for every coordinate column, 1 + k for derived column k, each with its own
+    /// peak and divergence bound in the unresolved mass.
+    fn group(&self, c: usize) -> usize {
+        let coordinates = self.problem.outputs.len();
+        if c < coordinates {
+            0
+        } else {
+            1 + c - coordinates
+        }
+    }
+
     fn negligible(&self, p: f64) -> bool {
         let b = self.bound / self.nominal_rms;
         p * b < 0.01 * self.settings.tolerance && p.sqrt() * b < 0.01 * self.settings.tolerance
