@@ -276,6 +276,53 @@ mod tests {
     }
 
     #[test]
+    fn quantities_get_defaults_and_their_problems_are_listed_with_paths() {
+        let spec = validate_value(&json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } }],
+            "solvers": [{ "method": "pc", "order": 2 }],
+            "outputs": ["mesh_force", "dte", "x1"],
+            "quantities": [{ "output": "dte", "statistic": "rms" },
+                           { "output": "dynamic_factor", "window": { "from_period": 50, "to_period": 100 }, "thresholds": [1.5], "label": "DF" }]
+        }), &Limits::default()).unwrap();
+        assert_eq!(spec.outputs, ["x1", "dte", "mesh_force"]);
+        assert_eq!(spec.quantities[0].label, "rms(dte)");
+        assert_eq!(spec.quantities[0].window, crate::jobs::WindowSpec { from_period: 80, to_period: 100 });
+        assert_eq!(spec.quantities[1].label, "DF");
+        assert_eq!(spec.probabilities.as_deref(), Some(&crate::uq::qoi::DEFAULT_PROBABILITIES[..]));
+        assert_eq!(spec.draws, Some(20_000));
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } }],
+            "solvers": [{ "method": "pc", "order": 2 }],
+            "outputs": ["dtee"],
+            "quantities": [{ "output": "dte", "statistic": "mean" }, { "output": "contact_loss", "statistic": "max" },
+                           { "output": "x1" }, { "output": "speed", "statistic": "rms" },
+                           { "output": "dte", "statistic": "rms", "window": { "from_period": 10, "to_period": 101 } },
+                           { "output": "dte", "statistic": "rms", "window": { "from_period": 60, "to_period": 60 }, "label": "e" },
+                           { "output": "dte", "statistic": "rms", "thresholds": ["x"], "label": "t" },
+                           { "output": "x1", "statistic": "max", "label": "same" }, { "output": "x2", "statistic": "max", "label": "same" }],
+            "probabilities": [0, 0.5, 1],
+            "draws": 3
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        for expected in [
+            "outputs[0]",
+            "quantities[0].statistic",
+            "quantities[1].statistic",
+            "quantities[2].statistic",
+            "quantities[3].output",
+            "quantities[4].window.to_period",
+            "quantities[5].window",
+            "quantities[6].thresholds[0]",
+            "quantities[8].label",
+            "probabilities[0]",
+            "probabilities[2]",
+            "draws",
+        ] {
+            assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
     fn oversized_jobs_name_the_limit() {
         let e = errors(json!({
             "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.1 } }],
