@@ -15,10 +15,14 @@ use clap::Args;
 
 use crate::dynamics::batch::{active_isa, Isa};
 use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
+use crate::uq::qoi::{Output, Qoi, Quantity, Request, Statistic, Wanted, Window};
 use crate::uq::{self, Problem, Unattended};
 
 /// Flops of one sample-step of the batch kernel (see the module doc).
 pub const FLOPS_PER_SAMPLE_STEP: f64 = 247.0;
+
+/// Surrogate draws of the QoI row (the target: under 0.2 s on 2 cores).
+const QOI_DRAWS: u64 = 20_000;
 
 /// Options of `gearuq bench`.
 #[derive(Debug, Clone, Args)]
@@ -97,6 +101,38 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             };
             rows.push(Row { method: solver.label().to_string(), size, seconds: best, sample_steps, flops, threads });
         }
+    }
+    // The QoI row: pc-8 with 20,000 draws of its expansion's rms(dte) over the default window (the solve
+    // included: the draws are what it adds).
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let window = Window::default_for(spec.time.mesh_periods, spec.time.steps_per_period);
+        let quantity = Quantity::Statistic { output: Output::Dte, statistic: Statistic::Rms };
+        let request = Request {
+            quantities: vec![Wanted { qoi: Qoi { quantity, window }, thresholds: Vec::new() }],
+            draws: QOI_DRAWS,
+            ..Request::default()
+        };
+        let mut best = f64::INFINITY;
+        for _ in 0..args.repeat.max(1) {
+            let began = Instant::now();
+            let out = pool.install(|| uq::solve_with(&problem, &uq::Method::Pc { order: 8 }, &request, &Unattended));
+            best = best.min(began.elapsed().as_secs_f64());
+            if let Err(e) = out {
+                eprintln!("pc-8 rms(dte): {e}");
+                return std::process::ExitCode::from(1);
+            }
+        }
+        let draw_steps = QOI_DRAWS as f64 * window.len() as f64;
+        rows.push(Row {
+            method: "pc-8 rms(dte)".into(),
+            size: format!("{QOI_DRAWS} draws x {} steps", window.len()),
+            seconds: best,
+            sample_steps: draw_steps,
+            // A draw-step is one dot product of the 9 basis values: 18 flops.
+            flops: draw_steps * 18.0,
+            threads,
+        });
     }
     println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
     println!("batch kernel: {} (GEARUQ_SIMD={})", active_isa().describe(), Isa::CHOICES.replace(", ", "|"));
