@@ -153,6 +153,9 @@ impl GearConfig {
             uncertain,
             solvers: vec![SolverSpec::Collocation { nodes: 1, label: SOLVER_LABEL.to_string() }],
             outputs: coordinates,
+            quantities: Vec::new(),
+            probabilities: None,
+            draws: None,
         }
     }
 }

@@ -5,13 +5,14 @@ use rayon::prelude::*;
 
 use super::{Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::trajectory::trajectory;
-use crate::dynamics::DynamicsError;
+use crate::dynamics::{DynamicsError, LinearSystem};
+use crate::uq::qoi::evaluate;
 use crate::uq::quadrature::kronrod_interval;
 use crate::uq::sampling::Failure;
 use crate::uq::{system_at, Control, Distribution, SolveError};
 
 /// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
-type IntervalRule = Vec<(f64, f64, f64)>;
+pub(super) type IntervalRule = Vec<(f64, f64, f64)>;
 
 /// An evaluated element: its box, probability, Kronrod moments and per-germ Gauss-Kronrod differences.
 pub(super) struct Leaf {
@@ -28,8 +29,10 @@ pub(super) struct Leaf {
     pub(super) per_germ: Vec<(f64, f64)>,
     /// Share of the error estimate.
     pub(super) indicator: f64,
-    /// Largest |d| at any node of the outer band of a Gaussian germ.
-    pub(super) peak: f64,
+    /// Largest |d| at any node of the outer band of a Gaussian germ, per column group.
+    pub(super) peak: Vec<f64>,
+    /// The tracked QoIs' values at every node, node-major (empty when none are tracked).
+    pub(super) qoi_values: Vec<f64>,
 }
 
 /// An element that could not be used: a node diverged.
@@ -52,9 +55,13 @@ struct Acc {
     g1: Vec<Vec<f64>>,
     g2: Vec<Vec<f64>>,
     buffer: Vec<f64>,
+    /// The whole state of a tracked node's run (`points * dof`).
+    full: Vec<f64>,
+    /// Tracked nodes' QoI values, by node index.
+    qoi: Vec<(usize, Vec<f64>)>,
     failures: Vec<Failure>,
     runs: u64,
-    peak: f64,
+    peak: Vec<f64>,
 }
 
 impl Context<'_> {
@@ -67,7 +74,7 @@ impl Context<'_> {
         let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
         let count = NODES.pow(dim as u32);
         let entries = self.entries;
-        let fresh = || Acc::new(entries, dim);
+        let fresh = || Acc::new(entries, dim, self.bounds.len());
         let acc = (0..count)
             .into_par_iter()
             .with_min_len(4)
@@ -95,20 +102,55 @@ impl Context<'_> {
         let values = self.problem.values_at(&xi);
         acc.runs += 1;
         let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
-            trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
-                .map_err(node_failure)
+            if self.request.is_empty() {
+                return trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
+                    .map_err(node_failure);
+            }
+            self.run_tracked(&sys, &values, index, acc)
         });
         if let Err(reason) = outcome {
             acc.failures.push(Failure { index: index as u64, values, reason });
             return;
         }
-        acc.add_trajectory(&self.reference, wk, &gk, outer);
+        acc.add_trajectory(self, wk, &gk, outer);
+    }
+}
+
+impl Context<'_> {
+    /// A node's run when derived outputs or QoIs are asked: the whole state is recorded, the assessed columns
+    /// (the chosen coordinates, then the derived outputs) are copied out of it, and the node's QoIs are kept.
+    fn run_tracked(&self, sys: &LinearSystem, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
+        let schedule = self.problem.schedule;
+        let n = sys.dof();
+        let all: Vec<usize> = (0..n).collect();
+        acc.full.resize(schedule.points() * n, 0.0);
+        trajectory(sys, schedule, &self.plan, &all, &mut acc.full).map_err(node_failure)?;
+        let mesh = self.problem.system.mesh(values, sys);
+        let columns = self.columns;
+        for j in 0..schedule.points() {
+            let q = &acc.full[j * n..(j + 1) * n];
+            let row = &mut acc.buffer[j * columns..(j + 1) * columns];
+            let picked = self.problem.outputs.len();
+            for (x, &i) in row.iter_mut().zip(self.problem.outputs) {
+                *x = q[i];
+            }
+            for (x, output) in row[picked..].iter_mut().zip(&self.request.outputs) {
+                *x = output.value(mesh.as_ref(), schedule.level(j), q);
+            }
+        }
+        let qois = self
+            .qois
+            .iter()
+            .map(|qoi| evaluate(qoi, mesh.as_ref(), schedule, &acc.full).map_err(|e| e.to_string()))
+            .collect::<Result<Vec<f64>, String>>()?;
+        acc.qoi.push((index, qois));
+        Ok(())
     }
 }
 
 /// Node `index` of the tensor rule (the last germ varies fastest): its germ point, its Kronrod weight, and
 /// for each germ k its weight with Gauss in germ k and Kronrod in the others.
-fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<f64>) {
+pub(super) fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<f64>) {
     let dim = rules.len();
     let mut xi = vec![0.0; dim];
     let mut wk = 1.0;
@@ -138,22 +180,25 @@ fn node_failure(e: DynamicsError) -> String {
 
 impl Acc {
     /// Empty sums for `entries` values and `dim` germs.
-    fn new(entries: usize, dim: usize) -> Self {
+    fn new(entries: usize, dim: usize, groups: usize) -> Self {
         Acc {
             k1: vec![0.0; entries],
             k2: vec![0.0; entries],
             g1: vec![vec![0.0; entries]; dim],
             g2: vec![vec![0.0; entries]; dim],
             buffer: vec![0.0; entries],
+            full: Vec::new(),
+            qoi: Vec::new(),
             failures: Vec::new(),
             runs: 0,
-            peak: 0.0,
+            peak: vec![0.0; groups],
         }
     }
 
     /// Turns the trajectory in `buffer` into deviations from `reference` and adds them with the node's Kronrod
     /// weight `wk` and Gauss-in-one-germ weights `gk`; `outer` nodes also raise the peak deviation.
-    fn add_trajectory(&mut self, reference: &[f64], wk: f64, gk: &[f64], outer: bool) {
+    fn add_trajectory(&mut self, ctx: &Context, wk: f64, gk: &[f64], outer: bool) {
+        let reference = &ctx.reference;
         // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call
         // a software fma.
         let Acc { k1, k2, g1, g2, buffer, peak, .. } = self;
@@ -164,7 +209,16 @@ impl Acc {
             *b += wk * d * d;
         }
         if outer {
-            *peak = buffer.iter().fold(*peak, |m, d| m.max(d.abs()));
+            if peak.len() == 1 {
+                peak[0] = buffer.iter().fold(peak[0], |m, d| m.max(d.abs()));
+            } else {
+                // Derived columns are in other units (N for the mesh force): each keeps its own peak.
+                let columns = ctx.columns;
+                for (e, d) in buffer.iter().enumerate() {
+                    let g = ctx.group(e % columns);
+                    peak[g] = peak[g].max(d.abs());
+                }
+            }
         }
         for (m, &g) in gk.iter().enumerate() {
             if g != 0.0 {
@@ -190,8 +244,11 @@ impl Acc {
             }
         }
         self.failures.extend(b.failures);
+        self.qoi.extend(b.qoi);
         self.runs += b.runs;
-        self.peak = self.peak.max(b.peak);
+        for (p, q) in self.peak.iter_mut().zip(&b.peak) {
+            *p = p.max(*q);
+        }
     }
 
     /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a
@@ -218,7 +275,10 @@ impl Acc {
             }
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
+        let mut qoi = self.qoi;
+        qoi.sort_by_key(|(index, _)| *index);
         Evaluated::Leaf(Leaf {
+            qoi_values: qoi.into_iter().flat_map(|(_, v)| v).collect(),
             germ: germ.clone(),
             probability,
             k1: self.k1.iter().map(|&x| x as f32).collect(),

@@ -37,13 +37,15 @@
 
 mod assess;
 mod evaluate;
+mod quantities;
 mod refine;
 mod report;
 
 use rayon::prelude::*;
 
+use super::qoi::{Output, Qoi, Request};
 use super::quadrature::KRONROD_NODES;
-use super::sampling::nominal_reference;
+use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
 use crate::dynamics::batch::StepPlan;
 use crate::dynamics::DIVERGENCE_FACTOR;
@@ -109,6 +111,15 @@ struct Context<'a> {
     /// Nominal trajectory, outputs only, point-major.
     reference: Vec<f64>,
     entries: usize,
+    /// Columns of the assessed series: the coordinate outputs, then the derived ones.
+    columns: usize,
+    /// The derived outputs, QoIs and contact check asked for (checked against the problem).
+    request: Request,
+    /// The QoIs each node evaluates ([`Request::tracked_qois`]).
+    qois: Vec<Qoi>,
+    /// The divergence bound of each column group: the coordinates share `bound`, each derived column has its
+    /// own, in its units (see [`Context::group`]).
+    bounds: Vec<f64>,
     /// Deterministic runs per box: `15^d`.
     per_box: u64,
     /// The integrator's divergence bound B, from the nominal system.
@@ -120,25 +131,49 @@ struct Context<'a> {
 
 impl<'a> Context<'a> {
     /// The nominal system's trajectory, step plan and divergence bound.
-    fn new(problem: &'a Problem<'a>, settings: Settings) -> Result<Self, SolveError> {
+    fn new(problem: &'a Problem<'a>, settings: Settings, request: &Request) -> Result<Self, SolveError> {
         let dim = problem.inputs.len();
         let n = problem.system.dof();
-        let outputs = problem.outputs.len();
         let points = problem.schedule.points();
         let nominal = system_at(problem, &problem.values_at(&vec![0.0; dim]))?;
+        let request = checked_request(problem, request, &nominal)?;
+        // The derived outputs are more columns of the assessed series: the tolerance governs them too.
+        let outputs = problem.outputs.len() + request.outputs.len();
         let full = nominal_reference(problem);
-        let reference: Vec<f64> = (0..points)
-            .flat_map(|j| problem.outputs.iter().map(move |&i| (j, i)))
-            .map(|(j, i)| full[j * n + i])
-            .collect();
+        let derived = nominal_derived(problem, &request.outputs, &full);
+        let nd = request.outputs.len();
+        let mut reference = Vec::with_capacity(points * outputs);
+        for j in 0..points {
+            reference.extend(problem.outputs.iter().map(|&i| full[j * n + i]));
+            reference.extend_from_slice(&derived[j * nd..(j + 1) * nd]);
+        }
         let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
         let nominal_rms = nominal_rms(&reference, outputs, points);
+        // A derived column's bound: the coordinates' bound through the line of action (and the stiffness).
+        let values = problem.values_at(&vec![0.0; dim]);
+        let mesh = problem.system.mesh(&values, &nominal);
+        let derived_bounds: Vec<f64> = request
+            .outputs
+            .iter()
+            .map(|o| {
+                let line = mesh.as_ref().map_or(1.0, |m| m.line.iter().map(|l| l.abs()).sum::<f64>());
+                let k = mesh.as_ref().map_or(1.0, |m| m.stiffness.iter().fold(0.0_f64, |a, &b| a.max(b.abs())));
+                match o {
+                    Output::MeshForce => bound * line * k,
+                    _ => bound * line,
+                }
+            })
+            .collect();
         Ok(Context {
             problem,
             settings,
             plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
             reference,
             entries: points * outputs,
+            columns: outputs,
+            bounds: std::iter::once(bound).chain(derived_bounds).collect(),
+            qois: request.tracked_qois(),
+            request,
             per_box: NODES.pow(dim as u32) as u64,
             bound,
             nominal_rms,
@@ -147,6 +182,17 @@ impl<'a> Context<'a> {
 
     /// Whether a broken box of probability `p` is too light to matter: charged the bound B, it would move the
     /// estimate by less than a hundredth of the tolerance.
+    /// The group of column `c`: 0 for every coordinate column, 1 + k for derived column k, each with its own
+    /// peak and divergence bound in the unresolved mass.
+    fn group(&self, c: usize) -> usize {
+        let coordinates = self.problem.outputs.len();
+        if c < coordinates {
+            0
+        } else {
+            1 + c - coordinates
+        }
+    }
+
     fn negligible(&self, p: f64) -> bool {
         let b = self.bound / self.nominal_rms;
         p * b < 0.01 * self.settings.tolerance && p.sqrt() * b < 0.01 * self.settings.tolerance
@@ -201,8 +247,20 @@ fn progress(first: f64, estimate: f64, runs: u64, settings: Settings) -> f64 {
 
 /// Solves the problem by adaptive multi-element collocation.
 pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, &Request::default(), settings, control)
+}
+
+/// [`solve`], with the derived outputs (assessed with the coordinates, so the tolerance governs them), QoIs
+/// (moments by the elements' Kronrod rules, distributions by draws of each element's interpolant) and contact
+/// check of `request`.
+pub fn solve_with(
+    problem: &Problem,
+    request: &Request,
+    settings: Settings,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     check(problem, settings)?;
-    let ctx = Context::new(problem, settings)?;
+    let ctx = Context::new(problem, settings, request)?;
     let mut global = Global::new(&ctx);
     let mut partition = Partition::new(initial_boxes(problem.inputs));
     let mut first_estimate: Option<f64> = None;

@@ -13,11 +13,24 @@
 
 mod definition;
 mod evaluate;
+mod request;
+#[cfg(test)]
+mod solver_tests;
+mod summary;
+mod surrogate;
 #[cfg(test)]
 mod tests;
+mod track;
 
 pub use definition::{Output, Qoi, Quantity, Statistic, Window};
 pub use evaluate::{evaluate, evaluate_at, series, Accumulator};
+pub use request::{
+    Exceedance, Histogram, Quantile, Request, Source, Summary, Wanted, CONTACT_WARNING, DEFAULT_DRAWS,
+    DEFAULT_PROBABILITIES,
+};
+pub use summary::{histogram, quantile, quantile_interval, sample_moments, summarize, wilson, HISTOGRAM_BINS};
+pub(crate) use surrogate::{draw_germs, rule_moments, rule_probability, surrogate_summaries, TensorInterpolant};
+pub(crate) use track::{Tracker, Tracking};
 
 /// What the derived outputs need of one sample's system: its line of action, mesh stiffness levels and
 /// static state.
@@ -37,9 +50,11 @@ impl Mesh {
     /// The dynamic transmission error `L^T q` of the dynamic component `q`.
     #[inline]
     pub fn dte(&self, q: &[f64]) -> f64 {
+        // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call a
+        // software fma where the build has no FMA.
         let mut sum = 0.0;
         for (l, x) in self.line.iter().zip(q) {
-            sum = l.mul_add(*x, sum);
+            sum += l * x;
         }
         sum
     }
