@@ -6,11 +6,13 @@
 //! - [`store`]: the job store (SQLite or PostgreSQL);
 //! - [`worker`]: the worker pool that claims and runs jobs;
 //! - [`api`]: the HTTP service and its dashboard;
+//! - [`auth`]: roles, principals and API token secrets;
 //! - [`config`], [`cli`], [`bench`](mod@bench): flags, subcommands, the speed table.
 
 pub use gearuq_numerics::{dynamics, model, uq};
 
 pub mod api;
+pub mod auth;
 pub mod bench;
 pub mod cli;
 pub mod config;

@@ -129,6 +129,8 @@ pub async fn submit_job(
         max_attempts: state.settings.max_attempts,
         idempotency: key.map(|k| (k, state.settings.idempotency_ttl)),
         max_queue_depth: state.settings.max_queue_depth,
+        owner: crate::auth::ANONYMOUS.to_string(),
+        max_active: None,
     };
     let submitted = state.store.submit(new).await.map_err(|e| {
         state.metrics.refused.fetch_add(1, Ordering::Relaxed);
@@ -201,7 +203,7 @@ pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPa
             other => return Err(ApiError::bad_field(other, "unknown query parameter; expected limit, cursor, status")),
         }
     }
-    let page = state.store.list(cursor, limit, status).await?;
+    let page = state.store.list(cursor, limit, status, None).await?;
     let next_url = page.next.map(|n| {
         let mut url = format!("/v1/jobs?limit={limit}&cursor={n}");
         if let Some(s) = status {

@@ -30,8 +30,12 @@ pub(super) trait Engine: Database {
 
 /// The statements of an idempotent submission, in the engine's SQL. Each binds as its doc says.
 pub(super) struct SubmitSql {
-    /// Inserts a queued job from binds 1 to 8 ([`bind_job`]'s order) while fewer than bind 9 jobs are queued.
+    /// Inserts a queued job from binds 1 to 8 and its owner bind 10 ([`bind_job`]'s order) while fewer than
+    /// bind 9 jobs are queued and, unless bind 11 is NULL, fewer than bind 11 of the owner's are queued or
+    /// running.
     pub insert: &'static str,
+    /// How many jobs of owner bind 1 are queued or running (why an insert was refused).
+    pub count_active: &'static str,
     /// Run first in the transaction of a keyed submission with the key as bind 1, where the engine needs it
     /// to keep two submissions of one key apart (another process may submit the same key at once).
     pub lock_key: Option<&'static str>,
@@ -52,9 +56,11 @@ struct JobRow<'a> {
     idem_expires_at: Option<i64>,
     created_at: i64,
     max_queue_depth: i64,
+    owner: &'a str,
+    max_active: Option<i64>,
 }
 
-/// The insert statement with its nine binds.
+/// The insert statement with its eleven binds.
 fn bind_job<'q, DB: Engine>(sql: &'q str, row: JobRow<'q>) -> sqlx::query::Query<'q, DB, DB::Arguments<'q>>
 where
     for<'s> &'s str: Encode<'s, DB> + Type<DB>,
@@ -72,6 +78,8 @@ where
         .bind(row.idem_expires_at)
         .bind(row.created_at)
         .bind(row.max_queue_depth)
+        .bind(row.owner)
+        .bind(row.max_active)
 }
 
 /// Inserts a job, or with an idempotency key returns the live job that key names (refusing another body
@@ -98,6 +106,10 @@ where
     let spec_json = serde_json::to_string(&new.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
     let hash = hex(&Sha256::digest(spec_json.as_bytes()));
     let now = super::now_ms();
+    // Keys are per principal: the stored key is the owner's name, a space, and the client's key (neither
+    // holds a space), so one principal's key never finds another's job.
+    let scoped_key = new.idempotency.as_ref().map(|(key, ttl)| (format!("{} {key}", new.owner), *ttl));
+    let clamp = |n: u64| n.min(i64::MAX as u64) as i64;
     let row = |idem_key, idem_hash, idem_expires_at| JobRow {
         id: new.id,
         name: new.spec.name.as_deref(),
@@ -107,9 +119,11 @@ where
         idem_hash,
         idem_expires_at,
         created_at: now,
-        max_queue_depth: new.max_queue_depth.min(i64::MAX as u64) as i64,
+        max_queue_depth: clamp(new.max_queue_depth),
+        owner: &new.owner,
+        max_active: new.max_active.map(clamp),
     };
-    let inserted = match &new.idempotency {
+    let inserted = match &scoped_key {
         // The common case is one statement: the depth check and the insert together, no transaction.
         None => DB::rows_affected(&bind_job::<DB>(sql.insert, row(None, None, None)).execute(writer).await?) == 1,
         Some((key, ttl)) => {
@@ -140,6 +154,12 @@ where
         }
     };
     if !inserted {
+        if let Some(max) = new.max_active {
+            let row = sqlx::query(sql.count_active).bind(new.owner.as_str()).fetch_one(writer).await?;
+            if row.try_get::<i64, _>(0)? as u64 >= max {
+                return Err(StoreError::ShareFull(max));
+            }
+        }
         return Err(StoreError::QueueFull(new.max_queue_depth));
     }
     Ok(Submitted { job: queued_job(new, now), created: true })
@@ -202,6 +222,7 @@ fn queued_job(new: NewJob, now: i64) -> Job {
         finished_at: None,
         error: None,
         spec: new.spec,
+        owner: new.owner,
     }
 }
 

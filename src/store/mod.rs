@@ -4,161 +4,13 @@
 //! Every change a worker makes to a running job is fenced on the attempt number it claimed, so a worker whose
 //! lease was reclaimed can never overwrite the newer attempt.
 
-/// The [`JobStore`] impl of an adapter whose inherent async methods (`ping_db`, `submit_job`, `get_job`, ...)
-/// carry the operations: the trait's boxing and argument copying, written once for every adapter. Items after
-/// the backend (e.g. `wakeups`) are added to the impl as they are.
-macro_rules! impl_job_store {
-    ($store:ty, $backend:expr $(, $extra:item)* $(,)?) => {
-        impl $crate::store::JobStore for $store {
-            fn backend(&self) -> $crate::store::Backend {
-                $backend
-            }
-            fn ping(&self) -> $crate::store::StoreFuture<'_, ()> {
-                Box::pin(self.ping_db())
-            }
-            fn submit(&self, job: $crate::store::NewJob) -> $crate::store::StoreFuture<'_, $crate::store::Submitted> {
-                Box::pin(self.submit_job(job))
-            }
-            fn get(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
-                Box::pin(self.get_job(id))
-            }
-            fn list(
-                &self,
-                before: Option<uuid::Uuid>,
-                limit: u32,
-                status: Option<$crate::store::JobStatus>,
-            ) -> $crate::store::StoreFuture<'_, $crate::store::JobPage> {
-                Box::pin(self.list_jobs(before, limit, status))
-            }
-            fn cancel(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::store::Job>> {
-                Box::pin(self.cancel_job(id))
-            }
-            fn claim(
-                &self,
-                owner: &str,
-                lease: std::time::Duration,
-            ) -> $crate::store::StoreFuture<'_, Option<$crate::store::Claim>> {
-                let owner = owner.to_string();
-                Box::pin(async move { self.claim_job(&owner, lease).await })
-            }
-            fn heartbeat(
-                &self,
-                id: uuid::Uuid,
-                attempt: u32,
-                progress: f64,
-                lease: std::time::Duration,
-            ) -> $crate::store::StoreFuture<'_, $crate::store::Lease> {
-                Box::pin(self.heartbeat_job(id, attempt, progress, lease))
-            }
-            fn complete(
-                &self,
-                id: uuid::Uuid,
-                attempt: u32,
-                result: &$crate::jobs::JobResult,
-            ) -> $crate::store::StoreFuture<'_, bool> {
-                let result = result.clone();
-                Box::pin(async move { self.complete_job(id, attempt, &result).await })
-            }
-            fn fail(&self, id: uuid::Uuid, attempt: u32, error: &str) -> $crate::store::StoreFuture<'_, bool> {
-                let error = error.to_string();
-                Box::pin(async move {
-                    self.finish_job(id, attempt, $crate::store::JobStatus::Failed, Some(&error)).await
-                })
-            }
-            fn mark_cancelled(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
-                Box::pin(self.finish_job(id, attempt, $crate::store::JobStatus::Cancelled, None))
-            }
-            fn requeue(&self, id: uuid::Uuid, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
-                Box::pin(self.requeue_job(id, attempt))
-            }
-            fn reclaim(&self, which: $crate::store::Reclaim) -> $crate::store::StoreFuture<'_, u64> {
-                Box::pin(self.reclaim_jobs(which))
-            }
-            fn delete(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, bool> {
-                Box::pin(self.delete_job(id))
-            }
-            fn purge_finished(
-                &self,
-                before: chrono::DateTime<chrono::Utc>,
-                limit: u32,
-            ) -> $crate::store::StoreFuture<'_, u64> {
-                Box::pin(self.purge_finished_jobs(before.timestamp_millis(), limit))
-            }
-            fn result(&self, id: uuid::Uuid) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::JobResult>> {
-                Box::pin(self.load_result(id))
-            }
-            fn counts(&self) -> $crate::store::StoreFuture<'_, $crate::store::Counts> {
-                Box::pin(self.count_jobs())
-            }
-            fn plan_batches(
-                &self,
-                job: uuid::Uuid,
-                attempt: u32,
-                solver: u32,
-                blocks: u64,
-            ) -> $crate::store::StoreFuture<'_, bool> {
-                Box::pin(self.plan_job_batches(job, attempt, solver, blocks))
-            }
-            fn claim_batch(
-                &self,
-                owner: &str,
-                lease: std::time::Duration,
-                job: Option<uuid::Uuid>,
-            ) -> $crate::store::StoreFuture<'_, Option<$crate::store::BatchClaim>> {
-                let owner = owner.to_string();
-                Box::pin(async move { self.claim_job_batch(&owner, lease, job).await })
-            }
-            fn heartbeat_batch(
-                &self,
-                key: $crate::store::BatchKey,
-                attempt: u32,
-                lease: std::time::Duration,
-            ) -> $crate::store::StoreFuture<'_, $crate::store::Lease> {
-                Box::pin(self.heartbeat_job_batch(key, attempt, lease))
-            }
-            fn complete_batch(
-                &self,
-                key: $crate::store::BatchKey,
-                attempt: u32,
-                moments: &$crate::uq::statistics::Moments,
-            ) -> $crate::store::StoreFuture<'_, bool> {
-                let moments = moments.clone();
-                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&moments)).await })
-            }
-            fn fail_batch(
-                &self,
-                key: $crate::store::BatchKey,
-                attempt: u32,
-                error: &str,
-            ) -> $crate::store::StoreFuture<'_, bool> {
-                let error = error.to_string();
-                Box::pin(async move { self.finish_job_batch(key, attempt, Err(&error)).await })
-            }
-            fn release_batch(&self, key: $crate::store::BatchKey, attempt: u32) -> $crate::store::StoreFuture<'_, bool> {
-                Box::pin(self.release_job_batch(key, attempt))
-            }
-            fn batch_summary(
-                &self,
-                job: uuid::Uuid,
-                solver: u32,
-            ) -> $crate::store::StoreFuture<'_, $crate::store::BatchSummary> {
-                Box::pin(self.summarize_batches(job, solver))
-            }
-            fn batch_moments(
-                &self,
-                key: $crate::store::BatchKey,
-            ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::statistics::Moments>> {
-                Box::pin(self.load_batch_moments(key))
-            }
-            $($extra)*
-        }
-    };
-}
-
+#[macro_use]
+mod adapter;
 pub mod codec;
 mod common;
 pub mod postgres;
 pub mod sqlite;
+mod tokens;
 
 use chrono::{DateTime, Utc};
 use futures::future::BoxFuture;
@@ -171,6 +23,7 @@ use crate::uq::statistics::Moments;
 
 pub use postgres::PostgresStore;
 pub use sqlite::SqliteStore;
+pub use tokens::{NewToken, Token};
 
 /// Errors of the store layer.
 #[derive(Debug, thiserror::Error)]
@@ -187,6 +40,12 @@ pub enum StoreError {
     /// The queue holds its maximum number of jobs.
     #[error("the queue is full ({0} jobs)")]
     QueueFull(u64),
+    /// The submitting principal has its maximum number of queued and running jobs.
+    #[error("this principal already has {0} queued or running jobs, its share of the queue")]
+    ShareFull(u64),
+    /// A token by that hash exists already (a secret was reused).
+    #[error("a token with that secret exists already")]
+    TokenExists,
     /// A result with a NaN or an infinity; never stored.
     #[error("the result holds a non-finite number")]
     NonFinite,
@@ -269,6 +128,9 @@ pub struct Job {
     pub error: Option<String>,
     /// The spec, as normalised.
     pub spec: JobSpec,
+    /// The principal that submitted it (not shown by the API: a principal sees only its own jobs anyway).
+    #[serde(skip)]
+    pub owner: String,
 }
 
 /// A job to insert.
@@ -284,6 +146,10 @@ pub struct NewJob {
     pub idempotency: Option<(String, std::time::Duration)>,
     /// Most queued jobs; past it the job is refused.
     pub max_queue_depth: u64,
+    /// The principal submitting it: its owner, and the scope of its idempotency key.
+    pub owner: String,
+    /// Most queued plus running jobs of `owner`; past it the job is refused (`ShareFull`). None: no limit.
+    pub max_active: Option<u64>,
 }
 
 /// What a submission did.
@@ -437,12 +303,20 @@ pub trait JobStore: Send + Sync + 'static {
     fn backend(&self) -> Backend;
     /// Answers when the database does.
     fn ping(&self) -> StoreFuture<'_, ()>;
-    /// Inserts a job (or returns the one its idempotency key names).
+    /// Inserts a job (or returns the one its owner's idempotency key names: keys are per owner). Refused with
+    /// `QueueFull` past the queue's depth, `ShareFull` past the owner's `max_active`.
     fn submit(&self, job: NewJob) -> StoreFuture<'_, Submitted>;
     /// One job.
     fn get(&self, id: Uuid) -> StoreFuture<'_, Option<Job>>;
-    /// Jobs newest first, after the cursor `before`, optionally of one status.
-    fn list(&self, before: Option<Uuid>, limit: u32, status: Option<JobStatus>) -> StoreFuture<'_, JobPage>;
+    /// Jobs newest first, after the cursor `before`, optionally of one status, of one owner when given (a
+    /// cursor naming another owner's job only bounds the ids: it shows nothing of that job).
+    fn list(
+        &self,
+        before: Option<Uuid>,
+        limit: u32,
+        status: Option<JobStatus>,
+        owner: Option<String>,
+    ) -> StoreFuture<'_, JobPage>;
     /// Cancels a queued job at once, flags a running one; returns the job after the change.
     fn cancel(&self, id: Uuid) -> StoreFuture<'_, Option<Job>>;
     /// Claims the oldest queued job for `owner` with a lease of `lease`.
@@ -496,6 +370,14 @@ pub trait JobStore: Send + Sync + 'static {
     fn batch_summary(&self, job: Uuid, solver: u32) -> StoreFuture<'_, BatchSummary>;
     /// The stored moments of a done block.
     fn batch_moments(&self, key: BatchKey) -> StoreFuture<'_, Option<Moments>>;
+    /// Stores a new API token (`TokenExists` when its hash is taken).
+    fn create_token(&self, token: NewToken) -> StoreFuture<'_, ()>;
+    /// Every token, oldest first, revoked and expired ones too.
+    fn tokens(&self) -> StoreFuture<'_, Vec<Token>>;
+    /// The token whose secret has this hash, live or not.
+    fn find_token(&self, hash: &str) -> StoreFuture<'_, Option<Token>>;
+    /// Revokes every live token of a principal; returns how many.
+    fn revoke_tokens(&self, name: &str) -> StoreFuture<'_, u64>;
     /// Yields whenever another process may have queued a job (PostgreSQL's LISTEN/NOTIFY); `None` for
     /// engines that cannot tell, where workers rely on in-process wake-ups and polling.
     fn wakeups(&self) -> Option<BoxStream<'static, ()>> {

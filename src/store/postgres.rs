@@ -23,7 +23,8 @@ use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
-    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
+    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error,
+     owner";
 
 /// The channel the queue trigger notifies (see `migrations/postgres/0001_jobs.sql`).
 pub const QUEUE_CHANNEL: &str = "gearuq_queue";
@@ -34,9 +35,11 @@ pub const QUEUE_CHANNEL: &str = "gearuq_queue";
 /// row would serialise every status change. Two processes submitting one key at once: the second waits on the
 /// key's advisory lock, then sees the first's job.
 const SUBMIT: SubmitSql = SubmitSql {
-    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
-     SELECT $1, $2, $3, 'queued', $4, $5, $6, $7, $8
-     WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9",
+    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at, owner)
+     SELECT $1, $2, $3, 'queued', $4, $5, $6, $7, $8, $10
+     WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $9
+     AND ($11::bigint IS NULL OR (SELECT COUNT(*) FROM jobs WHERE owner = $10 AND status IN ('queued', 'running')) < $11)",
+    count_active: "SELECT COUNT(*) FROM jobs WHERE owner = $1 AND status IN ('queued', 'running')",
     lock_key: Some("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))"),
     find_key: "SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = $1",
     free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = $1",
@@ -57,7 +60,7 @@ const SWEEP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE mo
 /// A job store on one PostgreSQL database.
 #[derive(Clone)]
 pub struct PostgresStore {
-    pool: PgPool,
+    pub(super) pool: PgPool,
 }
 
 impl PostgresStore {
@@ -92,14 +95,16 @@ impl PostgresStore {
         before: Option<Uuid>,
         limit: u32,
         status: Option<JobStatus>,
+        owner: Option<&str>,
     ) -> Result<JobPage, StoreError> {
         let rows = sqlx::query(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1::uuid IS NULL OR id < $1) AND ($2::text IS NULL OR status = $2)
-             ORDER BY id DESC LIMIT $3"
+             AND ($4::text IS NULL OR owner = $4) ORDER BY id DESC LIMIT $3"
         ))
         .bind(before)
         .bind(status.map(JobStatus::as_str))
         .bind(limit as i64 + 1)
+        .bind(owner)
         .fetch_all(&self.pool)
         .await?;
         let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
@@ -550,5 +555,6 @@ fn job_from_row(row: &PgRow) -> Result<Job, StoreError> {
         started_at: row.try_get::<Option<i64>, _>(9)?.map(from_ms),
         finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
         error: row.try_get(11)?,
+        owner: row.try_get(12)?,
     })
 }

@@ -21,14 +21,17 @@ use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
-    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
+    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error,
+     owner";
 
 /// An idempotent submission's statements. The insert adds a queued job from binds ?1 to ?8 while the
 /// `counters` row (kept by triggers) says fewer than ?9 are queued; the single writer serialises submissions,
 /// so a key needs no lock of its own.
 const SUBMIT: SubmitSql = SubmitSql {
-    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
-     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8 WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9",
+    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at, owner)
+     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8, ?10 WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9
+     AND (?11 IS NULL OR (SELECT COUNT(*) FROM jobs WHERE owner = ?10 AND status IN ('queued', 'running')) < ?11)",
+    count_active: "SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')",
     lock_key: None,
     find_key: "SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?",
     free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?",
@@ -54,8 +57,8 @@ const PURGE_BATCH: &str =
 /// A job store on one SQLite file.
 #[derive(Clone)]
 pub struct SqliteStore {
-    writer: SqlitePool,
-    reader: SqlitePool,
+    pub(super) writer: SqlitePool,
+    pub(super) reader: SqlitePool,
 }
 
 impl SqliteStore {
@@ -108,14 +111,16 @@ impl SqliteStore {
         before: Option<Uuid>,
         limit: u32,
         status: Option<JobStatus>,
+        owner: Option<&str>,
     ) -> Result<JobPage, StoreError> {
         let rows = sqlx::query(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR id < ?1) AND (?2 IS NULL OR status = ?2)
-             ORDER BY id DESC LIMIT ?3"
+             AND (?4 IS NULL OR owner = ?4) ORDER BY id DESC LIMIT ?3"
         ))
         .bind(before.map(|b| b.to_string()))
         .bind(status.map(JobStatus::as_str))
         .bind(limit as i64 + 1)
+        .bind(owner)
         .fetch_all(&self.reader)
         .await?;
         let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
@@ -530,5 +535,6 @@ fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
         started_at: row.try_get::<Option<i64>, _>(9)?.map(from_ms),
         finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
         error: row.try_get(11)?,
+        owner: row.try_get(12)?,
     })
 }

@@ -1,12 +1,14 @@
 //! The store's contract, through the `JobStore` trait, on whichever engine the run tests (SQLite, or
 //! PostgreSQL with `GEARUQ_TEST_BACKEND=postgres`): fencing on the attempt, bounded attempts, leases,
-//! shutdown requeues and non-finite results, the same on both adapters.
+//! shutdown requeues and non-finite results, ownership (lists by owner, idempotency keys and queue shares per
+//! principal) and tokens, the same on both adapters.
 
 use std::sync::Arc;
 use std::time::Duration;
 
+use gearuq::auth::Role;
 use gearuq::jobs::{JobResult, JobSpec, Limits};
-use gearuq::store::{JobStatus, JobStore, Lease, NewJob, Reclaim, StoreError};
+use gearuq::store::{JobStatus, JobStore, Lease, NewJob, NewToken, Reclaim, StoreError};
 use uuid::Uuid;
 
 fn spec() -> JobSpec {
@@ -22,7 +24,15 @@ async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, Arc<dyn JobSto
     let dir = tempfile::tempdir().unwrap();
     let store = gearuq::store::open(&crate::common::database_url(&dir.path().join("t.db"))).await.unwrap();
     let id = Uuid::now_v7();
-    let new = NewJob { id, spec: spec(), max_attempts, idempotency: None, max_queue_depth: 100 };
+    let new = NewJob {
+        id,
+        spec: spec(),
+        max_attempts,
+        idempotency: None,
+        max_queue_depth: 100,
+        owner: "a".into(),
+        max_active: None,
+    };
     store.submit(new).await.unwrap();
     (dir, store, id)
 }
@@ -115,7 +125,15 @@ async fn concurrent_claims_take_each_job_once() {
     for _ in 0..39 {
         let id = Uuid::now_v7();
         store
-            .submit(NewJob { id, spec: spec(), max_attempts: 3, idempotency: None, max_queue_depth: 100 })
+            .submit(NewJob {
+                id,
+                spec: spec(),
+                max_attempts: 3,
+                idempotency: None,
+                max_queue_depth: 100,
+                owner: "a".into(),
+                max_active: None,
+            })
             .await
             .unwrap();
         ids.push(id);
@@ -249,7 +267,17 @@ async fn concurrent_block_claims_take_each_block_once() {
 
 async fn submit_one(store: &Arc<dyn JobStore>, max_queue_depth: u64) -> Result<Uuid, StoreError> {
     let id = Uuid::now_v7();
-    store.submit(NewJob { id, spec: spec(), max_attempts: 3, idempotency: None, max_queue_depth }).await?;
+    store
+        .submit(NewJob {
+            id,
+            spec: spec(),
+            max_attempts: 3,
+            idempotency: None,
+            max_queue_depth,
+            owner: "a".into(),
+            max_active: None,
+        })
+        .await?;
     Ok(id)
 }
 
@@ -288,7 +316,7 @@ async fn deleting_a_job_removes_it_with_its_result_and_blocks_and_fences_out_its
     assert!(matches!(submit_one(&store, 1).await, Err(StoreError::QueueFull(1))));
     assert!(store.delete(queued).await.unwrap());
     submit_one(&store, 1).await.unwrap();
-    let list = store.list(None, 10, None).await.unwrap();
+    let list = store.list(None, 10, None, None).await.unwrap();
     assert_eq!(list.jobs.len(), 1, "only the last job is left: {:?}", list.jobs);
 }
 
@@ -330,4 +358,84 @@ async fn purging_removes_only_finished_jobs_that_ended_before_the_cutoff_in_batc
     }
     assert_eq!(kept, [JobStatus::Succeeded, JobStatus::Running, JobStatus::Queued]);
     assert_eq!(store.result(recent).await.unwrap().unwrap(), tiny_result(recent));
+}
+
+/// A job of `owner`, with an idempotency key when given, under a share of `max_active`.
+fn owned(owner: &str, key: Option<&str>, max_active: Option<u64>) -> NewJob {
+    NewJob {
+        id: Uuid::now_v7(),
+        spec: spec(),
+        max_attempts: 3,
+        idempotency: key.map(|k| (k.to_string(), LONG)),
+        max_queue_depth: 100,
+        owner: owner.into(),
+        max_active,
+    }
+}
+
+#[tokio::test]
+async fn lists_keys_and_shares_are_per_owner() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = gearuq::store::open(&crate::common::database_url(&dir.path().join("t.db"))).await.unwrap();
+    let a1 = store.submit(owned("alice", Some("k"), None)).await.unwrap();
+    let b1 = store.submit(owned("bob", Some("k"), None)).await.unwrap();
+    // One key, two principals: two jobs, each its owner's.
+    assert!(a1.created && b1.created);
+    assert_ne!(a1.job.id, b1.job.id);
+    assert_eq!((a1.job.owner.as_str(), b1.job.owner.as_str()), ("alice", "bob"));
+    let replay = store.submit(owned("bob", Some("k"), None)).await.unwrap();
+    assert!(!replay.created);
+    assert_eq!(replay.job.id, b1.job.id);
+    let a2 = store.submit(owned("alice", None, None)).await.unwrap();
+    assert_eq!(store.get(a2.job.id).await.unwrap().unwrap().owner, "alice");
+
+    let ids = |page: gearuq::store::JobPage| page.jobs.iter().map(|j| j.id).collect::<Vec<_>>();
+    assert_eq!(ids(store.list(None, 10, None, Some("alice".into())).await.unwrap()), [a2.job.id, a1.job.id]);
+    assert_eq!(ids(store.list(None, 10, None, Some("bob".into())).await.unwrap()), [b1.job.id]);
+    assert_eq!(ids(store.list(None, 10, None, None).await.unwrap()), [a2.job.id, b1.job.id, a1.job.id]);
+    // A page of one, then the cursor: alice's second page holds only alice's job, never bob's in between.
+    let first = store.list(None, 1, None, Some("alice".into())).await.unwrap();
+    assert_eq!((ids(first.clone()), first.next), (vec![a2.job.id], Some(a2.job.id)));
+    let second = store.list(first.next, 1, None, Some("alice".into())).await.unwrap();
+    assert_eq!((ids(second.clone()), second.next), (vec![a1.job.id], None));
+    // A cursor naming bob's job bounds alice's ids only.
+    assert_eq!(ids(store.list(Some(b1.job.id), 10, None, Some("alice".into())).await.unwrap()), [a1.job.id]);
+
+    // Shares: alice has two active jobs; under a share of two her next is refused, bob's is not.
+    assert!(matches!(store.submit(owned("alice", None, Some(2))).await, Err(StoreError::ShareFull(2))));
+    assert!(store.submit(owned("bob", None, Some(2))).await.unwrap().created);
+    // A running job counts; a finished one does not.
+    let claim = store.claim("w", LONG).await.unwrap().unwrap();
+    assert_eq!(claim.id, a1.job.id);
+    assert!(matches!(store.submit(owned("alice", None, Some(2))).await, Err(StoreError::ShareFull(2))));
+    assert!(store.complete(claim.id, claim.attempt, &tiny_result(claim.id)).await.unwrap());
+    assert!(store.submit(owned("alice", None, Some(2))).await.unwrap().created);
+}
+
+#[tokio::test]
+async fn tokens_are_stored_by_hash_found_listed_and_revoked_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = gearuq::store::open(&crate::common::database_url(&dir.path().join("t.db"))).await.unwrap();
+    let token = |name: &str, role, hash: &str| NewToken {
+        name: name.into(),
+        role,
+        hash: hash.into(),
+        expires_at: Some(chrono::Utc::now() + chrono::Duration::days(1)),
+    };
+    store.create_token(token("alice", Role::Submitter, "h1")).await.unwrap();
+    store.create_token(token("alice", Role::Reader, "h2")).await.unwrap();
+    store.create_token(token("bob", Role::Admin, "h3")).await.unwrap();
+    assert!(matches!(store.create_token(token("carol", Role::Reader, "h1")).await, Err(StoreError::TokenExists)));
+    let found = store.find_token("h2").await.unwrap().unwrap();
+    assert_eq!((found.name.as_str(), found.role), ("alice", Role::Reader));
+    assert!(found.is_live(chrono::Utc::now()));
+    assert!(!found.is_live(chrono::Utc::now() + chrono::Duration::days(2)));
+    assert!(store.find_token("nope").await.unwrap().is_none());
+    assert_eq!(store.tokens().await.unwrap().len(), 3);
+
+    assert_eq!(store.revoke_tokens("alice").await.unwrap(), 2);
+    assert_eq!(store.revoke_tokens("alice").await.unwrap(), 0);
+    let h1 = store.find_token("h1").await.unwrap().unwrap();
+    assert!(h1.revoked_at.is_some() && !h1.is_live(chrono::Utc::now()));
+    assert!(store.find_token("h3").await.unwrap().unwrap().is_live(chrono::Utc::now()));
 }
