@@ -13,6 +13,15 @@ pub const ANONYMOUS: &str = "anonymous";
 /// Where every token secret starts, so a leaked one is recognisable (e.g. by secret scanners).
 pub const SECRET_PREFIX: &str = "gq_";
 
+/// How `gearuq serve` authenticates requests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AuthMode {
+    /// `Authorization: Bearer TOKEN` on every `/v1` route and `/metrics` (tokens from `gearuq token create`).
+    Token,
+    /// No authentication: every request is one anonymous admin (loopback only, unless `--allow-anonymous`).
+    None,
+}
+
 /// What a principal's token lets it do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

@@ -1,4 +1,6 @@
-//! The command line: `gearuq run`, `gearuq serve` (the default), `gearuq worker`, `gearuq bench`.
+//! The command line: `gearuq run`, `gearuq serve` (the default), `gearuq worker`, `gearuq bench`, `gearuq token`.
+
+mod token;
 
 use std::future::Future;
 use std::io::IsTerminal;
@@ -29,6 +31,8 @@ enum Command {
     Worker(WorkerConfig),
     /// Print the benchmark table of the numerics (Monte Carlo, PC, collocation on the paper case).
     Bench(crate::bench::BenchArgs),
+    /// Create, list and revoke the API tokens of `serve --auth token`.
+    Token(token::TokenArgs),
 }
 
 /// Options of `gearuq run`.
@@ -68,6 +72,7 @@ pub fn main() -> ExitCode {
             crate::worker::work(config, shutdown_signal()).await.map_err(|e| e.to_string())
         }),
         Some(Command::Bench(args)) => crate::bench::run(args),
+        Some(Command::Token(args)) => token::run(args),
         None => serve(DefaultServe::parse_from(["gearuq"]).config),
     }
 }
