@@ -2,6 +2,7 @@
 
 use clap::Args;
 
+use crate::auth::AuthMode;
 use crate::jobs::Limits;
 
 /// Options of `gearuq serve` (and `gearuq worker`).
@@ -70,6 +71,21 @@ pub struct ServeConfig {
     /// Most open HTTP connections; past it new ones wait in the listen backlog until one closes.
     #[arg(long, env = "GEARUQ_MAX_CONNECTIONS", default_value_t = 1024)]
     pub max_connections: usize,
+    /// Who may call the API: `token` (a bearer token on every /v1 route and /metrics) or `none` (everyone is
+    /// one anonymous admin; refused on a non-loopback address unless --allow-anonymous).
+    #[arg(long, env = "GEARUQ_AUTH", value_enum, default_value = "none")]
+    pub auth: AuthMode,
+    /// Serve `--auth none` on a non-loopback address anyway: anyone who reaches it is an admin.
+    #[arg(long, env = "GEARUQ_ALLOW_ANONYMOUS")]
+    pub allow_anonymous: bool,
+    /// Most queued plus running jobs of one principal; past it its submissions get 429 with Retry-After
+    /// (default: no share, only --max-queue-depth).
+    #[arg(long, env = "GEARUQ_MAX_ACTIVE_JOBS_PER_PRINCIPAL")]
+    pub max_active_jobs_per_principal: Option<u64>,
+    /// Failed authentications one client address may make per minute; past it its requests get 429 until
+    /// the minute is over.
+    #[arg(long, env = "GEARUQ_AUTH_FAILURES_PER_MINUTE", default_value_t = 20)]
+    pub auth_failures_per_minute: u32,
 }
 
 impl ServeConfig {

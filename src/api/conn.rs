@@ -13,12 +13,14 @@
 
 use std::future::Future;
 use std::io;
+use std::net::SocketAddr;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::task::{Context, Poll};
 use std::time::Duration;
 
+use axum::extract::ConnectInfo;
 use axum::Router;
 use hyper::server::conn::http1;
 use hyper_util::rt::{TokioIo, TokioTimer};
@@ -28,6 +30,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{watch, Semaphore};
 use tokio::task::JoinSet;
 use tokio::time::Instant;
+use tower_http::add_extension::AddExtension;
 
 /// The limits of [`serve`].
 #[derive(Debug, Clone, Copy)]
@@ -40,8 +43,10 @@ pub(super) struct ConnLimits {
     pub max_connections: usize,
 }
 
-/// One client connection, HTTP/1.1, served by the router.
-type Connection = http1::Connection<TokioIo<Watched>, TowerToHyperService<Router>>;
+/// One client connection, HTTP/1.1, served by the router; each request carries the client's address
+/// (`ConnectInfo`, which the failed-authentication limit is keyed by).
+type Connection =
+    http1::Connection<TokioIo<Watched>, TowerToHyperService<AddExtension<Router, ConnectInfo<SocketAddr>>>>;
 
 /// How long the accept loop pauses after a failed accept (e.g. out of file descriptors).
 const ACCEPT_RETRY: Duration = Duration::from_millis(100);
@@ -65,9 +70,9 @@ pub(super) async fn serve(
             p = permits.clone().acquire_owned() => p.expect("the semaphore is never closed"),
             () = &mut shutdown => break,
         };
-        let stream = tokio::select! {
+        let (stream, peer) = tokio::select! {
             accepted = listener.accept() => match accepted {
-                Ok((stream, _)) => stream,
+                Ok(accepted) => accepted,
                 Err(e) => {
                     tracing::warn!(error = %e, "accepting a connection failed");
                     tokio::time::sleep(ACCEPT_RETRY).await;
@@ -78,7 +83,10 @@ pub(super) async fn serve(
         };
         let _ = stream.set_nodelay(true);
         let (io, activity) = Watched::new(stream);
-        let conn = builder.serve_connection(TokioIo::new(io), TowerToHyperService::new(app.clone()));
+        let conn = builder.serve_connection(
+            TokioIo::new(io),
+            TowerToHyperService::new(AddExtension::new(app.clone(), ConnectInfo(peer))),
+        );
         let closing = closing.subscribe();
         connections.spawn(async move {
             drive(conn, activity, limits.idle, closing).await;

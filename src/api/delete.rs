@@ -3,9 +3,11 @@
 use axum::extract::State;
 use axum::http::StatusCode;
 
+use super::auth::{require_write, visible_job};
 use super::error::{ApiError, Problem};
 use super::extract::JobId;
 use super::AppState;
+use crate::auth::Principal;
 
 /// Delete a job with its result; a queued or running job is cancelled first (its worker writes nothing).
 #[utoipa::path(
@@ -17,7 +19,13 @@ use super::AppState;
         (status = 503, description = "The database does not answer", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub async fn delete_job(State(state): State<AppState>, JobId(id): JobId) -> Result<StatusCode, ApiError> {
+pub async fn delete_job(
+    State(state): State<AppState>,
+    principal: Principal,
+    JobId(id): JobId,
+) -> Result<StatusCode, ApiError> {
+    visible_job(&state, &principal, id).await?;
+    require_write(&principal, "delete jobs")?;
     if !state.store.delete(id).await? {
         return Err(ApiError::NotFound(format!("no job has the id {id}")));
     }

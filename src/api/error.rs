@@ -7,6 +7,9 @@ use serde::Serialize;
 use crate::jobs::FieldError;
 use crate::store::{JobStatus, StoreError};
 
+/// The challenge of every 401: a bearer token (HTTP Basic with the token as password is accepted too).
+pub const WWW_AUTHENTICATE: &str = "Bearer realm=\"gearuq\"";
+
 /// The media type of every error body.
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
@@ -72,6 +75,21 @@ pub enum ApiError {
         /// Seconds the client should wait.
         retry_after: u64,
     },
+    /// No usable credentials: missing, malformed, unknown, revoked or expired (never naming the token).
+    #[error("{0}")]
+    Unauthorized(&'static str),
+    /// The principal's role lacks the right.
+    #[error("{0}")]
+    Forbidden(String),
+    /// The principal has its share of queued and running jobs.
+    #[error("you already have {0} queued or running jobs, your share of the queue; retry when one ends")]
+    ShareFull(u64),
+    /// The client address failed authentication too often.
+    #[error("too many failed authentications from this address; retry in {retry_after} s")]
+    AuthRateLimited {
+        /// Seconds until the address may try again.
+        retry_after: u64,
+    },
     /// The route exists but not for this method.
     #[error("method not allowed on this route")]
     MethodNotAllowed,
@@ -112,6 +130,14 @@ impl ApiError {
             }
             ApiError::Store(StoreError::IdempotencyMismatch) => {
                 (StatusCode::UNPROCESSABLE_ENTITY, "idempotency-key-reused", "Idempotency key reused")
+            }
+            ApiError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized", "Authentication required"),
+            ApiError::Forbidden(_) => (StatusCode::FORBIDDEN, "forbidden", "Not allowed for this role"),
+            ApiError::ShareFull(_) | ApiError::Store(StoreError::ShareFull(_)) => {
+                (StatusCode::TOO_MANY_REQUESTS, "share-full", "Your share of the queue is full")
+            }
+            ApiError::AuthRateLimited { .. } => {
+                (StatusCode::TOO_MANY_REQUESTS, "auth-rate-limited", "Too many failed authentications")
             }
             ApiError::MethodNotAllowed => (StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", "Method not allowed"),
             ApiError::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable", "Service unavailable"),
@@ -168,11 +194,16 @@ impl IntoResponse for ApiError {
         let retry_after = match &self {
             ApiError::QueueFull { retry_after, .. } => Some(*retry_after),
             ApiError::Store(StoreError::QueueFull(_)) => Some(5),
+            ApiError::ShareFull(_) | ApiError::Store(StoreError::ShareFull(_)) => Some(5),
+            ApiError::AuthRateLimited { retry_after } => Some(*retry_after),
             ApiError::Unavailable(_) | ApiError::Store(StoreError::Database(_)) => Some(1),
             _ => None,
         };
         if let Some(s) = retry_after {
             response.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if matches!(self, ApiError::Unauthorized(_)) {
+            response.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static(WWW_AUTHENTICATE));
         }
         if matches!(self, ApiError::RequestTimeout(_)) {
             // The rest of the body may still come: the connection cannot carry another request.

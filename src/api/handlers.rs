@@ -14,10 +14,12 @@ use futures::Stream;
 use serde::Serialize;
 use uuid::Uuid;
 
+use super::auth::{require_admin, require_write, visible_job};
 use super::error::{ApiError, Problem};
 use super::extract::{JobId, JsonBody, QueryPairs};
 use super::results::{if_none_match, to_csv, CachedResult, ResultView, IMMUTABLE};
 use super::AppState;
+use crate::auth::Principal;
 use crate::jobs::{parse_spec, JobResult, JobSpec};
 use crate::model::{ParameterSet, TimeGrid};
 use crate::store::{Job, JobStatus, NewJob, StoreError};
@@ -106,15 +108,17 @@ pub struct JobEvent {
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Refused spec, with every problem in `errors` (also: the Idempotency-Key was used with another body)", body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "Queue full; see Retry-After", body = Problem, content_type = "application/problem+json", headers(("Retry-After" = String, description = "Seconds"))),
+        (status = 429, description = "Queue full, your share of it full (`--max-active-jobs-per-principal`), or too many failed authentications; see Retry-After", body = Problem, content_type = "application/problem+json", headers(("Retry-After" = String, description = "Seconds"))),
         (status = 503, description = "The service is stopping, or its database does not answer; see Retry-After", body = Problem, content_type = "application/problem+json", headers(("Retry-After" = String, description = "Seconds"))),
     )
 )]
 pub async fn submit_job(
     State(state): State<AppState>,
+    principal: Principal,
     headers: HeaderMap,
     JsonBody(body): JsonBody,
 ) -> Result<Response, ApiError> {
+    require_write(&principal, "submit jobs")?;
     if state.pool.is_stopping() {
         return Err(ApiError::Unavailable("the service is stopping".into()));
     }
@@ -129,13 +133,14 @@ pub async fn submit_job(
         max_attempts: state.settings.max_attempts,
         idempotency: key.map(|k| (k, state.settings.idempotency_ttl)),
         max_queue_depth: state.settings.max_queue_depth,
-        owner: crate::auth::ANONYMOUS.to_string(),
-        max_active: None,
+        owner: principal.name,
+        max_active: state.settings.max_active_per_principal,
     };
     let submitted = state.store.submit(new).await.map_err(|e| {
         state.metrics.refused.fetch_add(1, Ordering::Relaxed);
         match e {
             StoreError::QueueFull(depth) => ApiError::QueueFull { depth, retry_after: 5 },
+            StoreError::ShareFull(max) => ApiError::ShareFull(max),
             e => ApiError::Store(e),
         }
     })?;
@@ -175,7 +180,11 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
         (status = 400, description = "Bad or unknown query parameter", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPairs) -> Result<Response, ApiError> {
+pub async fn list_jobs(
+    State(state): State<AppState>,
+    principal: Principal,
+    QueryPairs(query): QueryPairs,
+) -> Result<Response, ApiError> {
     let mut limit = DEFAULT_PAGE;
     let mut cursor = None;
     let mut status = None;
@@ -203,7 +212,7 @@ pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPa
             other => return Err(ApiError::bad_field(other, "unknown query parameter; expected limit, cursor, status")),
         }
     }
-    let page = state.store.list(cursor, limit, status, None).await?;
+    let page = state.store.list(cursor, limit, status, principal.list_owner()).await?;
     let next_url = page.next.map(|n| {
         let mut url = format!("/v1/jobs?limit={limit}&cursor={n}");
         if let Some(s) = status {
@@ -228,15 +237,15 @@ pub async fn list_jobs(State(state): State<AppState>, QueryPairs(query): QueryPa
     params(("id" = Uuid, Path, description = "The job's id")),
     responses(
         (status = 200, description = "The job", body = Job),
-        (status = 404, description = "No such job (or an id that is not a UUID)", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such job, another principal's, or an id that is not a UUID", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub async fn get_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Json<Job>, ApiError> {
-    Ok(Json(find_job(&state, id).await?))
-}
-
-async fn find_job(state: &AppState, id: Uuid) -> Result<Job, ApiError> {
-    state.store.get(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))
+pub async fn get_job(
+    State(state): State<AppState>,
+    principal: Principal,
+    JobId(id): JobId,
+) -> Result<Json<Job>, ApiError> {
+    Ok(Json(visible_job(&state, &principal, id).await?))
 }
 
 /// The format a result route answers in.
@@ -275,6 +284,7 @@ impl ResultFormat {
 /// `If-None-Match` names it (then the result is not even decoded).
 async fn result_response(
     state: &AppState,
+    principal: &Principal,
     id: Uuid,
     query: &[(String, String)],
     headers: &HeaderMap,
@@ -282,7 +292,7 @@ async fn result_response(
 ) -> Result<Response, ApiError> {
     let view = ResultView::from_query(query)?;
     // The job is read even on a cache hit: another process may have deleted it.
-    let job = find_job(state, id).await?;
+    let job = visible_job(state, principal, id).await?;
     if job.status != JobStatus::Succeeded {
         return Err(ApiError::NotReady(job.status));
     }
@@ -332,11 +342,12 @@ async fn result_response(
 )]
 pub async fn get_result(
     State(state): State<AppState>,
+    principal: Principal,
     JobId(id): JobId,
     headers: HeaderMap,
     QueryPairs(query): QueryPairs,
 ) -> Result<Response, ApiError> {
-    result_response(&state, id, &query, &headers, ResultFormat::Json).await
+    result_response(&state, &principal, id, &query, &headers, ResultFormat::Json).await
 }
 
 /// The result as CSV: `t`, then `<label>.<coord>.mean`, `.std` (and the Monte Carlo standard errors).
@@ -361,11 +372,12 @@ pub async fn get_result(
 )]
 pub async fn get_result_csv(
     State(state): State<AppState>,
+    principal: Principal,
     JobId(id): JobId,
     headers: HeaderMap,
     QueryPairs(query): QueryPairs,
 ) -> Result<Response, ApiError> {
-    result_response(&state, id, &query, &headers, ResultFormat::Csv).await
+    result_response(&state, &principal, id, &query, &headers, ResultFormat::Csv).await
 }
 
 /// Cancel a job: a queued one at once, a running one at its next check.
@@ -374,10 +386,17 @@ pub async fn get_result_csv(
     params(("id" = Uuid, Path, description = "The job's id")),
     responses(
         (status = 202, description = "Cancel accepted; the job as it is now", body = Job),
-        (status = 404, description = "No such job", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A reader's token: cancelling needs the submitter role", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such job (or another principal's)", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub async fn cancel_job(State(state): State<AppState>, JobId(id): JobId) -> Result<Response, ApiError> {
+pub async fn cancel_job(
+    State(state): State<AppState>,
+    principal: Principal,
+    JobId(id): JobId,
+) -> Result<Response, ApiError> {
+    visible_job(&state, &principal, id).await?;
+    require_write(&principal, "cancel jobs")?;
     let job = state.store.cancel(id).await?.ok_or_else(|| ApiError::NotFound(format!("no job has the id {id}")))?;
     state.pool.cancel_here(id);
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
@@ -394,9 +413,10 @@ pub async fn cancel_job(State(state): State<AppState>, JobId(id): JobId) -> Resu
 )]
 pub async fn job_events(
     State(state): State<AppState>,
+    principal: Principal,
     JobId(id): JobId,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
-    let first = find_job(&state, id).await?;
+    let first = visible_job(&state, &principal, id).await?;
     struct Follow {
         state: AppState,
         id: Uuid,
@@ -487,7 +507,8 @@ pub async fn healthz(State(state): State<AppState>) -> Result<Json<Health>, ApiE
     get, path = "/metrics", tag = "service",
     responses((status = 200, description = "Prometheus text exposition", body = String, content_type = "text/plain"))
 )]
-pub async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError> {
+pub async fn metrics(State(state): State<AppState>, principal: Principal) -> Result<Response, ApiError> {
+    require_admin(&principal, "read /metrics")?;
     let counts = state.store.counts().await?;
     let text = state.metrics.render(&counts);
     Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4"))], text).into_response())

@@ -5,6 +5,7 @@
 //! [`serve`] runs on a listener it is given and stops when a future completes, so tests bind `127.0.0.1:0`
 //! and stop it cleanly; `gearuq serve` (in [`crate::cli`]) runs it until a signal.
 
+pub mod auth;
 mod conn;
 pub mod dashboard;
 mod delete;
@@ -48,6 +49,13 @@ pub enum ServeError {
     /// The listener failed.
     #[error("i/o: {0}")]
     Io(#[from] std::io::Error),
+    /// `--auth none` on an address others can reach, without `--allow-anonymous`.
+    #[error(
+        "refusing to serve without authentication on {0}, which is not a loopback address: start with \
+         `--auth token` (GEARUQ_AUTH=token) and give clients tokens made with `gearuq token create`, or pass \
+         `--allow-anonymous` (GEARUQ_ALLOW_ANONYMOUS=true) to let anyone who reaches it act as an admin"
+    )]
+    Anonymous(std::net::SocketAddr),
 }
 
 /// The settings the handlers read (the workers' are [`worker::Settings`]).
@@ -65,6 +73,8 @@ pub struct Settings {
     pub idempotency_ttl: Duration,
     /// Most time to receive a request body (then 408).
     pub body_read_timeout: Duration,
+    /// Most queued plus running jobs of one principal.
+    pub max_active_per_principal: Option<u64>,
 }
 
 impl Settings {
@@ -77,6 +87,7 @@ impl Settings {
             max_attempts: config.max_attempts.max(1),
             idempotency_ttl: Duration::from_secs(config.idempotency_ttl_secs),
             body_read_timeout: Duration::from_secs(config.body_read_timeout_secs.max(1)),
+            max_active_per_principal: config.max_active_jobs_per_principal,
         }
     }
 }
@@ -98,6 +109,8 @@ pub struct Shared {
     pub stop: watch::Receiver<bool>,
     /// The OpenAPI document, serialised.
     pub openapi_json: OnceLock<String>,
+    /// How requests are authenticated.
+    pub auth: auth::Gate,
 }
 
 /// The state handlers receive.
@@ -135,9 +148,14 @@ impl Observer for Observed {
 )]
 struct ApiDoc;
 
-/// The API routes with their OpenAPI document (one source, so they cannot drift).
-pub fn api_router() -> (Router<AppState>, utoipa::openapi::OpenApi) {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+/// The API routes with their OpenAPI document (one source, so they cannot drift): the open ones (`/healthz`,
+/// `/openapi.json`), then those that need a principal (every `/v1` route and `/metrics`).
+pub fn api_routers() -> (Router<AppState>, Router<AppState>, utoipa::openapi::OpenApi) {
+    let (open, open_doc) = OpenApiRouter::new()
+        .routes(utoipa_axum::routes!(handlers::healthz))
+        .routes(utoipa_axum::routes!(handlers::openapi_json))
+        .split_for_parts();
+    let (guarded, mut doc) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(utoipa_axum::routes!(handlers::submit_job, handlers::list_jobs))
         .routes(utoipa_axum::routes!(handlers::get_job))
         .routes(utoipa_axum::routes!(delete::delete_job))
@@ -146,20 +164,23 @@ pub fn api_router() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(utoipa_axum::routes!(handlers::cancel_job))
         .routes(utoipa_axum::routes!(handlers::job_events))
         .routes(utoipa_axum::routes!(handlers::preset))
-        .routes(utoipa_axum::routes!(handlers::healthz))
         .routes(utoipa_axum::routes!(handlers::metrics))
-        .routes(utoipa_axum::routes!(handlers::openapi_json))
-        .split_for_parts()
+        .split_for_parts();
+    doc.merge(open_doc);
+    (open, guarded, doc)
 }
 
 /// The OpenAPI document (JSON) of a service with the default limits (`openapi/openapi.json`).
 pub fn openapi() -> serde_json::Value {
-    openapi::served(api_router().1, &Limits::default())
+    openapi::served(api_routers().2, &Limits::default())
 }
 
 /// The whole application: API, dashboard, fallbacks, and the middleware stack.
 pub fn app(state: AppState) -> Router {
-    let (api, doc) = api_router();
+    let (open, guarded, doc) = api_routers();
+    // Only the matched guarded routes authenticate: an unknown path is a 404 whoever asks.
+    let guarded = guarded.route_layer(axum::middleware::from_fn_with_state(state.clone(), auth::require));
+    let api = open.merge(guarded);
     let doc = openapi::served(doc, &state.settings.limits);
     let _ = state.openapi_json.set(serde_json::to_string_pretty(&doc).unwrap_or_default());
     let request_id = HeaderName::from_static("x-request-id");
@@ -193,6 +214,10 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
+    let addr = listener.local_addr()?;
+    if config.auth == crate::auth::AuthMode::None && !addr.ip().is_loopback() && !config.allow_anonymous {
+        return Err(ServeError::Anonymous(addr));
+    }
     let store = worker::open_store(&config.database_url).await?;
     let metrics = Arc::new(metrics::Metrics::default());
     let cache = Arc::new(results::ResultCache::new(config.result_cache_mb.saturating_mul(1 << 20)));
@@ -206,10 +231,11 @@ pub async fn serve(
         metrics,
         cache,
         openapi_json: OnceLock::new(),
+        auth: auth::Gate::new(config.auth, config.auth_failures_per_minute),
     });
     let dispatcher = worker::spawn(&pool);
-    let addr = listener.local_addr()?;
-    tracing::info!(%addr, workers = pool.settings.workers, "gearuq serving");
+    let auth = if config.auth == crate::auth::AuthMode::Token { "token" } else { "none" };
+    tracing::info!(%addr, workers = pool.settings.workers, auth, "gearuq serving");
     let limits = conn::ConnLimits {
         header_read: Duration::from_secs(config.header_read_timeout_secs.max(1)),
         idle: Duration::from_secs(config.idle_timeout_secs.max(1)),

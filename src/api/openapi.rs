@@ -93,6 +93,7 @@ pub fn served(doc: utoipa::openapi::OpenApi, limits: &Limits) -> Value {
     apply_limits(&mut value, limits);
     apply_outputs_pattern(&mut value);
     apply_server_errors(&mut value);
+    apply_security(&mut value);
     apply_closed_variants(&mut value);
     apply_event_stream(&mut value);
     // Not read back into utoipa's types: they would write the links' field names wrong again.
@@ -139,6 +140,51 @@ fn apply_server_errors(doc: &mut Value) {
                     })
                 });
             }
+        }
+    }
+}
+
+/// The token of `--auth token` (docs/API.md, "Who may do what"): the security schemes, and on every `/v1`
+/// route and `/metrics` the requirement and its refusals: 401 (with the challenge), 429 for an address past its
+/// failed-authentication limit, 403 where a role may lack the right.
+fn apply_security(doc: &mut Value) {
+    let problem = json!({ "application/problem+json": { "schema": { "$ref": "#/components/schemas/Problem" } } });
+    doc["components"]["securitySchemes"] = json!({
+        "bearer": { "type": "http", "scheme": "bearer",
+            "description": "A token from `gearuq token create` (under `serve --auth token`; `--auth none` needs none)" },
+        "basic": { "type": "http", "scheme": "basic",
+            "description": "The same token as the password of HTTP Basic auth (any user name)" }
+    });
+    let Some(paths) = doc.pointer_mut("/paths").and_then(Value::as_object_mut) else { return };
+    for (path, item) in paths.iter_mut() {
+        if !(path.starts_with("/v1/") || path == "/metrics") {
+            continue;
+        }
+        let Some(operations) = item.as_object_mut() else { continue };
+        for (method, operation) in operations.iter_mut() {
+            let writes = method == "post" || method == "delete";
+            operation["security"] = json!([{ "bearer": [] }, { "basic": [] }]);
+            let Some(responses) = operation.get_mut("responses").and_then(Value::as_object_mut) else { continue };
+            responses.entry("401").or_insert_with(|| {
+                json!({
+                    "description": "No token, or a malformed, unknown, revoked or expired one",
+                    "headers": { "WWW-Authenticate": { "schema": { "type": "string" }, "description": "Bearer realm=\"gearuq\"" } },
+                    "content": problem.clone()
+                })
+            });
+            if writes || path == "/metrics" {
+                responses.entry("403").or_insert_with(|| {
+                    let need = if writes { "the submitter or admin role" } else { "the admin role" };
+                    json!({ "description": format!("The token's role lacks the right: this needs {need}"), "content": problem.clone() })
+                });
+            }
+            responses.entry("429").or_insert_with(|| {
+                json!({
+                    "description": "Too many failed authentications from this address; see Retry-After",
+                    "headers": { "Retry-After": { "schema": { "type": "string" }, "description": "Seconds" } },
+                    "content": problem.clone()
+                })
+            });
         }
     }
 }
