@@ -8,6 +8,7 @@ mod common;
 mod layers;
 mod numerics;
 mod openapi_snapshot;
+mod service_auth;
 mod service_bad_input;
 mod service_connections;
 mod service_crash;

@@ -4,7 +4,7 @@ mod oscillator;
 mod process;
 
 pub use oscillator::Oscillator;
-pub use process::{gearuq, run_cli, run_cli_file, serve, signal};
+pub use process::{binary, gearuq, run_cli, run_cli_file, serve, signal};
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
