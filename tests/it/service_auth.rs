@@ -220,14 +220,14 @@ async fn tokens_roles_and_ownership_hold_on_every_route_and_no_secret_is_logged(
             page["jobs"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap().to_string()).collect::<Vec<_>>()
         }
     };
-    assert_eq!(list(&bob, "").await, [b_id.clone()]);
-    assert_eq!(list(&bob, "?status=succeeded").await, [b_id.clone()]);
-    assert_eq!(list(&alice, "").await, [a_id.clone()]);
-    assert_eq!(list(&alice_reader, "").await, [a_id.clone()]);
+    assert_eq!(list(&bob, "").await, [b_id.as_str()]);
+    assert_eq!(list(&bob, "?status=succeeded").await, [b_id.as_str()]);
+    assert_eq!(list(&alice, "").await, [a_id.as_str()]);
+    assert_eq!(list(&alice_reader, "").await, [a_id.as_str()]);
     // A cursor past Bob's job (his list's own bound) or naming Alice's job shows none of hers.
     assert!(list(&bob, &format!("?cursor={b_id}")).await.is_empty());
     let later = uuid::Uuid::now_v7().to_string();
-    assert_eq!(list(&bob, &format!("?cursor={later}&limit=1")).await, [b_id.clone()]);
+    assert_eq!(list(&bob, &format!("?cursor={later}&limit=1")).await, [b_id.as_str()]);
     assert!(list(&bob, &format!("?cursor={a_id}")).await.iter().all(|id| *id != a_id));
     // Bob's event stream of his own job names only his job.
     let r = request(&client, "GET", &at(&format!("/v1/jobs/{b_id}/events")), Some(&bearer(&bob))).send().await;
@@ -248,7 +248,7 @@ async fn tokens_roles_and_ownership_hold_on_every_route_and_no_secret_is_logged(
     // Bob deletes his job; Alice's stays.
     let r = request(&client, "DELETE", &at(&format!("/v1/jobs/{b_id}")), Some(&bearer(&bob))).send().await;
     assert_eq!(r.unwrap().status(), 204);
-    assert_eq!(list(&admin, "").await, [a_id.clone()]);
+    assert_eq!(list(&admin, "").await, [a_id.as_str()]);
 
     drop(service);
     let log = std::fs::read_to_string(&log).unwrap();
