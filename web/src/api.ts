@@ -1,5 +1,7 @@
 // The service's HTTP contract (../../docs/API.md), as the dashboard uses it.
 
+import { authHeaders, reportAuthProblem } from './auth';
+
 export type Status = 'queued' | 'running' | 'succeeded' | 'failed' | 'cancelled';
 
 export interface Job {
@@ -83,12 +85,16 @@ async function parse(res: Response): Promise<unknown> {
 export async function request<T>(method: string, url: string, body?: string): Promise<T> {
   const res = await fetch(url, {
     method,
-    headers: body === undefined ? { Accept: 'application/json' } : { 'Content-Type': 'application/json', Accept: 'application/json' },
+    headers: {
+      ...(body === undefined ? { Accept: 'application/json' } : { 'Content-Type': 'application/json', Accept: 'application/json' }),
+      ...authHeaders(),
+    },
     body,
   });
   const doc = await parse(res);
   if (!res.ok) {
     const problem = (doc && typeof doc === 'object' ? doc : {}) as Problem;
+    reportAuthProblem(res.status, problem.detail ?? res.statusText);
     throw new HttpError(res.status, { status: res.status, title: res.statusText, ...problem });
   }
   return doc as T;

@@ -3,6 +3,7 @@
 import 'uplot/dist/uPlot.min.css';
 import './style.css';
 import { api, eventsUrl, FieldError, HttpError, Job, Spec, Status } from './api';
+import { AuthEventSource, getToken, onAuthProblem, setToken, StreamEvent } from './auth';
 import { find, lineOf, locate, parseErrorAt } from './jsonpath';
 import { ResultView } from './result';
 import { COORDS, duration, el, fmtSeconds, fmtTime } from './units';
@@ -19,7 +20,7 @@ const state = {
   selected: null as string | null,
   view: null as ResultView | null,
   viewFor: null as { id: string; status: Status } | null,
-  events: null as EventSource | null,
+  events: null as AuthEventSource | null,
   eventsFor: null as string | null,
   templates: new Map<string, () => Promise<Spec | string>>(),
 };
@@ -326,10 +327,10 @@ function follow(id: string | null) {
   state.events?.close();
   state.events = null;
   state.eventsFor = id;
-  if (!id || typeof EventSource === 'undefined') return;
-  const es = new EventSource(eventsUrl(id));
+  if (!id) return;
+  const es = new AuthEventSource(eventsUrl(id));
   state.events = es;
-  const onEvent = (ev: MessageEvent) => {
+  const onEvent = (ev: StreamEvent) => {
     let doc: unknown;
     try {
       doc = JSON.parse(ev.data);
@@ -360,7 +361,7 @@ function follow(id: string | null) {
     }
   };
   for (const type of ['message', 'progress', 'status', 'job', 'update', 'queued', 'running', 'succeeded', 'failed', 'cancelled', 'done', 'end']) {
-    es.addEventListener(type, onEvent as EventListener);
+    es.addEventListener(type, onEvent);
   }
   es.onerror = () => {
     // The list poll keeps the page current; stop retrying once the job has ended.
@@ -482,7 +483,39 @@ function renderSelected() {
 
 // ---------------------------------------------------------------- start
 
+// ---------------------------------------------------------------- the API token
+
+function initToken() {
+  const input = $<HTMLInputElement>('token');
+  const message = $('auth-message');
+  input.value = getToken();
+  const apply = () => {
+    setToken(input.value.trim());
+    message.hidden = true;
+    state.eventsFor = null;
+    void refreshJobs();
+    if (state.selected) follow(state.selected);
+  };
+  input.addEventListener('change', apply);
+  input.addEventListener('keydown', (ev) => {
+    if (ev.key === 'Enter') apply();
+  });
+  $('token-forget').addEventListener('click', () => {
+    input.value = '';
+    apply();
+  });
+  onAuthProblem((status, detail) => {
+    message.textContent =
+      status === 401
+        ? `This service needs an API token (401: ${detail}). Paste a token from \`gearuq token create\` into the token field above.`
+        : `Your token's role may not do this (403: ${detail}). A reader token can only read; submitting, cancelling and deleting need a submitter token, /metrics an admin one.`;
+    message.className = status === 401 ? 'auth-message unauthorized' : 'auth-message forbidden';
+    message.hidden = false;
+  });
+}
+
 function init() {
+  initToken();
   editor.setAttribute('wrap', 'off');
   editor.addEventListener('input', () => {
     if (errorLines.size) {

@@ -3,6 +3,7 @@
 
 import uPlot from 'uplot';
 import { api, csvUrl, Job, JobResult, resultUrl, SolverResult } from './api';
+import { download, getToken } from './auth';
 import { COORDS, describe, displayUnit, el, fmtNum, fmtPct, fmtSeconds, PALETTE, withAlpha } from './units';
 
 /** Points asked for the overview (the whole time span). */
@@ -154,6 +155,14 @@ export class ResultView {
       el('a', { class: 'button secondary', href: resultUrl(id), download: `gearuq-${id}.json`, 'data-testid': 'download-json' }, 'Download JSON'),
       el('a', { class: 'button secondary', href: csvUrl(id), download: `gearuq-${id}.csv`, 'data-testid': 'download-csv' }, 'Download CSV'),
     );
+    // With a token, a plain link would be refused (it cannot send the header): fetch it with the token.
+    for (const a of downloads.querySelectorAll<HTMLAnchorElement>('a')) {
+      a.addEventListener('click', (ev) => {
+        if (!getToken()) return;
+        ev.preventDefault();
+        void download(a.href, a.download);
+      });
+    }
     this.refSelect.addEventListener('change', () => {
       this.ref = this.refSelect.value;
       this.renderTable();
