@@ -33,10 +33,13 @@ enum TokenCommand {
     },
     /// List every token (never a secret): principal, role, handle, created, expires, state.
     List,
-    /// Revoke every live token of a principal at once (its jobs stay).
+    /// Revoke every live token of a principal at once (its jobs stay), or only one with --handle.
     Revoke {
         /// The principal.
         name: String,
+        /// Only the token with this handle (from `gearuq token list`): rotation without a gap.
+        #[arg(long)]
+        handle: Option<String>,
     },
 }
 
@@ -94,10 +97,11 @@ async fn execute(args: TokenArgs) -> Result<(), String> {
                 );
             }
         }
-        TokenCommand::Revoke { name } => {
-            let n = store.revoke_tokens(&name).await.map_err(|e| e.to_string())?;
+        TokenCommand::Revoke { name, handle } => {
+            let n = store.revoke_tokens(&name, handle.as_deref()).await.map_err(|e| e.to_string())?;
             if n == 0 {
-                return Err(format!("{name} has no live token"));
+                let which = handle.map_or(String::new(), |h| format!(" with handle {h}"));
+                return Err(format!("{name} has no live token{which}"));
             }
             println!("revoked {n} token{} of {name}", if n == 1 { "" } else { "s" });
         }

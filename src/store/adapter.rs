@@ -157,9 +157,9 @@ macro_rules! impl_job_store {
                 let hash = hash.to_string();
                 Box::pin(async move { self.find_token_by_hash(&hash).await })
             }
-            fn revoke_tokens(&self, name: &str) -> $crate::store::StoreFuture<'_, u64> {
-                let name = name.to_string();
-                Box::pin(async move { self.revoke_named_tokens(&name).await })
+            fn revoke_tokens(&self, name: &str, handle: Option<&str>) -> $crate::store::StoreFuture<'_, u64> {
+                let (name, handle) = (name.to_string(), handle.map(str::to_string));
+                Box::pin(async move { self.revoke_named_tokens(&name, handle.as_deref()).await })
             }
             $($extra)*
         }

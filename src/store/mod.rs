@@ -376,8 +376,9 @@ pub trait JobStore: Send + Sync + 'static {
     fn tokens(&self) -> StoreFuture<'_, Vec<Token>>;
     /// The token whose secret has this hash, live or not.
     fn find_token(&self, hash: &str) -> StoreFuture<'_, Option<Token>>;
-    /// Revokes every live token of a principal; returns how many.
-    fn revoke_tokens(&self, name: &str) -> StoreFuture<'_, u64>;
+    /// Revokes every live token of a principal, or only its token of `handle` ([`Token::handle`]); returns
+    /// how many.
+    fn revoke_tokens(&self, name: &str, handle: Option<&str>) -> StoreFuture<'_, u64>;
     /// Yields whenever another process may have queued a job (PostgreSQL's LISTEN/NOTIFY); `None` for
     /// engines that cannot tell, where workers rely on in-process wake-ups and polling.
     fn wakeups(&self) -> Option<BoxStream<'static, ()>> {

@@ -59,7 +59,8 @@ pub(super) struct TokenSql {
     pub list: &'static str,
     /// The token of hash bind 1.
     pub find: &'static str,
-    /// Sets `revoked_at` bind 1 on the live tokens of name bind 2.
+    /// Sets `revoked_at` bind 1 on the live tokens of name bind 2 (only the one whose handle is bind 3 unless
+    /// it is NULL).
     pub revoke: &'static str,
 }
 
@@ -117,16 +118,22 @@ where
     row.as_ref().map(token_from_row::<DB>).transpose()
 }
 
-/// Revokes every live token of `name`; returns how many.
-pub(super) async fn revoke<DB>(pool: &Pool<DB>, sql: &TokenSql, name: &str) -> Result<u64, StoreError>
+/// Revokes every live token of `name` (or only the one of `handle`); returns how many.
+pub(super) async fn revoke<DB>(
+    pool: &Pool<DB>,
+    sql: &TokenSql,
+    name: &str,
+    handle: Option<&str>,
+) -> Result<u64, StoreError>
 where
     DB: super::common::Engine,
     for<'c> &'c Pool<DB>: Executor<'c, Database = DB>,
     for<'q> DB::Arguments<'q>: IntoArguments<'q, DB>,
     for<'s> &'s str: Encode<'s, DB> + Type<DB>,
+    for<'s> Option<&'s str>: Encode<'s, DB>,
     i64: for<'s> Encode<'s, DB> + Type<DB>,
 {
-    let done = sqlx::query(sql.revoke).bind(now_ms()).bind(name).execute(pool).await?;
+    let done = sqlx::query(sql.revoke).bind(now_ms()).bind(name).bind(handle).execute(pool).await?;
     Ok(DB::rows_affected(&done))
 }
 
@@ -153,7 +160,8 @@ const SQLITE: TokenSql = TokenSql {
     insert: "INSERT INTO tokens (hash, name, role, created_at, expires_at) VALUES (?1, ?2, ?3, ?4, ?5)",
     list: "SELECT hash, name, role, created_at, expires_at, revoked_at FROM tokens ORDER BY created_at, name",
     find: "SELECT hash, name, role, created_at, expires_at, revoked_at FROM tokens WHERE hash = ?1",
-    revoke: "UPDATE tokens SET revoked_at = ?1 WHERE name = ?2 AND revoked_at IS NULL",
+    revoke: "UPDATE tokens SET revoked_at = ?1 WHERE name = ?2 AND revoked_at IS NULL
+             AND (?3 IS NULL OR substr(hash, 1, 12) = ?3)",
 };
 
 /// PostgreSQL's token statements.
@@ -161,7 +169,8 @@ const POSTGRES: TokenSql = TokenSql {
     insert: "INSERT INTO tokens (hash, name, role, created_at, expires_at) VALUES ($1, $2, $3, $4, $5)",
     list: "SELECT hash, name, role, created_at, expires_at, revoked_at FROM tokens ORDER BY created_at, name",
     find: "SELECT hash, name, role, created_at, expires_at, revoked_at FROM tokens WHERE hash = $1",
-    revoke: "UPDATE tokens SET revoked_at = $1 WHERE name = $2 AND revoked_at IS NULL",
+    revoke: "UPDATE tokens SET revoked_at = $1 WHERE name = $2 AND revoked_at IS NULL
+             AND ($3::text IS NULL OR substr(hash, 1, 12) = $3)",
 };
 
 /// The adapters' token operations, as `impl_job_store!` calls them.
@@ -177,8 +186,12 @@ macro_rules! token_methods {
             pub(super) async fn find_token_by_hash(&self, hash: &str) -> Result<Option<Token>, StoreError> {
                 find(&self.$read, &$sql, hash).await
             }
-            pub(super) async fn revoke_named_tokens(&self, name: &str) -> Result<u64, StoreError> {
-                revoke(&self.$write, &$sql, name).await
+            pub(super) async fn revoke_named_tokens(
+                &self,
+                name: &str,
+                handle: Option<&str>,
+            ) -> Result<u64, StoreError> {
+                revoke(&self.$write, &$sql, name, handle).await
             }
         }
     };

@@ -24,15 +24,7 @@ async fn store_with_job(max_attempts: u32) -> (tempfile::TempDir, Arc<dyn JobSto
     let dir = tempfile::tempdir().unwrap();
     let store = gearuq::store::open(&crate::common::database_url(&dir.path().join("t.db"))).await.unwrap();
     let id = Uuid::now_v7();
-    let new = NewJob {
-        id,
-        spec: spec(),
-        max_attempts,
-        idempotency: None,
-        max_queue_depth: 100,
-        owner: "a".into(),
-        max_active: None,
-    };
+    let new = NewJob { id, max_attempts, ..owned("a", None, None) };
     store.submit(new).await.unwrap();
     (dir, store, id)
 }
@@ -124,18 +116,7 @@ async fn concurrent_claims_take_each_job_once() {
     let mut ids = vec![first];
     for _ in 0..39 {
         let id = Uuid::now_v7();
-        store
-            .submit(NewJob {
-                id,
-                spec: spec(),
-                max_attempts: 3,
-                idempotency: None,
-                max_queue_depth: 100,
-                owner: "a".into(),
-                max_active: None,
-            })
-            .await
-            .unwrap();
+        store.submit(NewJob { id, ..owned("a", None, None) }).await.unwrap();
         ids.push(id);
     }
     let claimers: Vec<_> = (0..8)
@@ -267,17 +248,7 @@ async fn concurrent_block_claims_take_each_block_once() {
 
 async fn submit_one(store: &Arc<dyn JobStore>, max_queue_depth: u64) -> Result<Uuid, StoreError> {
     let id = Uuid::now_v7();
-    store
-        .submit(NewJob {
-            id,
-            spec: spec(),
-            max_attempts: 3,
-            idempotency: None,
-            max_queue_depth,
-            owner: "a".into(),
-            max_active: None,
-        })
-        .await?;
+    store.submit(NewJob { id, max_queue_depth, ..owned("a", None, None) }).await?;
     Ok(id)
 }
 
@@ -433,8 +404,13 @@ async fn tokens_are_stored_by_hash_found_listed_and_revoked_by_name() {
     assert!(store.find_token("nope").await.unwrap().is_none());
     assert_eq!(store.tokens().await.unwrap().len(), 3);
 
-    assert_eq!(store.revoke_tokens("alice").await.unwrap(), 2);
-    assert_eq!(store.revoke_tokens("alice").await.unwrap(), 0);
+    // One token by its handle (rotation), then the rest of the principal's.
+    let h2 = store.find_token("h2").await.unwrap().unwrap();
+    assert_eq!(store.revoke_tokens("alice", Some(h2.handle())).await.unwrap(), 1);
+    assert!(store.find_token("h2").await.unwrap().unwrap().revoked_at.is_some());
+    assert!(store.find_token("h1").await.unwrap().unwrap().revoked_at.is_none());
+    assert_eq!(store.revoke_tokens("alice", None).await.unwrap(), 1);
+    assert_eq!(store.revoke_tokens("alice", None).await.unwrap(), 0);
     let h1 = store.find_token("h1").await.unwrap().unwrap();
     assert!(h1.revoked_at.is_some() && !h1.is_live(chrono::Utc::now()));
     assert!(store.find_token("h3").await.unwrap().unwrap().is_live(chrono::Utc::now()));
