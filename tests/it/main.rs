@@ -21,6 +21,8 @@ mod service_multiprocess;
 mod service_storage_faults;
 mod spec_fuzz;
 mod store_contract;
+mod store_sqlite_locks;
 mod toolchain;
 mod truth;
+mod umbridge;
 mod uq_adaptive;

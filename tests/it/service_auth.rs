@@ -1,7 +1,7 @@
 //! Who may do what (docs/API.md), over HTTP on whichever engine the run tests: every guarded route refuses
 //! a missing, malformed, unknown, revoked or expired token with 401 and the challenge; a reader may not
 //! write; one principal learns nothing of another's jobs through any route, list, cursor, idempotency key or
-//! event stream; an admin sees all; no secret reaches the server's log; failed authentications are limited
+//! event stream; an admin sees all; UM-Bridge takes the token as a Basic-auth password; no secret reaches the server's log; failed authentications are limited
 //! per address while `/healthz` stays up; shares of the queue; and `serve` refuses to run open on a public
 //! address.
 
@@ -170,6 +170,8 @@ async fn tokens_roles_and_ownership_hold_on_every_route_and_no_secret_is_logged(
         ("POST", "/v1/jobs".to_string()),
         ("GET", "/v1/presets/guerine2015".to_string()),
         ("GET", "/metrics".to_string()),
+        ("GET", "/umbridge/Info".to_string()),
+        ("POST", "/umbridge/Evaluate".to_string()),
     ]);
     for (method, path) in &routes {
         for auth in &bad {
@@ -244,6 +246,9 @@ async fn tokens_roles_and_ownership_hold_on_every_route_and_no_secret_is_logged(
     assert_eq!(r.status(), 200);
     let basic = format!("Basic {}", base64::engine::general_purpose::STANDARD.encode(format!("gear:{bob}")));
     let r = request(&client, "GET", &at(&format!("/v1/jobs/{b_id}")), Some(&basic)).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    // UM-Bridge clients put the token in the URL: Basic auth on /umbridge.
+    let r = request(&client, "GET", &at("/umbridge/Info"), Some(&basic)).send().await.unwrap();
     assert_eq!(r.status(), 200);
     // Bob deletes his job; Alice's stays.
     let r = request(&client, "DELETE", &at(&format!("/v1/jobs/{b_id}")), Some(&bearer(&bob))).send().await;
