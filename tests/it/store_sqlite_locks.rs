@@ -14,7 +14,15 @@ use uuid::Uuid;
 
 fn keyed(key: &str) -> NewJob {
     let idempotency = Some((key.to_string(), Duration::from_secs(3600)));
-    NewJob { id: Uuid::now_v7(), spec: spec(), max_attempts: 3, idempotency, max_queue_depth: 100 }
+    NewJob {
+        id: Uuid::now_v7(),
+        spec: spec(),
+        max_attempts: 3,
+        idempotency,
+        max_queue_depth: 100,
+        owner: "a".into(),
+        max_active: None,
+    }
 }
 
 /// A store on a fresh file, and a second connection to the same file.
@@ -41,7 +49,7 @@ async fn a_write_transaction_waits_for_another_connections_write_lock() {
     intruder.execute("COMMIT").await.unwrap();
     let submitted = submitting.await.unwrap().expect("the submission failed instead of waiting for the lock");
     assert!(submitted.created);
-    assert_eq!(store.list(None, 10, None).await.unwrap().jobs.len(), 2);
+    assert_eq!(store.list(None, 10, None, None).await.unwrap().jobs.len(), 2);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
