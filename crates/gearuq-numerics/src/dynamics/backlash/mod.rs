@@ -151,13 +151,13 @@ impl BacklashSystem {
     }
 }
 
-/// `L^T q` summed in order with fused multiply-adds (as `uq::qoi::Mesh::dte`, so contact and `contact_loss`
-/// classify the same deflection).
+/// `L^T q` summed in order with plain multiply-adds, exactly as `uq::qoi::Mesh::dte`, so that the contact state
+/// and `contact_loss` classify the same deflection (`mul_add` would be a software call in builds without FMA).
 #[inline]
 fn dot(line: &DVector<f64>, q: &DVector<f64>) -> f64 {
     let mut sum = 0.0;
     for (l, x) in line.iter().zip(q.iter()) {
-        sum = l.mul_add(*x, sum);
+        sum += l * x;
     }
     sum
 }
