@@ -2,7 +2,8 @@
 
 The OpenAPI document states every rule of a single field, so a schema-valid spec breaks no such rule. A few
 rules join fields, and no JSON Schema can state them: a normal's mean +/- 5 std inside the parameter's domain,
-uniform low < high, each uncertain parameter and each solver label once, and the job-size limits over the
+uniform low < high, each uncertain parameter, solver label and quantity label once, a quantity's statistic
+as its output needs one, a window inside the run and not empty, and the job-size limits over the
 grid and the solvers (steps, sample-steps, Galerkin size, collocation runs, the adaptive initial partition).
 A schema-valid spec may still break one of those, and the service rightly answers 422.
 
@@ -22,7 +23,7 @@ import re
 import schemathesis
 from schemathesis.openapi.checks import RejectedPositiveData
 
-# (path pattern, message pattern) of each cross-field rule of src/jobs/validate.rs.
+# (path pattern, message pattern) of each cross-field rule of src/jobs/validate/.
 CROSS_FIELD = [
     (r"uncertain\[\d+\]\.distribution", r"must stay in \w+'s domain"),
     (r"uncertain\[\d+\]\.distribution\.high", r"must be greater than low"),
@@ -34,6 +35,10 @@ CROSS_FIELD = [
     (r"solvers\[\d+\]\.nodes", r"over the limit of \d+ \(max_collocation_runs\)$"),
     (r"solvers\[\d+\]\.method", r"needs \d+ runs to start, over the limit of \d+ \(max_collocation_runs\)$"),
     (r"solvers\[\d+\]\.max_runs", r"must be at least \d+: the initial partition in \d+ germs needs that many runs$"),
+    (r"quantities\[\d+\]\.label", r"is the label of another quantity$"),
+    (r"quantities\[\d+\]\.statistic", r"is required for a series output$|takes no statistic$"),
+    (r"quantities\[\d+\]\.window\.to_period", r"must be at most the run's \d+ mesh periods; got \d+$"),
+    (r"quantities\[\d+\]\.window", r"is empty: from_period \d+ must be below to_period \d+$"),
 ]
 
 # Depends on the job's result, not on the request.

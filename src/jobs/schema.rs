@@ -60,6 +60,16 @@ pub fn outputs() -> impl Into<RefOr<Schema>> {
         ))
 }
 
+/// `probabilities`: the quantiles' probabilities, each strictly between 0 and 1 (the validator's rule).
+pub fn probabilities() -> impl Into<RefOr<Schema>> {
+    ArrayBuilder::new().items(in_domain(Domain::Open(0.0, 1.0))).min_items(Some(1)).max_items(Some(99)).description(
+        Some(
+            "Probabilities of the quantiles reported, each in (0, 1) (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99 when \
+             left out; filled in only when there are quantities).",
+        ),
+    )
+}
+
 /// The names a quantity's `output` may take: every output, `dynamic_factor` and `contact_loss`.
 pub const QUANTITY_ONLY: [&str; 2] = ["dynamic_factor", "contact_loss"];
 

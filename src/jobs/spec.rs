@@ -46,7 +46,7 @@ pub struct JobSpec {
     /// Probabilities of the quantiles reported, each in (0, 1) (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99 when left
     /// out; filled in only when there are quantities).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(required = false, min_items = 1, max_items = 99, value_type = Vec<f64>)]
+    #[schema(schema_with = schema::probabilities, required = false)]
     pub probabilities: Option<Vec<f64>>,
     /// Surrogate draws of pc, collocation and adaptive solvers for the QoI distributions (20,000 when left out;
     /// filled in only when there are quantities).
