@@ -8,7 +8,7 @@ use indexmap::IndexMap;
 use super::result::{
     AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
 };
-use super::spec::{DistributionSpec, JobSpec, SolverSpec};
+use super::spec::{JobSpec, SolverSpec};
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
@@ -124,10 +124,7 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     for u in &spec.uncertain {
         let p = Parameter::from_name(&u.parameter)
             .ok_or_else(|| RunError::Invalid(format!("unknown parameter {}", u.parameter)))?;
-        let d = match u.distribution {
-            DistributionSpec::Normal { mean, std } => Distribution::Normal { mean, std },
-            DistributionSpec::Uniform { low, high } => Distribution::Uniform { low, high },
-        };
+        let d = u.distribution.distribution();
         base.set(p, d.mean());
         uncertain.push(p);
         inputs.push(d);

@@ -56,9 +56,75 @@ pub fn outputs() -> impl Into<RefOr<Schema>> {
         .description(Some("Coordinates to report, each once; reported in the order of Q (all eight when left out)."))
 }
 
+/// A number schema bounded by the closure of `domain` (a gamma's `low` may be the domain's open end).
+fn in_closed_domain(domain: Domain) -> ObjectBuilder {
+    let number = ObjectBuilder::new().schema_type(Type::Number);
+    match domain {
+        Domain::Positive | Domain::NonNegative => number.minimum(Some(0.0)),
+        Domain::Open(lo, hi) => number.minimum(Some(lo)).exclusive_maximum(Some(hi)),
+        Domain::Integer(min) => ObjectBuilder::new().schema_type(Type::Integer).minimum(Some(min as f64)),
+    }
+}
+
+/// A number greater than 0.
+fn positive() -> ObjectBuilder {
+    ObjectBuilder::new().schema_type(Type::Number).exclusive_minimum(Some(0.0))
+}
+
 /// The distributions a parameter of `domain` may have: each bound (and a normal's mean) inside the domain.
 fn distribution(domain: Domain) -> OneOfBuilder {
     let kind = |name: &str| ObjectBuilder::new().schema_type(Type::String).enum_values(Some([name.to_string()]));
+    let with = |description: &str, name: &str, fields: Vec<(&str, ObjectBuilder, bool)>| {
+        let mut object = closed_object().description(Some(description.to_string())).property("kind", kind(name));
+        object = object.required("kind");
+        for (field, schema, required) in fields {
+            object = object.property(field, schema);
+            if required {
+                object = object.required(field);
+            }
+        }
+        object
+    };
+    let lognormal = with(
+        "Log-normal, mean and std of the parameter itself (mean > 0); its quantiles at normal scores +/- 5 must \
+         stay inside the domain. A Gaussian germ.",
+        "lognormal",
+        vec![("mean", in_domain(domain).exclusive_minimum(Some(0.0)), true), ("std", positive(), true)],
+    );
+    let truncated = with(
+        "A normal (the parent's mean and std) truncated to [low, high], low < high inside the domain, keeping at \
+         least 1e-12 of the parent's probability. A uniform germ through the inverse CDF.",
+        "truncated_normal",
+        vec![
+            ("mean", ObjectBuilder::new().schema_type(Type::Number), true),
+            ("std", positive(), true),
+            ("low", in_domain(domain), true),
+            ("high", in_domain(domain), true),
+        ],
+    );
+    let beta = with(
+        "Beta on [low, high], low < high inside the domain: density proportional to (x - low)^(alpha - 1) \
+         (high - x)^(beta - 1). A Jacobi germ.",
+        "beta",
+        vec![
+            ("alpha", positive(), true),
+            ("beta", positive(), true),
+            ("low", in_domain(domain), true),
+            ("high", in_domain(domain), true),
+        ],
+    );
+    let gamma = with(
+        "Gamma: low + scale g, g ~ Gamma(shape, 1) (low 0 when left out); its quantile at normal score 5 must stay \
+         inside the domain. A Laguerre germ.",
+        "gamma",
+        vec![("shape", positive(), true), ("scale", positive(), true), ("low", in_closed_domain(domain), false)],
+    );
+    let triangular = with(
+        "Triangular on [low, high], low < high inside the domain, peak at mode in [low, high]. A uniform germ \
+         through the inverse CDF.",
+        "triangular",
+        vec![("low", in_domain(domain), true), ("mode", in_domain(domain), true), ("high", in_domain(domain), true)],
+    );
     let normal = closed_object()
         .description(Some("Gaussian; mean +/- 5 std must stay inside the parameter's domain."))
         .property("kind", kind("normal"))
@@ -75,7 +141,14 @@ fn distribution(domain: Domain) -> OneOfBuilder {
         .required("kind")
         .required("low")
         .required("high");
-    OneOfBuilder::new().item(normal).item(uniform)
+    OneOfBuilder::new()
+        .item(normal)
+        .item(uniform)
+        .item(lognormal)
+        .item(truncated)
+        .item(beta)
+        .item(gamma)
+        .item(triangular)
 }
 
 /// `uncertain`: at least one `{ parameter, distribution }`, one alternative per domain so that each

@@ -80,6 +80,80 @@ pub enum DistributionSpec {
         /// The upper bound, greater than low.
         high: f64,
     },
+    /// Log-normal with the mean and std of the parameter itself (mean > 0); a Gaussian germ.
+    Lognormal {
+        /// The mean, greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        mean: f64,
+        /// The standard deviation, greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        std: f64,
+    },
+    /// A normal (mean and std of the parent) truncated to [low, high], which must keep at least 1e-12 of its
+    /// probability; a uniform germ through the inverse CDF.
+    #[serde(rename = "truncated_normal")]
+    TruncatedNormal {
+        /// The parent's mean.
+        mean: f64,
+        /// The parent's standard deviation, greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        std: f64,
+        /// The lower bound.
+        low: f64,
+        /// The upper bound, greater than low.
+        high: f64,
+    },
+    /// Beta on [low, high]: density proportional to (x - low)^(alpha - 1) (high - x)^(beta - 1); a Jacobi germ.
+    Beta {
+        /// Greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        alpha: f64,
+        /// Greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        beta: f64,
+        /// The lower bound.
+        low: f64,
+        /// The upper bound, greater than low.
+        high: f64,
+    },
+    /// Gamma: low + scale g with g ~ Gamma(shape, 1); a Laguerre germ.
+    Gamma {
+        /// Greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        shape: f64,
+        /// Greater than 0.
+        #[schema(exclusive_minimum = 0)]
+        scale: f64,
+        /// The lower end of the support (0 when left out).
+        #[serde(default)]
+        #[schema(required = false)]
+        low: f64,
+    },
+    /// Triangular on [low, high] with its peak at mode; a uniform germ through the inverse CDF.
+    Triangular {
+        /// The lower bound.
+        low: f64,
+        /// The peak, in [low, high].
+        mode: f64,
+        /// The upper bound, greater than low.
+        high: f64,
+    },
+}
+
+impl DistributionSpec {
+    /// The numerics' distribution.
+    pub fn distribution(&self) -> crate::uq::Distribution {
+        use crate::uq::Distribution as D;
+        match *self {
+            DistributionSpec::Normal { mean, std } => D::Normal { mean, std },
+            DistributionSpec::Uniform { low, high } => D::Uniform { low, high },
+            DistributionSpec::Lognormal { mean, std } => D::LogNormal { mean, std },
+            DistributionSpec::TruncatedNormal { mean, std, low, high } => D::TruncatedNormal { mean, std, low, high },
+            DistributionSpec::Beta { alpha, beta, low, high } => D::Beta { alpha, beta, low, high },
+            DistributionSpec::Gamma { shape, scale, low } => D::Gamma { shape, scale, low },
+            DistributionSpec::Triangular { low, mode, high } => D::Triangular { low, mode, high },
+        }
+    }
 }
 
 /// A solver with its settings and label.

@@ -23,3 +23,4 @@ mod store_contract;
 mod toolchain;
 mod truth;
 mod uq_adaptive;
+mod uq_distributions;

@@ -13,7 +13,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::common::Oscillator;
 
 /// u'' = x^3 from rest: u(t) = x^3 t^2 / 2 exactly (average acceleration is exact for constant acceleration).
-struct CubicLoad;
+pub(crate) struct CubicLoad;
 
 impl ParametricSystem for CubicLoad {
     fn dimension(&self) -> usize {

@@ -45,6 +45,7 @@ fn oscillator_truth(inputs: &[Distribution], schedule: &Schedule) -> Vec<Series>
             Distribution::Uniform { .. } => {
                 composite(-1.0, 1.0, uniform).into_iter().map(|(x, w)| (x, 0.5 * w)).collect()
             }
+            other => unreachable!("the adaptive checks use normal and uniform inputs, not {other:?}"),
         })
         .collect();
     let mut nodes: Vec<(Vec<f64>, f64)> = vec![(Vec::new(), 1.0)];

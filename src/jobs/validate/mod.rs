@@ -3,6 +3,7 @@
 //! (their checks are in [`uncertain`] and [`solvers`]).
 
 mod checker;
+mod distributions;
 mod solvers;
 mod uncertain;
 
@@ -89,6 +90,8 @@ fn standard_germ(d: &DistributionSpec) -> Distribution {
     match d {
         DistributionSpec::Normal { .. } => Distribution::Normal { mean: 0.0, std: 1.0 },
         DistributionSpec::Uniform { .. } => Distribution::Uniform { low: -1.0, high: 1.0 },
+        // The germ's family is what matters; the distribution itself carries it.
+        other => other.distribution(),
     }
 }
 

@@ -5,11 +5,9 @@ use std::collections::HashSet;
 use serde_json::{Map, Value};
 
 use super::checker::{join, kind, Checker};
-use crate::jobs::spec::{DistributionSpec, Limits, UncertainSpec};
+use super::distributions::{check_domain, distribution};
+use crate::jobs::spec::{Limits, UncertainSpec};
 use crate::model::{Parameter, Variability};
-
-/// How far (in standard deviations) a normal distribution must stay inside its parameter's domain.
-const NORMAL_DOMAIN_SIGMAS: f64 = 5.0;
 
 /// The valid entries of `uncertain`, with a problem for each invalid one.
 pub(super) fn validate_uncertain(c: &mut Checker, root: &Map<String, Value>, limits: &Limits) -> Vec<UncertainSpec> {
@@ -84,66 +82,5 @@ fn parameter(
                 }
             },
         },
-    }
-}
-
-/// The entry's `distribution` at `dpath`, when it is a valid one.
-fn distribution(c: &mut Checker, dv: &Value, dpath: &str) -> Option<DistributionSpec> {
-    let Some(dmap) = dv.as_object() else {
-        c.error(dpath, format!("must be an object, not {}", kind(dv)));
-        return None;
-    };
-    match dmap.get("kind").and_then(Value::as_str) {
-        Some("normal") => {
-            c.object(dv, dpath, &["kind", "mean", "std"]);
-            let (mean, std) = (c.number(dmap, dpath, "mean"), c.number(dmap, dpath, "std"));
-            match (mean, std) {
-                (Some(_), Some(s)) if s <= 0.0 => {
-                    c.error(join(dpath, "std"), "must be greater than 0");
-                    None
-                }
-                (Some(m), Some(s)) => Some(DistributionSpec::Normal { mean: m, std: s }),
-                _ => None,
-            }
-        }
-        Some("uniform") => {
-            c.object(dv, dpath, &["kind", "low", "high"]);
-            let (low, high) = (c.number(dmap, dpath, "low"), c.number(dmap, dpath, "high"));
-            match (low, high) {
-                (Some(l), Some(h)) if l >= h => {
-                    c.error(join(dpath, "high"), format!("must be greater than low ({l})"));
-                    None
-                }
-                (Some(l), Some(h)) => Some(DistributionSpec::Uniform { low: l, high: h }),
-                _ => None,
-            }
-        }
-        Some(other) => {
-            c.error(join(dpath, "kind"), format!("unknown distribution {other:?}; expected normal or uniform"));
-            None
-        }
-        None => {
-            c.error(join(dpath, "kind"), "is required: normal or uniform");
-            None
-        }
-    }
-}
-
-/// The distribution's range (a normal's mean +/- [`NORMAL_DOMAIN_SIGMAS`] std) must stay in the parameter's
-/// domain; one problem names the first end outside it.
-fn check_domain(c: &mut Checker, p: Parameter, d: DistributionSpec, dpath: &str) {
-    let (lo, hi, what) = match d {
-        DistributionSpec::Normal { mean, std } => (
-            mean - NORMAL_DOMAIN_SIGMAS * std,
-            mean + NORMAL_DOMAIN_SIGMAS * std,
-            format!("mean +/- {NORMAL_DOMAIN_SIGMAS} std"),
-        ),
-        DistributionSpec::Uniform { low, high } => (low, high, "low and high".to_string()),
-    };
-    for x in [lo, hi] {
-        if let Err(why) = p.check(x) {
-            c.error(dpath, format!("{what} must stay in {}'s domain, but {x} {why}", p.name()));
-            break;
-        }
     }
 }

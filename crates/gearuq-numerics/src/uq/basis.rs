@@ -1,24 +1,71 @@
 //! Orthonormal polynomial families and the total-degree multi-index basis built from them.
 
 /// A family of polynomials orthonormal under a germ's probability measure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Family {
     /// Probabilists' Hermite, normalised: `psi_n = He_n / sqrt(n!)`, Gaussian germ.
     Hermite,
     /// Legendre, normalised under the uniform density 1/2 on [-1, 1]: `psi_n = sqrt(2n + 1) P_n`.
     Legendre,
+    /// Jacobi `P^(a, b)`, normalised under the density proportional to `(1 - x)^a (1 + x)^b` on [-1, 1]
+    /// (a beta germ: `a = beta - 1`, `b = alpha - 1`).
+    Jacobi {
+        /// The exponent of `(1 - x)`, greater than -1.
+        a: f64,
+        /// The exponent of `(1 + x)`, greater than -1.
+        b: f64,
+    },
+    /// Generalised Laguerre `L^(a)`, normalised under the density proportional to `x^a e^-x` on `[0, inf)`
+    /// (a Gamma(a + 1, 1) germ).
+    Laguerre {
+        /// The exponent of x, greater than -1.
+        a: f64,
+    },
 }
 
 impl Family {
-    /// Off-diagonal of the Jacobi matrix: `x psi_n = b_{n+1} psi_{n+1} + b_n psi_{n-1}` (both families are
-    /// symmetric, so the diagonal is zero).
+    /// Off-diagonal of the Jacobi matrix: `x psi_n = b_{n+1} psi_{n+1} + a_n psi_n + b_n psi_{n-1}`.
     #[inline]
     pub fn b(self, n: usize) -> f64 {
-        let n = n as f64;
+        let k = n as f64;
         match self {
-            Family::Hermite => n.sqrt(),
-            Family::Legendre => n / (4.0 * n * n - 1.0).sqrt(),
+            Family::Hermite => k.sqrt(),
+            Family::Legendre => k / (4.0 * k * k - 1.0).sqrt(),
+            Family::Jacobi { a, b } => {
+                let s = 2.0 * k + a + b;
+                if n == 1 {
+                    // The general form has the factor (k + a + b) / (s - 1), which is 0/0 when a + b = -1.
+                    (4.0 * (1.0 + a) * (1.0 + b) / (s * s * (s + 1.0))).sqrt()
+                } else {
+                    (4.0 * k * (k + a) * (k + b) * (k + a + b) / (s * s * (s + 1.0) * (s - 1.0))).sqrt()
+                }
+            }
+            Family::Laguerre { a } => (k * (k + a)).sqrt(),
         }
+    }
+
+    /// Diagonal of the Jacobi matrix, `a_n = E[x psi_n^2]`: zero for the symmetric Hermite and Legendre.
+    #[inline]
+    pub fn a(self, n: usize) -> f64 {
+        let k = n as f64;
+        match self {
+            Family::Hermite | Family::Legendre => 0.0,
+            Family::Jacobi { a, b } => {
+                let s = 2.0 * k + a + b;
+                if n == 0 {
+                    // (b^2 - a^2) / (s (s + 2)) with the factor (b + a) / s cancelled, which is 0/0 when a + b = 0.
+                    (b - a) / (a + b + 2.0)
+                } else {
+                    (b * b - a * a) / (s * (s + 2.0))
+                }
+            }
+            Family::Laguerre { a } => 2.0 * k + a + 1.0,
+        }
+    }
+
+    /// Whether the measure is symmetric about 0 (so its Gauss rules can be symmetrised).
+    pub fn symmetric(self) -> bool {
+        matches!(self, Family::Hermite | Family::Legendre)
     }
 
     /// `psi_0(x) .. psi_degree(x)` into `out` (length `degree + 1`).
@@ -28,9 +75,16 @@ impl Family {
         if degree == 0 {
             return;
         }
-        out[1] = x / self.b(1);
-        for n in 1..degree {
-            out[n + 1] = (x * out[n] - self.b(n) * out[n - 1]) / self.b(n + 1);
+        if self.symmetric() {
+            out[1] = x / self.b(1);
+            for n in 1..degree {
+                out[n + 1] = (x * out[n] - self.b(n) * out[n - 1]) / self.b(n + 1);
+            }
+        } else {
+            out[1] = (x - self.a(0)) / self.b(1);
+            for n in 1..degree {
+                out[n + 1] = ((x - self.a(n)) * out[n] - self.b(n) * out[n - 1]) / self.b(n + 1);
+            }
         }
     }
 

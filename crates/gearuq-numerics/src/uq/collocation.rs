@@ -24,7 +24,7 @@ pub fn rule_statistics(
 ) -> Result<(Vec<Series>, Vec<String>), SolveError> {
     let n = problem.system.dof();
     let points = problem.schedule.points();
-    let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+    let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
     let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
     let reference = nominal_reference(problem);
     let blocks: Vec<(usize, usize)> = (0..rule.len()).step_by(32).map(|s| (s, (s + 32).min(rule.len()))).collect();

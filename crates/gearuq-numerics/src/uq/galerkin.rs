@@ -17,6 +17,11 @@ use crate::dynamics::{DynamicsError, Integrator, LinearSystem};
 /// sin of the pressure angle): Gauss converges geometrically, so this many reach round-off.
 const NON_POLYNOMIAL_MATRIX_NODES: usize = 16;
 
+/// Extra Gauss nodes per germ where the parameter is not an affine function of its germ (a log-normal's
+/// exponential, an inverse CDF through a uniform germ): such maps have singularities near the germ's support
+/// (the normal quantile's at probability 0), so their rules converge more slowly than an entire function's.
+const NON_AFFINE_NODES: usize = 48;
+
 /// Extra Gauss nodes per germ for the static deflection when it is a rational function of the germ (an
 /// uncertain stiffness), by the number of such germs: converged to round-off for one or two germs (the test
 /// `static_projection_is_converged` checks it), and bounded in total for more.
@@ -49,21 +54,39 @@ pub fn project(problem: &Problem, order: usize) -> Result<Projection, SolveError
     let d = problem.inputs.len();
     let families: Vec<_> = problem.inputs.iter().map(|i| i.family()).collect();
     let basis = Basis::total_degree(families.clone(), order);
-    let smooth: Vec<_> = (0..d).map(|i| problem.system.smoothness(i)).collect();
+    // A parameter that is not an affine function of its germ (log-normal, inverse-CDF maps) makes even
+    // polynomial matrices non-polynomial in the germ.
+    let smooth: Vec<_> = (0..d)
+        .map(|i| {
+            let s = problem.system.smoothness(i);
+            if problem.inputs[i].affine() {
+                s
+            } else {
+                super::Smoothness { matrices: None, reference: None }
+            }
+        })
+        .collect();
     let matrix_nodes: Vec<usize> = smooth
         .iter()
         .map(|s| s.matrices.map_or(order + NON_POLYNOMIAL_MATRIX_NODES, |deg| exact_nodes(order, deg)))
         .collect();
     let rough = smooth.iter().filter(|s| s.reference.is_none()).count();
-    let reference_nodes: Vec<usize> = smooth
+    let mut reference_nodes: Vec<usize> = smooth
         .iter()
         .map(|s| s.reference.map_or(order + non_polynomial_reference_nodes(rough), |deg| exact_nodes(order, deg)))
         .collect();
+    let mut matrix_nodes = matrix_nodes;
+    for (i, input) in problem.inputs.iter().enumerate() {
+        if !input.affine() {
+            matrix_nodes[i] = order + NON_AFFINE_NODES;
+            reference_nodes[i] = order + NON_AFFINE_NODES;
+        }
+    }
 
     let n = problem.system.dof();
     let nb = basis.len();
     let size = n * nb;
-    let nominal = system_at(problem, &problem.values_at(&vec![0.0; d]))?;
+    let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
     let levels = nominal.stiffness.len();
     let mut mass = DMatrix::zeros(size, size);
     let mut damping = DMatrix::zeros(size, size);

@@ -14,6 +14,7 @@ pub mod monte_carlo;
 pub mod quadrature;
 pub mod reference;
 mod sampling;
+pub mod special;
 pub mod stability;
 pub mod statistics;
 
@@ -119,6 +120,11 @@ impl Problem<'_> {
     /// The input values at germ point `xi`.
     pub fn values_at(&self, xi: &[f64]) -> Vec<f64> {
         self.inputs.iter().zip(xi).map(|(d, &x)| d.from_germ(x)).collect()
+    }
+
+    /// The germ point of the nominal (reference) run: every germ at its mean (0 for Gaussian and uniform germs).
+    pub fn nominal_germ(&self) -> Vec<f64> {
+        self.inputs.iter().map(Distribution::germ_mean).collect()
     }
 
     /// Describes the inputs at a germ point, for messages: `wheel_radius = 1.46`.

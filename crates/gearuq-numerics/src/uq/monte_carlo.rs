@@ -164,7 +164,7 @@ struct Sampler<'a> {
 
 impl<'a> Sampler<'a> {
     fn new(problem: &'a Problem<'a>, seed: u64) -> Result<Self, SolveError> {
-        let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+        let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
         let runner = Runner::new(problem.schedule, nominal.stiffness.len(), problem.system.dof());
         Ok(Sampler { problem, runner, reference: nominal_reference(problem), seed })
     }

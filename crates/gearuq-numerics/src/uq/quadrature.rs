@@ -27,6 +27,11 @@ pub struct Rule {
 pub fn gauss(family: Family, n: usize) -> Rule {
     assert!(n >= 1, "a Gauss rule needs at least one node");
     let mut jacobi = DMatrix::<f64>::zeros(n, n);
+    if !family.symmetric() {
+        for i in 0..n {
+            jacobi[(i, i)] = family.a(i);
+        }
+    }
     for i in 1..n {
         let b = family.b(i);
         jacobi[(i, i - 1)] = b;
@@ -44,8 +49,13 @@ pub fn gauss(family: Family, n: usize) -> Rule {
             for k in 0..n {
                 let bk1 = family.b(k + 1);
                 let bk = if k == 0 { 0.0 } else { family.b(k) };
-                let p2 = (*x * p1 - bk * p0) / bk1;
-                let d2 = (p1 + *x * d1 - bk * d0) / bk1;
+                // The symmetric families keep their original expression, so their rules stay bit for bit.
+                let (p2, d2) = if family.symmetric() {
+                    ((*x * p1 - bk * p0) / bk1, (p1 + *x * d1 - bk * d0) / bk1)
+                } else {
+                    let xa = *x - family.a(k);
+                    ((xa * p1 - bk * p0) / bk1, (p1 + xa * d1 - bk * d0) / bk1)
+                };
                 p0 = p1;
                 p1 = p2;
                 d0 = d1;
@@ -62,7 +72,7 @@ pub fn gauss(family: Family, n: usize) -> Rule {
         family.eval_into(*x, &mut psi[..n]);
         weights.push(1.0 / psi[..n].iter().map(|p| p * p).sum::<f64>());
     }
-    if family == Family::Hermite || family == Family::Legendre {
+    if family.symmetric() {
         // Both measures are symmetric: symmetrise to remove round-off asymmetry.
         for i in 0..n / 2 {
             let j = n - 1 - i;

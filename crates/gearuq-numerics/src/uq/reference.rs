@@ -9,9 +9,9 @@ use super::{Distribution, Problem, Series};
 /// `nodes` Gauss-Legendre nodes each, weighted by the exact density (weights sum to the covered mass).
 pub fn composite(d: &Distribution, half: f64, elements: usize, nodes: usize) -> TensorRule {
     let gl = gauss(Family::Legendre, nodes);
-    let (a, b) = match d {
-        Distribution::Normal { .. } => (-half, half),
-        Distribution::Uniform { .. } => (-1.0, 1.0),
+    let (a, b) = match d.family() {
+        Family::Hermite => (-half, half),
+        _ => (-1.0, 1.0),
     };
     let h = (b - a) / elements as f64;
     let mut rule = TensorRule { nodes: Vec::new(), weights: Vec::new() };
@@ -19,9 +19,10 @@ pub fn composite(d: &Distribution, half: f64, elements: usize, nodes: usize) -> 
         let c = a + h * (e as f64 + 0.5);
         for (x, w) in gl.nodes.iter().zip(&gl.weights) {
             let xi = c + 0.5 * h * x;
-            let density = match d {
-                Distribution::Normal { .. } => (-0.5 * xi * xi).exp() / (2.0 * std::f64::consts::PI).sqrt(),
-                Distribution::Uniform { .. } => 0.5,
+            let density = match d.family() {
+                Family::Hermite => (-0.5 * xi * xi).exp() / (2.0 * std::f64::consts::PI).sqrt(),
+                Family::Legendre => 0.5,
+                _ => unimplemented!("the composite reference covers the Gaussian and uniform germs"),
             };
             rule.nodes.push(vec![xi]);
             rule.weights.push(w * h * density);

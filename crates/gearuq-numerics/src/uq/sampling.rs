@@ -97,7 +97,7 @@ impl<'a> Runner<'a> {
 pub(crate) fn nominal_reference(problem: &Problem) -> Vec<f64> {
     let n = problem.system.dof();
     let zero = vec![0.0; problem.schedule.points() * n];
-    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let values = problem.values_at(&problem.nominal_germ());
     let Ok(system) = problem.system.system_at(&values) else { return zero };
     match crate::dynamics::integrate(&system, problem.schedule) {
         Ok(path) => path.iter().flat_map(|q| q.iter().copied()).collect(),

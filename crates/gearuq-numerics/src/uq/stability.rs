@@ -21,7 +21,9 @@
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
+use super::basis::Family;
+use super::special::normal_cdf;
+use super::{system_at, Control, Problem, SolveError, SolverOutput};
 use crate::dynamics::{Integrator, LinearSystem, Schedule};
 
 /// A multiplier modulus above `1 + THRESHOLD` counts as unstable (undamped stable modes sit at 1 to round-off).
@@ -255,16 +257,20 @@ pub fn integrated_growth(system: &LinearSystem, schedule: &Schedule, periods: us
 /// Scans one parameter (the others at their means).
 fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Control) -> Result<Map, SolveError> {
     let dist = problem.inputs[input];
-    let (lo, hi) = match dist {
-        Distribution::Normal { .. } => (-settings.sigmas, settings.sigmas),
-        Distribution::Uniform { .. } => (-1.0, 1.0),
+    let (lo, hi) = match dist.family() {
+        Family::Hermite => (-settings.sigmas, settings.sigmas),
+        // The germ range of the same probability as the Gaussian's +/- sigmas.
+        Family::Laguerre { .. } => {
+            let (p, q) = (normal_cdf(settings.sigmas), normal_cdf(-settings.sigmas));
+            (dist.germ_quantile(q, p), dist.germ_quantile(p, q))
+        }
+        Family::Legendre | Family::Jacobi { .. } => (-1.0, 1.0),
     };
-    let dim = problem.inputs.len();
     let rho = |x: f64| -> Result<f64, SolveError> {
         if control.cancelled() {
             return Err(SolveError::Cancelled);
         }
-        let mut xi = vec![0.0; dim];
+        let mut xi = problem.nominal_germ();
         xi[input] = x;
         let values = problem.values_at(&xi);
         let system = system_at(problem, &values)?;
@@ -329,7 +335,7 @@ fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Contr
         let Some(&(x, r)) = points.iter().filter(|p| p.0 >= a && p.0 <= b).max_by(|p, q| p.1.total_cmp(&q.1)) else {
             continue;
         };
-        let mut xi = vec![0.0; dim];
+        let mut xi = problem.nominal_germ();
         xi[input] = x;
         let values = problem.values_at(&xi);
         let system = system_at(problem, &values)?;

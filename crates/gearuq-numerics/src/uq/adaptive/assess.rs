@@ -4,8 +4,8 @@
 use rayon::prelude::*;
 
 use super::evaluate::Leaf;
-use super::{Context, TAIL_FACTOR, TRUNCATION};
-use crate::uq::Distribution;
+use super::{germ_range, Context, TAIL_FACTOR, TRUNCATION};
+use crate::uq::basis::Family;
 
 /// The global state: f64 sums over the leaves and the mass accounted for only by the bound.
 pub(super) struct Global {
@@ -29,9 +29,13 @@ impl Global {
             .problem
             .inputs
             .iter()
-            .map(|d| match d {
-                Distribution::Normal { .. } => d.germ_probability(-TRUNCATION, TRUNCATION),
-                Distribution::Uniform { .. } => 1.0,
+            .map(|d| match d.family() {
+                Family::Hermite => d.germ_probability(-TRUNCATION, TRUNCATION),
+                Family::Laguerre { .. } => {
+                    let (a, b) = germ_range(d);
+                    d.germ_probability(a, b)
+                }
+                Family::Legendre | Family::Jacobi { .. } => 1.0,
             })
             .product();
         Global {

@@ -3,12 +3,13 @@
 
 use rayon::prelude::*;
 
-use super::{Context, GermBox, NODES, TRUNCATION};
+use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::trajectory::trajectory;
 use crate::dynamics::DynamicsError;
+use crate::uq::basis::Family;
 use crate::uq::quadrature::kronrod_interval;
 use crate::uq::sampling::Failure;
-use crate::uq::{system_at, Control, Distribution, SolveError};
+use crate::uq::{system_at, Control, SolveError};
 
 /// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
 type IntervalRule = Vec<(f64, f64, f64)>;
@@ -90,8 +91,11 @@ impl Context<'_> {
     fn run_node(&self, rules: &[IntervalRule], index: usize, acc: &mut Acc) {
         let inputs = self.problem.inputs;
         let (xi, wk, gk) = node(rules, index);
-        let outer =
-            xi.iter().zip(inputs).any(|(x, d)| matches!(d, Distribution::Normal { .. }) && x.abs() >= TRUNCATION - 2.0);
+        let outer = xi.iter().zip(inputs).any(|(&x, d)| match d.family() {
+            Family::Hermite => x.abs() >= TRUNCATION - 2.0,
+            Family::Laguerre { .. } => x >= germ_at_normal_score(d, TRUNCATION - 2.0),
+            Family::Legendre | Family::Jacobi { .. } => false,
+        });
         let values = self.problem.values_at(&xi);
         acc.runs += 1;
         let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {

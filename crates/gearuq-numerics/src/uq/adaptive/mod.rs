@@ -53,6 +53,25 @@ use refine::{initial_boxes, initial_cuts, Partition};
 /// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
 pub const TRUNCATION: f64 = 8.0;
 
+/// The germ at the normal score `z`: the Gaussian germ itself, the others through their quantile, so a
+/// Laguerre germ's partition and truncation mirror the Gaussian's (the same tail masses).
+pub(super) fn germ_at_normal_score(d: &Distribution, z: f64) -> f64 {
+    match d.family() {
+        crate::uq::basis::Family::Hermite => z,
+        _ => d.germ_quantile(crate::uq::special::normal_cdf(z), crate::uq::special::normal_cdf(-z)),
+    }
+}
+
+/// The germ range the partition covers: Gaussian germs truncated at +/- [`TRUNCATION`], a Laguerre germ where
+/// its upper tail holds the Gaussian's mass beyond it, the bounded germs whole.
+pub(super) fn germ_range(d: &Distribution) -> (f64, f64) {
+    match d.family() {
+        crate::uq::basis::Family::Hermite => (-TRUNCATION, TRUNCATION),
+        crate::uq::basis::Family::Laguerre { .. } => (0.0, germ_at_normal_score(d, TRUNCATION)),
+        _ => (-1.0, 1.0),
+    }
+}
+
 /// The response beyond the truncation is taken to stay within this many times the largest deviation met.
 pub const TAIL_FACTOR: f64 = 10.0;
 
@@ -125,7 +144,7 @@ impl<'a> Context<'a> {
         let n = problem.system.dof();
         let outputs = problem.outputs.len();
         let points = problem.schedule.points();
-        let nominal = system_at(problem, &problem.values_at(&vec![0.0; dim]))?;
+        let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
         let full = nominal_reference(problem);
         let reference: Vec<f64> = (0..points)
             .flat_map(|j| problem.outputs.iter().map(move |&i| (j, i)))

@@ -6,7 +6,8 @@ use rayon::prelude::*;
 
 use super::assess::Global;
 use super::evaluate::{Broken, Evaluated, Leaf};
-use super::{Context, GermBox, TRUNCATION};
+use super::{germ_at_normal_score, Context, GermBox, TRUNCATION};
+use crate::uq::basis::Family;
 use crate::uq::{Control, Distribution, SolveError};
 
 /// A box that cannot be integrated is bisected down to this germ width before the solver gives up on it.
@@ -20,13 +21,24 @@ const NARROWEST: f64 = 1e-6;
 
 /// The initial partition of one germ (finer in one germ, coarser in many, where a box costs `15^d` runs).
 pub(super) fn initial_cuts(d: &Distribution, dim: usize) -> Vec<f64> {
-    match (d, dim) {
-        (Distribution::Normal { .. }, 1) => vec![-TRUNCATION, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, TRUNCATION],
-        (Distribution::Normal { .. }, 2) => vec![-TRUNCATION, -2.0, 0.0, 2.0, TRUNCATION],
-        (Distribution::Normal { .. }, _) => vec![-TRUNCATION, 0.0, TRUNCATION],
-        (Distribution::Uniform { .. }, 1) => vec![-1.0, -0.5, 0.0, 0.5, 1.0],
-        (Distribution::Uniform { .. }, 2) => vec![-1.0, 0.0, 1.0],
-        (Distribution::Uniform { .. }, _) => vec![-1.0, 1.0],
+    let gaussian = match dim {
+        1 => vec![-TRUNCATION, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, TRUNCATION],
+        2 => vec![-TRUNCATION, -2.0, 0.0, 2.0, TRUNCATION],
+        _ => vec![-TRUNCATION, 0.0, TRUNCATION],
+    };
+    match d.family() {
+        Family::Hermite => gaussian,
+        // The same tail masses as the Gaussian cuts, from the germ's lower end 0.
+        Family::Laguerre { .. } => {
+            let mut cuts: Vec<f64> = gaussian.iter().map(|&z| germ_at_normal_score(d, z)).collect();
+            cuts[0] = 0.0;
+            cuts
+        }
+        Family::Legendre | Family::Jacobi { .. } => match dim {
+            1 => vec![-1.0, -0.5, 0.0, 0.5, 1.0],
+            2 => vec![-1.0, 0.0, 1.0],
+            _ => vec![-1.0, 1.0],
+        },
     }
 }
 
