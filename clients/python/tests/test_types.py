@@ -46,7 +46,18 @@ RESPONSES = {
 SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec", T.UncertainSpec: "UncertainSpec"}
 # Tagged unions (serde's internally tagged enums, oneOf in the document): the tag, and a TypedDict per variant.
 TAGGED = {
-    "DistributionSpec": ("kind", [T.NormalDistribution, T.UniformDistribution]),
+    "DistributionSpec": (
+        "kind",
+        [
+            T.NormalDistribution,
+            T.UniformDistribution,
+            T.LognormalDistribution,
+            T.TruncatedNormalDistribution,
+            T.BetaDistribution,
+            T.GammaDistribution,
+            T.TriangularDistribution,
+        ],
+    ),
     "SolverSpec": ("method", [T.PcSolver, T.McSolver, T.CollocationSolver, T.AdaptiveSolver, T.StabilitySolver]),
 }
 # String enums, as Literal types.

@@ -170,3 +170,134 @@ pub(super) fn check_domain(c: &mut Checker, p: Parameter, d: DistributionSpec, d
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use serde_json::{json, Value};
+
+    use super::super::{validate_value, FieldError};
+    use crate::jobs::spec::{DistributionSpec, Limits};
+
+    /// The spec with one uncertain `parameter` of `distribution`, validated.
+    fn validate(parameter: &str, distribution: Value) -> Result<DistributionSpec, Vec<FieldError>> {
+        let v = json!({
+            "uncertain": [{ "parameter": parameter, "distribution": distribution }],
+            "solvers": [{ "method": "collocation", "nodes": 4 }]
+        });
+        validate_value(&v, &Limits::default()).map(|s| s.uncertain[0].distribution)
+    }
+
+    /// The one problem of a refused distribution: its path and message.
+    fn refused(parameter: &str, distribution: Value) -> (String, String) {
+        let e = validate(parameter, distribution).unwrap_err();
+        assert_eq!(e.len(), 1, "{e:?}");
+        (e[0].path.clone(), e[0].message.clone())
+    }
+
+    #[test]
+    fn every_kind_is_accepted_and_a_gamma_gets_its_default_low() {
+        let ok = [
+            ("mesh_stiffness_mean", json!({ "kind": "lognormal", "mean": 2e8, "std": 2e7 })),
+            ("wheel_radius", json!({ "kind": "truncated_normal", "mean": 1.0, "std": 0.1, "low": 0.9, "high": 1.2 })),
+            ("wheel_radius", json!({ "kind": "beta", "alpha": 2, "beta": 3, "low": 0.9, "high": 1.1 })),
+            ("wheel_radius", json!({ "kind": "triangular", "low": 0.9, "mode": 0.9, "high": 1.1 })),
+            ("mesh_stiffness_mean", json!({ "kind": "gamma", "shape": 50, "scale": 4e6, "low": 1e6 })),
+        ];
+        for (p, d) in ok {
+            validate(p, d.clone()).unwrap_or_else(|e| panic!("{d}: {e:?}"));
+        }
+        // A gamma from the domain's open end 0 never reaches it.
+        let g = validate("mesh_stiffness_mean", json!({ "kind": "gamma", "shape": 50, "scale": 4e6 })).unwrap();
+        assert_eq!(g, DistributionSpec::Gamma { shape: 50.0, scale: 4e6, low: 0.0 });
+        let text = serde_json::to_value(g).unwrap();
+        assert_eq!(text, json!({ "kind": "gamma", "shape": 50.0, "scale": 4e6, "low": 0.0 }));
+        let t = serde_json::to_value(
+            validate(
+                "wheel_radius",
+                json!({ "kind": "truncated_normal", "mean": 1, "std": 0.1, "low": 0.9, "high": 1.2 }),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(t["kind"], "truncated_normal");
+    }
+
+    #[test]
+    fn a_distribution_outside_the_domain_or_with_bad_parameters_is_refused_with_its_path() {
+        let d = "uncertain[0].distribution";
+        let cases = [
+            // A stiffness that can go negative.
+            ("mesh_stiffness_mean", json!({ "kind": "uniform", "low": -1e7, "high": 3e8 }), d.to_string(), "domain"),
+            (
+                "mesh_stiffness_mean",
+                json!({ "kind": "beta", "alpha": 2, "beta": 2, "low": -1e7, "high": 3e8 }),
+                d.to_string(),
+                "domain",
+            ),
+            ("wheel_radius", json!({ "kind": "lognormal", "mean": 0, "std": 0.1 }), format!("{d}.mean"), "positive"),
+            ("wheel_radius", json!({ "kind": "lognormal", "mean": -1, "std": 0.1 }), format!("{d}.mean"), "positive"),
+            ("wheel_radius", json!({ "kind": "lognormal", "mean": 1, "std": 0 }), format!("{d}.std"), "greater than 0"),
+            (
+                "wheel_radius",
+                json!({ "kind": "beta", "alpha": 0, "beta": 2, "low": 0.9, "high": 1.1 }),
+                format!("{d}.alpha"),
+                "greater than 0",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "beta", "alpha": 2, "beta": -1, "low": 0.9, "high": 1.1 }),
+                format!("{d}.beta"),
+                "greater than 0",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "beta", "alpha": 2, "beta": 2, "low": 1.1, "high": 1.1 }),
+                format!("{d}.high"),
+                "greater than low",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "gamma", "shape": 0, "scale": 0.1 }),
+                format!("{d}.shape"),
+                "greater than 0",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "gamma", "shape": 2, "scale": -0.1 }),
+                format!("{d}.scale"),
+                "greater than 0",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "gamma", "shape": 2, "scale": 0.1, "low": -0.5 }),
+                d.to_string(),
+                "domain",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "triangular", "low": 0.9, "mode": 1.2, "high": 1.1 }),
+                format!("{d}.mode"),
+                "[low, high]",
+            ),
+            (
+                "wheel_radius",
+                json!({ "kind": "truncated_normal", "mean": 1, "std": 0.1, "low": 1.2, "high": 1.0 }),
+                format!("{d}.high"),
+                "greater than low",
+            ),
+            // Bounds 50 std above the mean keep about 1e-545 of the parent's probability.
+            (
+                "wheel_radius",
+                json!({ "kind": "truncated_normal", "mean": 1, "std": 0.01, "low": 1.5, "high": 1.6 }),
+                d.to_string(),
+                "1e-12",
+            ),
+            ("wheel_radius", json!({ "kind": "weibull", "shape": 2 }), format!("{d}.kind"), "truncated_normal"),
+        ];
+        for (p, dist, path, words) in cases {
+            let (got, message) = refused(p, dist.clone());
+            assert_eq!(got, path, "{dist}: {message}");
+            assert!(message.contains(words), "{dist}: {message}");
+        }
+    }
+}

@@ -50,7 +50,64 @@ class UniformDistribution(TypedDict):
     high: float
 
 
-DistributionSpec = Union[NormalDistribution, UniformDistribution]
+class LognormalDistribution(TypedDict):
+    """A log-normal distribution, by the mean and std of the parameter itself."""
+
+    kind: Literal["lognormal"]
+    mean: float
+    std: float
+
+
+class TruncatedNormalDistribution(TypedDict):
+    """A normal (the parent's mean and std) truncated to [low, high]."""
+
+    kind: Literal["truncated_normal"]
+    mean: float
+    std: float
+    low: float
+    high: float
+
+
+class BetaDistribution(TypedDict):
+    """A beta distribution on [low, high]."""
+
+    kind: Literal["beta"]
+    alpha: float
+    beta: float
+    low: float
+    high: float
+
+
+class _GammaRequired(TypedDict):
+    kind: Literal["gamma"]
+    shape: float
+    scale: float
+
+
+class GammaDistribution(_GammaRequired, total=False):
+    """A gamma distribution: low + scale g, g ~ Gamma(shape, 1); low is 0 when left out."""
+
+    low: float
+
+
+class TriangularDistribution(TypedDict):
+    """A triangular distribution on [low, high] peaking at mode."""
+
+    kind: Literal["triangular"]
+    low: float
+    mode: float
+    high: float
+
+
+DistributionSpec = Union[
+    NormalDistribution,
+    UniformDistribution,
+    LognormalDistribution,
+    TruncatedNormalDistribution,
+    BetaDistribution,
+    GammaDistribution,
+    TriangularDistribution,
+]
 """A distribution of an uncertain parameter, tagged by ``kind``."""
 
 
