@@ -50,7 +50,12 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
     spec.solvers = vec![
         SolverSpec::Pc { order: 8, label: "pc-8".into() },
         SolverSpec::Collocation { nodes: 64, label: "collocation-64".into() },
-        SolverSpec::Mc { samples: args.samples, seed: 2015, label: format!("mc-{}", args.samples) },
+        SolverSpec::Mc {
+            samples: args.samples,
+            seed: 2015,
+            label: format!("mc-{}", args.samples),
+            sensitivity_runs: None,
+        },
     ];
     let prepared = prepare(&spec).expect("the paper spec prepares");
     let problem = Problem {

@@ -10,6 +10,7 @@ use super::result::{
 };
 use super::spec::{JobSpec, SolverSpec};
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
+use crate::uq::copula::Copula;
 use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
 
@@ -97,8 +98,10 @@ impl Control for SolverControl<'_> {
 pub struct Prepared {
     /// The gear with its uncertain parameters.
     pub model: GearModel,
-    /// One distribution per uncertain parameter.
+    /// One distribution per germ: the parameters' own, or the copula's standard normals.
     pub inputs: Vec<Distribution>,
+    /// The Gaussian copula over the model, when the spec has a `correlation`.
+    pub copula: Option<Copula<GearModel>>,
     /// Time grid and stiffness schedule.
     pub schedule: crate::dynamics::Schedule,
     /// Coordinate indices to report.
@@ -108,7 +111,11 @@ pub struct Prepared {
 impl Prepared {
     /// The problem the solvers take.
     pub fn problem(&self) -> Problem<'_> {
-        Problem { system: &self.model, inputs: &self.inputs, schedule: &self.schedule, outputs: &self.outputs }
+        let system: &dyn uq::ParametricSystem = match &self.copula {
+            Some(copula) => copula,
+            None => &self.model,
+        };
+        Problem { system, inputs: &self.inputs, schedule: &self.schedule, outputs: &self.outputs }
     }
 }
 
@@ -138,7 +145,18 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
         .collect::<Result<_, _>>()?;
-    Ok(Prepared { model: GearModel { base, uncertain }, inputs, schedule, outputs })
+    let model = GearModel { base, uncertain };
+    let copula = match &spec.correlation {
+        Some(r) => Some(
+            Copula::new(model.clone(), inputs.clone(), r).map_err(|e| RunError::Invalid(format!("correlation {e}")))?,
+        ),
+        None => None,
+    };
+    let inputs = match &copula {
+        Some(c) => c.germs(),
+        None => inputs,
+    };
+    Ok(Prepared { model, inputs, copula, schedule, outputs })
 }
 
 /// The numerics' method for a solver spec.
@@ -290,7 +308,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
 /// The moments of block `block` of solver `solver` (a Monte Carlo solver) of a validated spec: one batch of a
 /// split run, wherever a worker claimed it. Errors name the solver as [`run_job`]'s do.
 pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Control) -> Result<Moments, RunError> {
-    let Some(&SolverSpec::Mc { samples, seed, ref label }) = spec.solvers.get(solver) else {
+    let Some(&SolverSpec::Mc { samples, seed, ref label, .. }) = spec.solvers.get(solver) else {
         return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
     };
     let prepared = prepare(spec)?;

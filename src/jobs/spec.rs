@@ -37,6 +37,16 @@ pub struct JobSpec {
     /// Coordinates to report, each once; reported in the order of Q (all eight when left out).
     #[schema(schema_with = schema::outputs, required = false)]
     pub outputs: Vec<String>,
+    /// The correlation matrix of the uncertain parameters' normal scores, in `uncertain` order (a Gaussian
+    /// copula): symmetric, unit diagonal, positive definite. Every germ is then Gaussian. None when left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false)]
+    pub correlation: Option<Vec<Vec<f64>>>,
+    /// First-order and total Sobol indices of every output series from each solver that can (pc,
+    /// collocation, mc); refused with a `correlation`. False when left out.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    #[schema(required = false)]
+    pub sensitivity: bool,
 }
 
 /// The time grid: whole mesh periods, a whole number of steps in each.
@@ -180,6 +190,11 @@ pub enum SolverSpec {
         /// Unique in the job (`mc-<samples>` when left out).
         #[schema(required = false, min_length = 1, max_length = 64)]
         label: String,
+        /// With `sensitivity`, the runs the pick-freeze estimators cost: samples x (parameters + 2). Set by
+        /// the service in the normalised spec; ignored when sent.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false)]
+        sensitivity_runs: Option<u64>,
     },
     /// Tensor Gauss collocation.
     Collocation {

@@ -145,3 +145,68 @@ fn gear_with_a_lognormal_stiffness_and_a_beta_radius_agrees_across_solvers() {
     let e = relative_l2(&ad.series, &truth.series);
     assert!(e < 1e-3, "adaptive vs collocation-24: {e}");
 }
+
+#[test]
+fn a_correlated_case_agrees_across_pc_collocation_and_monte_carlo() {
+    use gearuq::uq::copula::Copula;
+    let marginals = vec![
+        Distribution::Normal { mean: 2.0 * std::f64::consts::PI, std: 0.05 * 2.0 * std::f64::consts::PI },
+        Distribution::Beta { alpha: 2.0, beta: 3.0, low: 0.95, high: 1.05 },
+    ];
+    let r = vec![vec![1.0, 0.6], vec![0.6, 1.0]];
+    let copula = Copula::new(crate::common::Oscillator { inputs: 2 }, marginals.clone(), &r).unwrap();
+    let germs = copula.germs();
+    let s = Schedule::constant(2e-3, 500); // 1 s
+    let problem = Problem { system: &copula, inputs: &germs, schedule: &s, outputs: &[0] };
+    let col = solve(&problem, &Method::Collocation { nodes: 24 }, &Unattended).unwrap();
+    assert!(col.error_estimate.unwrap() < 1e-8, "{:?}", col.error_estimate);
+    let pc = solve(&problem, &Method::Pc { order: 8 }, &Unattended).unwrap();
+    let e = relative_l2(&pc.series, &col.series);
+    assert!(e < 1e-4, "pc-8 vs collocation-24: {e}");
+    let mc = solve(&problem, &Method::MonteCarlo { samples: 20_000, seed: 4 }, &Unattended).unwrap();
+    let (c, m) = (&col.series[0], &mc.series[0]);
+    let rms = |f: &dyn Fn(usize) -> f64| ((1..s.points()).map(|j| f(j).powi(2)).sum::<f64>() / 500.0).sqrt();
+    let z = rms(&|j| (m.mean[j] - c.mean[j]) / m.mean_stderr.as_ref().unwrap()[j]);
+    let zs = rms(&|j| (m.std[j] - c.std[j]) / m.std_stderr.as_ref().unwrap()[j]);
+    assert!(z < 2.5 && zs < 2.5, "mc: rms z of the mean {z}, of the std {zs}");
+    // The correlation matters: the independent inputs give another std (the frequencies' product spreads more
+    // when they move together).
+    let independent =
+        Problem { system: &crate::common::Oscillator { inputs: 2 }, inputs: &marginals, schedule: &s, outputs: &[0] };
+    let ind = solve(&independent, &Method::Collocation { nodes: 24 }, &Unattended).unwrap();
+    assert!(relative_l2(&ind.series, &col.series) > 0.05, "{}", relative_l2(&ind.series, &col.series));
+}
+
+#[test]
+fn a_correlated_job_runs_through_the_runner_and_its_solvers_agree() {
+    use gearuq::jobs::{self, JobControl, Limits};
+    let body = br#"{
+        "time": { "mesh_periods": 5, "steps_per_period": 100 },
+        "uncertain": [
+            { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.01 } },
+            { "parameter": "mesh_stiffness_mean", "distribution": { "kind": "lognormal", "mean": 2e8, "std": 4e6 } }
+        ],
+        "correlation": [[1.0, -0.5], [-0.5, 1.0]],
+        "solvers": [{ "method": "pc", "order": 8 }, { "method": "collocation", "nodes": 16 }, { "method": "mc", "samples": 3000 }],
+        "outputs": ["x1", "theta22"]
+    }"#;
+    let spec = jobs::parse_spec(body, &Limits::default()).unwrap();
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let result = jobs::run_job(&spec, "t", &JobControl::local(&|_| {}, &cancel)).unwrap();
+    assert!(result.is_finite());
+    let series = |k: usize| -> Vec<gearuq::uq::Series> {
+        result.solvers[k]
+            .series
+            .values()
+            .map(|s| gearuq::uq::Series { mean: s.mean.clone(), std: s.std.clone(), ..Default::default() })
+            .collect()
+    };
+    let (pc, col) = (series(0), series(1));
+    assert!(result.solvers[1].error_estimate.unwrap() < 1e-6, "{:?}", result.solvers[1].error_estimate);
+    let e = relative_l2(&pc, &col);
+    assert!(e < 1e-3, "pc-8 vs collocation-16: {e}");
+    let mc = &result.solvers[2].series["x1"];
+    let se = mc.mean_stderr.as_ref().unwrap();
+    let z = (1..501).map(|j| ((mc.mean[j] - col[0].mean[j]) / se[j]).powi(2)).sum::<f64>() / 500.0;
+    assert!(z.sqrt() < 2.5, "rms z {}", z.sqrt());
+}

@@ -3,6 +3,7 @@
 //! (their checks are in [`uncertain`] and [`solvers`]).
 
 mod checker;
+mod coupling;
 mod distributions;
 mod solvers;
 mod uncertain;
@@ -29,7 +30,8 @@ pub struct FieldError {
 pub const PRESETS: &[&str] = &["guerine2015"];
 
 /// The top-level fields of a spec.
-const FIELDS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
+const FIELDS: &[&str] =
+    &["name", "preset", "model", "time", "uncertain", "solvers", "outputs", "correlation", "sensitivity"];
 /// Longest job name, in characters.
 const MAX_NAME_CHARS: usize = 200;
 /// Most mesh periods, and most steps in each (whatever `max_steps` allows in all).
@@ -76,10 +78,12 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
         // The solver limits are still checked, as for one normal parameter.
         germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
     }
-    let solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let (correlation, sensitivity) =
+        coupling::validate_coupling(&mut c, root, uncertain.len(), &mut solvers, steps, limits);
 
     if c.errors.is_empty() {
-        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs })
+        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs, correlation, sensitivity })
     } else {
         Err(c.errors)
     }

@@ -176,13 +176,16 @@ fn pc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
 /// `mc`: required `samples` within `max_samples`, an optional `seed`.
 fn mc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
-    c.object(item.value, path, &["method", "label", "samples", "seed"]);
+    c.object(item.value, path, &["method", "label", "samples", "seed", "sensitivity_runs"]);
     require(c, item, "samples");
     let samples = c.whole(map, path, "samples", MIN_MC_SAMPLES, job.limits.max_samples);
     let seed = if map.contains_key("seed") { c.whole(map, path, "seed", 0, u64::MAX) } else { Some(DEFAULT_MC_SEED) };
     let (samples, seed) = (samples?, seed?);
     let label = item.label.clone().unwrap_or(format!("mc-{samples}"));
-    Some(Checked { spec: SolverSpec::Mc { samples, seed, label }, sample_steps: samples.saturating_mul(job.steps) })
+    Some(Checked {
+        spec: SolverSpec::Mc { samples, seed, label, sensitivity_runs: None },
+        sample_steps: samples.saturating_mul(job.steps),
+    })
 }
 
 /// `collocation`: required `nodes` per germ, whose tensor rule stays within `max_collocation_runs`.

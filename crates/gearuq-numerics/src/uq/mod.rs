@@ -8,6 +8,7 @@
 pub mod adaptive;
 pub mod basis;
 pub mod collocation;
+pub mod copula;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
