@@ -53,6 +53,7 @@ const PIVOT_TOLERANCE: f64 = 1e-12;
 const SYMMETRY_TOLERANCE: f64 = 1e-12;
 
 /// Checks `r` is a d x d correlation matrix and returns its lower-triangular Cholesky factor.
+#[allow(clippy::needless_range_loop)] // (i, j) indexes r and its transpose alike
 pub fn cholesky(r: &[Vec<f64>], d: usize) -> Result<DMatrix<f64>, CorrelationError> {
     if r.len() != d || r.iter().any(|row| row.len() != d) {
         let columns = r.iter().map(Vec::len).find(|&l| l != d).unwrap_or(r.first().map_or(0, Vec::len));
