@@ -15,6 +15,7 @@ pub mod monte_carlo;
 pub mod quadrature;
 pub mod reference;
 mod sampling;
+pub mod sensitivity;
 pub mod special;
 pub mod stability;
 pub mod statistics;
