@@ -7,7 +7,7 @@ mod schema;
 pub mod spec;
 mod validate;
 
-pub use result::{JobResult, SeriesResult, SolverResult};
+pub use result::{IndicesResult, JobResult, SensitivityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
 pub use validate::{parse_spec, validate_value, FieldError};

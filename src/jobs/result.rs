@@ -51,6 +51,35 @@ pub struct SolverResult {
     /// The stability maps of the other uncertain parameters, each scanned with the rest at their means.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stability_others: Option<Vec<StabilityResult>>,
+    /// Sobol indices of every output series (with `sensitivity: true`, from pc, collocation and mc).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensitivity: Option<SensitivityResult>,
+}
+
+/// First-order and total Sobol indices, one per uncertain parameter, of every output series aggregated over
+/// the grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct SensitivityResult {
+    /// The uncertain parameters, in `uncertain` order: the order of every index list.
+    pub parameters: Vec<String>,
+    /// Per output (in the order of `series`): an `IndicesResult` each.
+    #[schema(value_type = Object)]
+    pub outputs: IndexMap<String, IndicesResult>,
+}
+
+/// The indices of one output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct IndicesResult {
+    /// First-order indices `Var(E[Y | x_i]) / Var(Y)`.
+    pub first_order: Vec<f64>,
+    /// Total indices `E[Var(Y | x_~i)] / Var(Y)`.
+    pub total: Vec<f64>,
+    /// 95 % intervals of the first-order indices (Monte Carlo).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_order_ci95: Option<Vec<[f64; 2]>>,
+    /// 95 % intervals of the total indices (Monte Carlo).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_ci95: Option<Vec<[f64; 2]>>,
 }
 
 /// One element of an adaptive partition.
@@ -148,6 +177,7 @@ impl SolverResult {
             adaptive,
             stability,
             stability_others,
+            sensitivity,
         } = self;
         SolverResult {
             label: label.clone(),
@@ -163,6 +193,7 @@ impl SolverResult {
             adaptive: adaptive.clone(),
             stability: stability.clone(),
             stability_others: stability_others.clone(),
+            sensitivity: sensitivity.clone(),
         }
     }
 }

@@ -6,7 +6,8 @@ use std::time::Instant;
 use indexmap::IndexMap;
 
 use super::result::{
-    AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
+    AdaptiveResult, ElementResult, IndicesResult, JobResult, SensitivityResult, SeriesResult, SolverResult,
+    StabilityCheck, StabilityResult,
 };
 use super::spec::{JobSpec, SolverSpec};
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
@@ -260,7 +261,10 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
         let split = match (solver, control.blocks) {
-            (&SolverSpec::Mc { samples, .. }, Some(blocks)) if monte_carlo::blocks(samples) > 1 => {
+            // Pick-freeze runs in process: its A, B and A_B^i samples go together.
+            (&SolverSpec::Mc { samples, .. }, Some(blocks))
+                if monte_carlo::blocks(samples) > 1 && !spec.sensitivity =>
+            {
                 Some((blocks, samples))
             }
             _ => None,
@@ -271,6 +275,8 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
+            None if spec.sensitivity => uq::solve_with_indices(&problem, &method(solver), &ctl)
+                .map_err(|e| RunError::of_solver(solver.label(), e))?,
             None => uq::solve(&problem, &method(solver), &ctl).map_err(|e| RunError::of_solver(solver.label(), e))?,
         };
         let elapsed_s = began.elapsed().as_secs_f64();
@@ -299,6 +305,24 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             adaptive,
             stability,
             stability_others,
+            sensitivity: out.sensitivity.map(|indices| SensitivityResult {
+                parameters: spec.uncertain.iter().map(|u| u.parameter.clone()).collect(),
+                outputs: spec
+                    .outputs
+                    .iter()
+                    .cloned()
+                    .zip(indices)
+                    .map(|(name, i)| {
+                        let result = IndicesResult {
+                            first_order: i.first_order,
+                            total: i.total,
+                            first_order_ci95: i.first_order_ci95,
+                            total_ci95: i.total_ci95,
+                        };
+                        (name, result)
+                    })
+                    .collect(),
+            }),
         });
     }
     (control.on_progress)(1.0);

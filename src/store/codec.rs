@@ -174,6 +174,7 @@ mod tests {
                 adaptive: None,
                 stability: None,
                 stability_others: None,
+                sensitivity: None,
             }],
         }
     }

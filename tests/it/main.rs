@@ -24,3 +24,4 @@ mod toolchain;
 mod truth;
 mod uq_adaptive;
 mod uq_distributions;
+mod uq_sensitivity;

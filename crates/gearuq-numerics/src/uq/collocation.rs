@@ -126,5 +126,6 @@ pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<S
         system_size: problem.system.dof(),
         warnings,
         details: None,
+        sensitivity: None,
     })
 }

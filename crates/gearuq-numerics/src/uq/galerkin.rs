@@ -10,6 +10,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::basis::Basis;
 use super::quadrature::TensorRule;
+use super::sensitivity::ModeSums;
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::{DynamicsError, Integrator, LinearSystem};
 
@@ -149,6 +150,16 @@ fn add_block(target: &mut DMatrix<f64>, row: usize, col: usize, c: f64, block: &
 
 /// Solves the problem by intrusive PC of total order `order`.
 pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<SolverOutput, SolveError> {
+    solve_with(problem, order, false, control)
+}
+
+/// Solves the problem by intrusive PC, with the Sobol indices of every output from the modes when `indices`.
+pub fn solve_with(
+    problem: &Problem,
+    order: usize,
+    indices: bool,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     let projection = project(problem, order)?;
     let integrator = Integrator::new(&projection.system, problem.schedule).map_err(SolveError::Dynamics)?;
     let n = problem.system.dof();
@@ -163,7 +174,16 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
         .collect();
     let mut truncated_std: Vec<Vec<f64>> = vec![Vec::with_capacity(points); problem.outputs.len()];
     let report_every = (points / 200).max(1);
+    let d = problem.inputs.len();
+    let mut mode_sums: Option<Vec<ModeSums>> = indices.then(|| vec![ModeSums::new(d); problem.outputs.len()]);
     let result = integrator.run(problem.schedule, |j, u| {
+        if let Some(sums) = mode_sums.as_mut() {
+            for (o, &i) in problem.outputs.iter().enumerate() {
+                for m in 1..nb {
+                    sums[o].add(&projection.basis.indices[m], u[m * n + i]);
+                }
+            }
+        }
         for (o, &i) in problem.outputs.iter().enumerate() {
             let mut var = 0.0;
             let mut var_top = 0.0;
@@ -217,5 +237,6 @@ pub fn solve(problem: &Problem, order: usize, control: &dyn Control) -> Result<S
         system_size: n * nb,
         warnings: Vec::new(),
         details: None,
+        sensitivity: mode_sums.map(|sums| sums.iter().map(ModeSums::finish).collect()),
     })
 }

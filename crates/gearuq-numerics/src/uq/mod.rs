@@ -19,6 +19,9 @@ pub mod sensitivity;
 pub mod special;
 pub mod stability;
 pub mod statistics;
+mod with_indices;
+
+pub use with_indices::solve_with_indices;
 
 pub use distributions::Distribution;
 
@@ -170,6 +173,8 @@ pub struct SolverOutput {
     pub warnings: Vec<String>,
     /// Method-specific results (adaptive elements, stability maps).
     pub details: Option<Details>,
+    /// Sobol indices of each output (when asked for, from the solvers that give them).
+    pub sensitivity: Option<Vec<sensitivity::Indices>>,
 }
 
 /// Method-specific results beyond the series.

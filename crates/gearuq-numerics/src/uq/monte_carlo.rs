@@ -227,5 +227,6 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
         system_size: n,
         warnings: Vec::new(),
         details: None,
+        sensitivity: None,
     }
 }

@@ -392,5 +392,6 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         system_size: problem.system.dof(),
         warnings: Vec::new(),
         details: Some(super::Details::Stability(maps)),
+        sensitivity: None,
     })
 }

@@ -102,5 +102,6 @@ pub(super) fn output(
         system_size: problem.system.dof(),
         warnings: Vec::new(),
         details: Some(crate::uq::Details::Adaptive(details)),
+        sensitivity: None,
     }
 }
