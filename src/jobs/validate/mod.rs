@@ -195,6 +195,7 @@ mod tests {
             "two-parameters",
             "adaptive-sigma10",
             "stability-undamped",
+            "sensitivity",
         ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();
