@@ -36,6 +36,7 @@ RESPONSES = {
     T.AdaptiveResult: "AdaptiveResult",
     T.StabilityResult: "StabilityResult",
     T.StabilityCheck: "StabilityCheck",
+    T.SensitivityResult: "SensitivityResult",
     T.FieldError: "FieldError",
     T.Problem: "Problem",
     T.Health: "Health",

@@ -17,7 +17,15 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from .types import AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityResult
+from .types import (
+    AdaptiveResult,
+    ElementResult,
+    JobResult,
+    SensitivityResult,
+    SeriesResult,
+    SolverResult,
+    StabilityResult,
+)
 
 # The statistics a series may hold, in the order of the service's CSV columns.
 _STATS = ("mean", "std", "mean_stderr", "std_stderr")
@@ -76,6 +84,7 @@ class SolverOutput:
     adaptive: Optional[AdaptiveResult] = None
     stability: Optional[StabilityResult] = None
     stability_others: Optional[List[StabilityResult]] = None
+    sensitivity: Optional[SensitivityResult] = None
 
     @classmethod
     def from_json(cls, data: SolverResult) -> "SolverOutput":

@@ -295,6 +295,25 @@ class StabilityResult(TypedDict):
     checks: List[StabilityCheck]
 
 
+class _IndicesRequired(TypedDict):
+    first_order: List[float]
+    total: List[float]
+
+
+class IndicesResult(_IndicesRequired, total=False):
+    """The Sobol indices of one output, one per parameter; Monte Carlo adds 95 % intervals."""
+
+    first_order_ci95: List[List[float]]
+    total_ci95: List[List[float]]
+
+
+class SensitivityResult(TypedDict):
+    """First-order and total Sobol indices of every output series, aggregated over the grid."""
+
+    parameters: List[str]
+    outputs: Dict[str, IndicesResult]
+
+
 class _SolverResultRequired(TypedDict):
     label: str
     method: str
@@ -314,6 +333,7 @@ class SolverResult(_SolverResultRequired, total=False):
     adaptive: Optional[AdaptiveResult]
     stability: Optional[StabilityResult]
     stability_others: Optional[List[StabilityResult]]
+    sensitivity: Optional[SensitivityResult]
 
 
 class JobResult(TypedDict):
