@@ -1,13 +1,18 @@
 //! Jobs: the spec clients send (parsing and validation), and the runner that turns a valid spec into calls of
 //! the numerics and a [`JobResult`]. No HTTP or SQL here either: the CLI and the service both use this layer.
 
+pub mod quantities;
 pub mod result;
 pub mod runner;
 mod schema;
 pub mod spec;
 mod validate;
 
-pub use result::{IndicesResult, JobResult, SensitivityResult, SeriesResult, SolverResult};
+pub use result::{IndicesResult, JobResult, QuantityResult, SensitivityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
-pub use spec::{DistributionSpec, JobSpec, Limits, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec};
-pub use validate::{parse_spec, validate_value, FieldError};
+pub use spec::{
+    DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec, WindowSpec,
+};
+/// The JSON kind of a value for messages ("a string", "null"), as the validator words it.
+pub(crate) use validate::kind as json_kind;
+pub use validate::{parse_spec, validate_gear, validate_value, FieldError, PRESETS};

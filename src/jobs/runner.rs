@@ -10,7 +10,7 @@ use super::result::{
     StabilityCheck, StabilityResult,
 };
 use super::spec::{JobSpec, SolverSpec};
-use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
+use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::copula::Copula;
 use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
@@ -107,6 +107,8 @@ pub struct Prepared {
     pub schedule: crate::dynamics::Schedule,
     /// Coordinate indices to report.
     pub outputs: Vec<usize>,
+    /// The derived outputs, quantities and contact check every solver computes besides.
+    pub request: uq::qoi::Request,
 }
 
 impl Prepared {
@@ -142,6 +144,7 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     let outputs = spec
         .outputs
         .iter()
+        .filter(|o| !matches!(output_by_name(o), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce)))
         .map(|o| {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
@@ -157,7 +160,8 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
         Some(c) => c.germs(),
         None => inputs,
     };
-    Ok(Prepared { model, inputs, copula, schedule, outputs })
+    let request = super::quantities::request(spec).map_err(RunError::Invalid)?;
+    Ok(Prepared { model, inputs, copula, schedule, outputs, request })
 }
 
 /// The numerics' method for a solver spec.
@@ -260,37 +264,48 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     for (index, (solver, c)) in spec.solvers.iter().zip(&costs).enumerate() {
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
+        // A split run's blocks hand back moments only: a spec with quantities (one value per sample) runs here.
         let split = match (solver, control.blocks) {
             // Pick-freeze runs in process: its A, B and A_B^i samples go together.
             (&SolverSpec::Mc { samples, .. }, Some(blocks))
-                if monte_carlo::blocks(samples) > 1 && !spec.sensitivity =>
+                if monte_carlo::blocks(samples) > 1 && spec.quantities.is_empty() && !spec.sensitivity =>
             {
                 Some((blocks, samples))
             }
             _ => None,
         };
+        let request = &prepared.request;
         let mut out = match split {
             Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
-                Ok(moments) => monte_carlo::output(&problem, &moments),
+                Ok(moments) => monte_carlo::output_with(&problem, request, &moments, None),
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
-            None if spec.sensitivity => uq::solve_with_indices(&problem, &method(solver), &ctl)
+            None if spec.sensitivity => uq::solve_with_indices(&problem, &method(solver), request, &ctl)
                 .map_err(|e| RunError::of_solver(solver.label(), e))?,
-            None => uq::solve(&problem, &method(solver), &ctl).map_err(|e| RunError::of_solver(solver.label(), e))?,
+            None => uq::solve_with(&problem, &method(solver), request, &ctl)
+                .map_err(|e| RunError::of_solver(solver.label(), e))?,
         };
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
         let (elements, adaptive, stability, stability_others) = details(out.details.take());
+        // The spec's outputs in its order: coordinates from the series, dte and mesh_force from the derived ones
+        // (a solver without series, the stability scan, has neither).
+        let (mut coordinates, mut derived) = (out.series.into_iter(), std::mem::take(&mut out.derived).into_iter());
         let series: IndexMap<String, SeriesResult> = spec
             .outputs
             .iter()
-            .cloned()
-            .zip(out.series)
-            .map(|(name, s)| {
-                (name, SeriesResult { mean: s.mean, std: s.std, mean_stderr: s.mean_stderr, std_stderr: s.std_stderr })
+            .filter_map(|name| {
+                let s = match output_by_name(name) {
+                    Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce) => derived.next(),
+                    _ => coordinates.next(),
+                }?;
+                let result =
+                    SeriesResult { mean: s.mean, std: s.std, mean_stderr: s.mean_stderr, std_stderr: s.std_stderr };
+                Some((name.clone(), result))
             })
             .collect();
+        let quantities = super::quantities::results(spec, std::mem::take(&mut out.quantities));
         solvers.push(SolverResult {
             label: solver.label().to_string(),
             method: solver.method().to_string(),
@@ -307,9 +322,13 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             stability_others,
             sensitivity: out.sensitivity.map(|indices| SensitivityResult {
                 parameters: spec.uncertain.iter().map(|u| u.parameter.clone()).collect(),
+                // The indices are of the coordinate series, in the spec's order.
                 outputs: spec
                     .outputs
                     .iter()
+                    .filter(|name| {
+                        !matches!(output_by_name(name), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce))
+                    })
                     .cloned()
                     .zip(indices)
                     .map(|(name, i)| {
@@ -323,6 +342,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
                     })
                     .collect(),
             }),
+            quantities,
         });
     }
     (control.on_progress)(1.0);
@@ -337,5 +357,6 @@ pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Contro
     };
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
-    monte_carlo::block_moments(&problem, samples, block, seed, control).map_err(|e| RunError::of_solver(label, e))
+    monte_carlo::block_moments_with(&problem, &prepared.request, samples, block, seed, control)
+        .map_err(|e| RunError::of_solver(label, e))
 }

@@ -175,6 +175,7 @@ mod tests {
                 stability: None,
                 stability_others: None,
                 sensitivity: None,
+                quantities: None,
             }],
         }
     }

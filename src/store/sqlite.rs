@@ -8,7 +8,7 @@ use sqlx::sqlite::{
     SqliteAutoVacuum, SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteQueryResult,
     SqliteRow, SqliteSynchronous,
 };
-use sqlx::{Row, Sqlite};
+use sqlx::{Connection, Row, Sqlite};
 use uuid::Uuid;
 
 use super::common::{self, parse_spec_column, Engine, SubmitSql};
@@ -21,14 +21,17 @@ use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
-    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error";
+    "id, name, spec, status, progress, attempts, max_attempts, cancel_requested, created_at, started_at, finished_at, error,
+     owner";
 
 /// An idempotent submission's statements. The insert adds a queued job from binds ?1 to ?8 while the
 /// `counters` row (kept by triggers) says fewer than ?9 are queued; the single writer serialises submissions,
 /// so a key needs no lock of its own.
 const SUBMIT: SubmitSql = SubmitSql {
-    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at)
-     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8 WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9",
+    insert: "INSERT INTO jobs (id, name, spec, status, max_attempts, idem_key, idem_hash, idem_expires_at, created_at, owner)
+     SELECT ?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7, ?8, ?10 WHERE (SELECT value FROM counters WHERE name = 'queued') < ?9
+     AND (?11 IS NULL OR (SELECT COUNT(*) FROM jobs WHERE owner = ?10 AND status IN ('queued', 'running')) < ?11)",
+    count_active: "SELECT COUNT(*) FROM jobs WHERE owner = ? AND status IN ('queued', 'running')",
     lock_key: None,
     find_key: "SELECT id, idem_hash, idem_expires_at FROM jobs WHERE idem_key = ?",
     free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = ?",
@@ -54,8 +57,8 @@ const PURGE_BATCH: &str =
 /// A job store on one SQLite file.
 #[derive(Clone)]
 pub struct SqliteStore {
-    writer: SqlitePool,
-    reader: SqlitePool,
+    pub(super) writer: SqlitePool,
+    pub(super) reader: SqlitePool,
 }
 
 impl SqliteStore {
@@ -66,16 +69,22 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(30))
-            .foreign_keys(true)
-            // Freed pages go back to the file system after a purge (`PRAGMA incremental_vacuum`). This only
-            // takes effect on a new database file; an older one needs `VACUUM` once (docs/SERVICE.md).
-            .auto_vacuum(SqliteAutoVacuum::Incremental);
+            .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
             .min_connections(1)
             // Writers wait for the single connection; under a burst of submissions that is the queue.
             .acquire_timeout(Duration::from_secs(120))
-            .connect_with(options.clone())
+            // A statement that fails with SQLITE_FULL may roll its transaction back inside SQLite; sqlx's
+            // rollback then fails and its transaction count stays at 1, so the next `BEGIN IMMEDIATE` would be
+            // refused ("non-zero transaction depth"). Such a connection is replaced rather than reused
+            // (`service_storage_faults`).
+            .before_acquire(|conn, _| Box::pin(async move { Ok(!conn.is_in_transaction()) }))
+            // Freed pages go back to the file system after a purge (`PRAGMA incremental_vacuum`). This only
+            // takes effect on a new database file; an older one needs `VACUUM` once (docs/SERVICE.md). Only the
+            // writer sets it: setting it opens a write transaction, which on a reader's connect would take the
+            // write lock from under the writer's transactions.
+            .connect_with(options.clone().auto_vacuum(SqliteAutoVacuum::Incremental))
             .await?;
         sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
@@ -84,6 +93,11 @@ impl SqliteStore {
             .connect_with(options)
             .await?;
         Ok(SqliteStore { writer, reader })
+    }
+
+    /// A transaction of the writer that holds the write lock from its start ([`Engine::BEGIN_WRITE`]).
+    async fn begin_write(&self) -> Result<sqlx::Transaction<'static, Sqlite>, sqlx::Error> {
+        self.writer.begin_with(<Sqlite as Engine>::BEGIN_WRITE).await
     }
 
     async fn ping_db(&self) -> Result<(), StoreError> {
@@ -108,14 +122,16 @@ impl SqliteStore {
         before: Option<Uuid>,
         limit: u32,
         status: Option<JobStatus>,
+        owner: Option<&str>,
     ) -> Result<JobPage, StoreError> {
         let rows = sqlx::query(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR id < ?1) AND (?2 IS NULL OR status = ?2)
-             ORDER BY id DESC LIMIT ?3"
+             AND (?4 IS NULL OR owner = ?4) ORDER BY id DESC LIMIT ?3"
         ))
         .bind(before.map(|b| b.to_string()))
         .bind(status.map(JobStatus::as_str))
         .bind(limit as i64 + 1)
+        .bind(owner)
         .fetch_all(&self.reader)
         .await?;
         let jobs = rows.iter().map(job_from_row).collect::<Result<Vec<_>, _>>()?;
@@ -124,7 +140,7 @@ impl SqliteStore {
 
     async fn cancel_job(&self, id: Uuid) -> Result<Option<Job>, StoreError> {
         let key = id.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'")
             .bind(now_ms())
             .bind(&key)
@@ -141,7 +157,7 @@ impl SqliteStore {
     async fn delete_job(&self, id: Uuid) -> Result<bool, StoreError> {
         let key = id.to_string();
         // The single writer serialises this with a worker's fenced writes: after it, they find no row.
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         sqlx::query("DELETE FROM mc_batches WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
         sqlx::query("DELETE FROM results WHERE job_id = ?").bind(&key).execute(&mut *tx).await?;
         let done = sqlx::query("DELETE FROM jobs WHERE id = ?").bind(&key).execute(&mut *tx).await?;
@@ -150,7 +166,7 @@ impl SqliteStore {
     }
 
     async fn purge_finished_jobs(&self, before_ms: i64, limit: u32) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         for table in ["mc_batches", "results"] {
             sqlx::query(&format!("DELETE FROM {table} WHERE job_id IN ({PURGE_BATCH})"))
                 .bind(before_ms)
@@ -218,7 +234,7 @@ impl SqliteStore {
         let (meta, data) = codec::encode(result)?;
         let now = now_ms();
         let key = id.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let done = sqlx::query(
             "UPDATE jobs SET status = 'succeeded', progress = 1, finished_at = ?1, lease_owner = NULL,
                  lease_expires_at = NULL, error = NULL
@@ -288,7 +304,7 @@ impl SqliteStore {
         let all = which.takes_live_leases();
         let now = now_ms();
         let stale = "status = 'running' AND (?1 OR lease_expires_at IS NULL OR lease_expires_at < ?2)";
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let cancelled = sqlx::query(&format!(
             "UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = NULL, lease_expires_at = NULL
              WHERE {stale} AND cancel_requested = 1"
@@ -331,7 +347,7 @@ impl SqliteStore {
 
     async fn plan_job_batches(&self, job: Uuid, attempt: u32, solver: u32, blocks: u64) -> Result<bool, StoreError> {
         let key = job.to_string();
-        let mut tx = self.writer.begin().await?;
+        let mut tx = self.begin_write().await?;
         let ours = sqlx::query("SELECT 1 FROM jobs WHERE id = ?1 AND attempts = ?2 AND status = 'running'")
             .bind(&key)
             .bind(attempt as i64)
@@ -507,6 +523,7 @@ impl Engine for Sqlite {
     fn int(n: u32) -> i64 {
         n as i64
     }
+    const BEGIN_WRITE: &'static str = "BEGIN IMMEDIATE";
     fn rows_affected(done: &SqliteQueryResult) -> u64 {
         done.rows_affected()
     }
@@ -530,5 +547,6 @@ fn job_from_row(row: &SqliteRow) -> Result<Job, StoreError> {
         started_at: row.try_get::<Option<i64>, _>(9)?.map(from_ms),
         finished_at: row.try_get::<Option<i64>, _>(10)?.map(from_ms),
         error: row.try_get(11)?,
+        owner: row.try_get(12)?,
     })
 }

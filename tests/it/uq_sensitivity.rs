@@ -2,6 +2,7 @@
 //! (`S = ST = 1`), and a gear job with `sensitivity: true` through the runner.
 
 use gearuq::dynamics::{LinearSystem, Schedule};
+use gearuq::uq::qoi::Request;
 use gearuq::uq::{solve_with_indices, Distribution, Method, ParametricSystem, Problem, Smoothness, Unattended};
 use nalgebra::{DMatrix, DVector};
 
@@ -51,7 +52,7 @@ fn an_additive_two_germ_system_has_equal_indices_summing_to_one_by_every_estimat
     let v1 = 4.0 * (e4 - e2 * e2);
     let exact = [v0 / (v0 + v1), v1 / (v0 + v1)];
     for method in [Method::Pc { order: 3 }, Method::Collocation { nodes: 4 }] {
-        let out = solve_with_indices(&problem, &method, &Unattended).unwrap();
+        let out = solve_with_indices(&problem, &method, &Request::default(), &Unattended).unwrap();
         let idx = &out.sensitivity.as_ref().unwrap()[0];
         for i in 0..2 {
             assert!((idx.first_order[i] - idx.total[i]).abs() < 1e-12, "{method:?}: {idx:?}");
@@ -59,7 +60,13 @@ fn an_additive_two_germ_system_has_equal_indices_summing_to_one_by_every_estimat
         }
         assert!((idx.first_order.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{method:?}: {idx:?}");
     }
-    let out = solve_with_indices(&problem, &Method::MonteCarlo { samples: 20_000, seed: 2 }, &Unattended).unwrap();
+    let out = solve_with_indices(
+        &problem,
+        &Method::MonteCarlo { samples: 20_000, seed: 2 },
+        &Request::default(),
+        &Unattended,
+    )
+    .unwrap();
     assert_eq!(out.runs, 80_000);
     assert_eq!(out.samples, Some(40_000));
     let idx = &out.sensitivity.as_ref().unwrap()[0];
@@ -77,12 +84,17 @@ fn one_germ_has_unit_indices() {
     let inputs = [Distribution::Beta { alpha: 2.0, beta: 3.0, low: 0.5, high: 1.5 }];
     let problem = Problem { system: &CubicLoad, inputs: &inputs, schedule: &s, outputs: &[0] };
     for method in [Method::Pc { order: 3 }, Method::Collocation { nodes: 4 }] {
-        let out = solve_with_indices(&problem, &method, &Unattended).unwrap();
+        let out = solve_with_indices(&problem, &method, &Request::default(), &Unattended).unwrap();
         let idx = &out.sensitivity.as_ref().unwrap()[0];
         assert!((idx.first_order[0] - 1.0).abs() < 1e-12 && (idx.total[0] - 1.0).abs() < 1e-12, "{idx:?}");
     }
-    let out =
-        solve_with_indices(&problem, &Method::Adaptive { tolerance: 1e-3, max_runs: 20_000 }, &Unattended).unwrap();
+    let out = solve_with_indices(
+        &problem,
+        &Method::Adaptive { tolerance: 1e-3, max_runs: 20_000 },
+        &Request::default(),
+        &Unattended,
+    )
+    .unwrap();
     assert!(out.sensitivity.is_none());
     assert!(out.warnings.iter().any(|w| w.contains("no Sobol indices")), "{:?}", out.warnings);
 }

@@ -5,6 +5,7 @@
 mod checker;
 mod coupling;
 mod distributions;
+mod quantities;
 mod solvers;
 mod uncertain;
 
@@ -13,9 +14,10 @@ use serde_json::{Map, Value};
 use std::collections::BTreeMap;
 
 use super::spec::{DistributionSpec, JobSpec, Limits, TimeSpec};
-use crate::model::{Parameter, TimeGrid, COORDINATES};
+use crate::model::{Parameter, TimeGrid, OUTPUTS};
 use crate::uq::Distribution;
-use checker::{kind, Checker};
+pub(crate) use checker::kind;
+use checker::Checker;
 
 /// One problem with a spec: where (`solvers[0].order`) and why.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -30,8 +32,20 @@ pub struct FieldError {
 pub const PRESETS: &[&str] = &["guerine2015"];
 
 /// The top-level fields of a spec.
-const FIELDS: &[&str] =
-    &["name", "preset", "model", "time", "uncertain", "solvers", "outputs", "correlation", "sensitivity"];
+const FIELDS: &[&str] = &[
+    "name",
+    "preset",
+    "model",
+    "time",
+    "uncertain",
+    "solvers",
+    "outputs",
+    "quantities",
+    "probabilities",
+    "draws",
+    "correlation",
+    "sensitivity",
+];
 /// Longest job name, in characters.
 const MAX_NAME_CHARS: usize = 200;
 /// Most mesh periods, and most steps in each (whatever `max_steps` allows in all).
@@ -64,12 +78,7 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
     if root.contains_key("preset") && !PRESETS.contains(&preset.as_str()) {
         c.error("preset", format!("unknown preset {preset:?}; known: {}", PRESETS.join(", ")));
     }
-    let model = validate_model(&mut c, root);
-    let time = validate_time(&mut c, root);
-    let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
-    if steps > limits.max_steps {
-        c.error("time", format!("{steps} steps exceed the limit of {} (max_steps)", limits.max_steps));
-    }
+    let (model, time, steps) = validate_gear_fields(&mut c, root, limits);
 
     let uncertain = uncertain::validate_uncertain(&mut c, root, limits);
     let outputs = validate_outputs(&mut c, root);
@@ -81,12 +90,57 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
     let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
     let (correlation, sensitivity) =
         coupling::validate_coupling(&mut c, root, uncertain.len(), &mut solvers, steps, limits);
+    let q = quantities::validate_quantities(&mut c, root, time.mesh_periods);
 
     if c.errors.is_empty() {
-        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs, correlation, sensitivity })
+        let (quantities, probabilities, draws) = (q.quantities, q.probabilities, q.draws);
+        Ok(JobSpec {
+            name,
+            preset,
+            model,
+            time,
+            uncertain,
+            solvers,
+            outputs,
+            quantities,
+            probabilities,
+            draws,
+            correlation,
+            sensitivity,
+        })
     } else {
         Err(c.errors)
     }
+}
+
+/// Validates the gear of a document as a job spec's: its `model` overrides and its `time` grid (under
+/// `max_steps`), any other field left to the caller. What the UM-Bridge model's `config` shares with a job.
+pub fn validate_gear(
+    root: &Map<String, Value>,
+    limits: &Limits,
+) -> Result<(BTreeMap<String, f64>, TimeSpec), Vec<FieldError>> {
+    let mut c = Checker { errors: Vec::new() };
+    let (model, time, _) = validate_gear_fields(&mut c, root, limits);
+    if c.errors.is_empty() {
+        Ok((model, time))
+    } else {
+        Err(c.errors)
+    }
+}
+
+/// `model` and `time`, and the grid's steps (checked against `max_steps`).
+fn validate_gear_fields(
+    c: &mut Checker,
+    root: &Map<String, Value>,
+    limits: &Limits,
+) -> (BTreeMap<String, f64>, TimeSpec, u64) {
+    let model = validate_model(c, root);
+    let time = validate_time(c, root);
+    let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
+    if steps > limits.max_steps {
+        c.error("time", format!("{steps} steps exceed the limit of {} (max_steps)", limits.max_steps));
+    }
+    (model, time, steps)
 }
 
 /// The standard germ of a distribution's family (what sizes of rules and partitions depend on).
@@ -142,21 +196,21 @@ fn validate_time(c: &mut Checker, root: &Map<String, Value>) -> TimeSpec {
     time
 }
 
-/// The coordinates to report, in the order of Q (all of them when `outputs` is absent).
+/// The outputs to report, in the order of [`OUTPUTS`] (the eight coordinates when `outputs` is absent).
 fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
-    let all: Vec<String> = COORDINATES.iter().map(|s| s.to_string()).collect();
+    let all: Vec<String> = OUTPUTS[..8].iter().map(|s| s.to_string()).collect();
     let Some(v) = root.get("outputs") else { return all };
     let Some(items) = v.as_array() else {
-        c.error("outputs", format!("must be an array of coordinate names, not {}", kind(v)));
+        c.error("outputs", format!("must be an array of output names, not {}", kind(v)));
         return all;
     };
     if items.is_empty() {
-        c.error("outputs", "must name at least one coordinate");
+        c.error("outputs", "must name at least one output");
     }
     let mut out = Vec::new();
     for (i, item) in items.iter().enumerate() {
         match item.as_str() {
-            Some(name) if COORDINATES.contains(&name) => {
+            Some(name) if OUTPUTS.contains(&name) => {
                 if out.iter().any(|o| o == name) {
                     c.error(format!("outputs[{i}]"), format!("{name} is listed twice"));
                 } else {
@@ -165,13 +219,13 @@ fn validate_outputs(c: &mut Checker, root: &Map<String, Value>) -> Vec<String> {
             }
             Some(name) => c.error(
                 format!("outputs[{i}]"),
-                format!("unknown coordinate {name:?}; expected one of {}", COORDINATES.join(", ")),
+                format!("unknown output {name:?}; expected one of {}", OUTPUTS.join(", ")),
             ),
             None => c.error(format!("outputs[{i}]"), format!("must be a string, not {}", kind(item))),
         }
     }
-    // Report in the order of Q, whatever order they were asked in.
-    out.sort_by_key(|o| COORDINATES.iter().position(|c| c == o));
+    // Report in the order of Q, then dte and mesh_force, whatever order they were asked in.
+    out.sort_by_key(|o| OUTPUTS.iter().position(|c| c == o));
     out
 }
 
@@ -274,6 +328,53 @@ mod tests {
             "solvers[3].points",
             "solvers[3].sigmas",
             "solvers[3].scheme",
+        ] {
+            assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn quantities_get_defaults_and_their_problems_are_listed_with_paths() {
+        let spec = validate_value(&json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } }],
+            "solvers": [{ "method": "pc", "order": 2 }],
+            "outputs": ["mesh_force", "dte", "x1"],
+            "quantities": [{ "output": "dte", "statistic": "rms" },
+                           { "output": "dynamic_factor", "window": { "from_period": 50, "to_period": 100 }, "thresholds": [1.5], "label": "DF" }]
+        }), &Limits::default()).unwrap();
+        assert_eq!(spec.outputs, ["x1", "dte", "mesh_force"]);
+        assert_eq!(spec.quantities[0].label, "rms(dte)");
+        assert_eq!(spec.quantities[0].window, crate::jobs::WindowSpec { from_period: 80, to_period: 100 });
+        assert_eq!(spec.quantities[1].label, "DF");
+        assert_eq!(spec.probabilities.as_deref(), Some(&crate::uq::qoi::DEFAULT_PROBABILITIES[..]));
+        assert_eq!(spec.draws, Some(20_000));
+        let e = errors(json!({
+            "uncertain": [{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } }],
+            "solvers": [{ "method": "pc", "order": 2 }],
+            "outputs": ["dtee"],
+            "quantities": [{ "output": "dte", "statistic": "mean" }, { "output": "contact_loss", "statistic": "max" },
+                           { "output": "x1" }, { "output": "speed", "statistic": "rms" },
+                           { "output": "dte", "statistic": "rms", "window": { "from_period": 10, "to_period": 101 } },
+                           { "output": "dte", "statistic": "rms", "window": { "from_period": 60, "to_period": 60 }, "label": "e" },
+                           { "output": "dte", "statistic": "rms", "thresholds": ["x"], "label": "t" },
+                           { "output": "x1", "statistic": "max", "label": "same" }, { "output": "x2", "statistic": "max", "label": "same" }],
+            "probabilities": [0, 0.5, 1],
+            "draws": 3
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        for expected in [
+            "outputs[0]",
+            "quantities[0].statistic",
+            "quantities[1].statistic",
+            "quantities[2].statistic",
+            "quantities[3].output",
+            "quantities[4].window.to_period",
+            "quantities[5].window",
+            "quantities[6].thresholds[0]",
+            "quantities[8].label",
+            "probabilities[0]",
+            "probabilities[2]",
+            "draws",
         ] {
             assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
         }

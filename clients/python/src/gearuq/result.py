@@ -85,6 +85,7 @@ class SolverOutput:
     stability: Optional[StabilityResult] = None
     stability_others: Optional[List[StabilityResult]] = None
     sensitivity: Optional[SensitivityResult] = None
+    quantities: Optional[Dict[str, Any]] = None
 
     @classmethod
     def from_json(cls, data: SolverResult) -> "SolverOutput":

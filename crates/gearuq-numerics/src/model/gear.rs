@@ -2,6 +2,7 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::{ModelError, Parameter, ParameterSet};
 use crate::dynamics::{LinearSystem, Schedule};
+use crate::uq::qoi::{Mesh, Output};
 use crate::uq::{ParametricSystem, Smoothness};
 
 /// A generalised coordinate of the gear, in the order of Q.
@@ -9,6 +10,20 @@ pub type Coordinate = usize;
 
 /// The output names of Q's coordinates, in order (m, m, m, m, rad, rad, rad, rad).
 pub const COORDINATES: [&str; 8] = ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22"];
+
+/// Every output name, in report order: the coordinates of Q, then the gear quantities `dte` (m) and
+/// `mesh_force` (N).
+pub const OUTPUTS: [&str; 10] =
+    ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force"];
+
+/// The output of an API name: a coordinate, `dte` or `mesh_force`.
+pub fn output_by_name(name: &str) -> Option<Output> {
+    match name {
+        "dte" => Some(Output::Dte),
+        "mesh_force" => Some(Output::MeshForce),
+        _ => COORDINATES.iter().position(|c| *c == name).map(Output::Coordinate),
+    }
+}
 
 /// The time grid: whole mesh periods, a whole number of steps in each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,6 +124,19 @@ pub fn gear_system(p: &ParameterSet) -> Result<LinearSystem, ModelError> {
     })
 }
 
+/// The mesh of one parameter set for the gear quantities: the line of action, the stiffness levels `kmax`
+/// and `kmin` (in the schedule's level order), `L^T Qs` of `system`'s static deflection, and `Cm / rb12`.
+pub fn gear_mesh(p: &ParameterSet, system: &LinearSystem) -> Mesh {
+    use Parameter::*;
+    let g = geometry(p);
+    let (kc, eps) = (p.get(MeshStiffnessMean), p.get(ContactRatio));
+    let line: Vec<f64> = g.line_of_action.iter().copied().collect();
+    let mut mesh = Mesh { line, stiffness: vec![2.0 * kc / eps, kc / eps], static_deflection: 0.0, static_force: 0.0 };
+    mesh.static_deflection = mesh.dte(system.reference.as_slice());
+    mesh.static_force = p.get(MotorTorque) / g.rb12;
+    mesh
+}
+
 /// Solves `K_bar Qs = F` on the complement of the rigid torsional mode (both shafts turning together), which
 /// K_bar does not see and F does not load: adding `gamma r r^T` makes the matrix regular and picks the solution
 /// with no rigid component.
@@ -182,6 +210,10 @@ impl ParametricSystem for GearModel {
 
     fn input_name(&self, input: usize) -> String {
         self.uncertain[input].name().to_string()
+    }
+
+    fn mesh(&self, values: &[f64], system: &LinearSystem) -> Option<Mesh> {
+        Some(gear_mesh(&self.parameters_at(values), system))
     }
 }
 

@@ -143,6 +143,10 @@ impl<S: ParametricSystem> ParametricSystem for Copula<S> {
     fn input_name(&self, i: usize) -> String {
         format!("copula germ {i} (of {})", self.inner.input_name(i))
     }
+    fn mesh(&self, xi: &[f64], system: &LinearSystem) -> Option<super::qoi::Mesh> {
+        // The wrapped system's mesh at the parameters these germs map to (as `system` was built).
+        self.inner.mesh(&self.values(xi), system)
+    }
 }
 
 #[cfg(test)]
@@ -202,9 +206,9 @@ mod tests {
             for i in 0..3 {
                 mean[i] += w * v[i];
                 let zi: f64 = (0..=i).map(|k| copula.factor[(i, k)] * xi[k]).sum();
-                for j in 0..3 {
+                for (j, zij) in zz[i].iter_mut().enumerate() {
                     let zj: f64 = (0..=j).map(|k| copula.factor[(j, k)] * xi[k]).sum();
-                    zz[i][j] += w * zi * zj;
+                    *zij += w * zi * zj;
                 }
             }
         }

@@ -290,8 +290,8 @@ mod tests {
     fn incomplete_gamma_and_beta_match_closed_forms() {
         // P(1, x) = 1 - e^-x; P(2, x) = 1 - (1 + x) e^-x.
         for x in [0.1, 1.0, 3.0, 20.0] {
-            assert!((gamma_p(1.0, x) - (1.0 - (-x as f64).exp())).abs() < 1e-15);
-            assert!((gamma_q(2.0, x) - (1.0 + x) * (-x as f64).exp()).abs() < 1e-15 * (1.0 + x));
+            assert!((gamma_p(1.0, x) - (1.0 - (-x).exp())).abs() < 1e-15);
+            assert!((gamma_q(2.0, x) - (1.0 + x) * (-x).exp()).abs() < 1e-15 * (1.0 + x));
         }
         // I_x(a, 1) = x^a; I_x(2, 2) = 3x^2 - 2x^3.
         for x in [0.01, 0.3, 0.5, 0.9] {

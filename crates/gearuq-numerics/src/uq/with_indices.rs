@@ -2,7 +2,10 @@
 //! collocation by conditional quadrature over its own rule (d more passes over it), Monte Carlo by
 //! pick-freeze (whose A and B samples also give the moments). Adaptive collocation gives none (its elements'
 //! rules are not tensor rules over the whole germ space) and says so in a warning; stability has no series.
+//! The indices are of the coordinate series only; the request's derived outputs and QoIs come out as
+//! [`super::solve_with`] gives them, with no indices.
 
+use super::qoi::Request;
 use super::quadrature::{gauss, Rule};
 use super::sampling::nominal_reference;
 use super::SolverOutput;
@@ -10,16 +13,18 @@ use super::{galerkin, monte_carlo, sensitivity, system_at, Control, Method, Prob
 use crate::dynamics::batch::StepPlan;
 use crate::dynamics::trajectory::trajectory;
 
-/// Runs `method` on `problem` as [`super::solve`] does, with Sobol indices where the method gives them.
+/// Runs `method` on `problem` with `request` as [`super::solve_with`] does, with Sobol indices of the
+/// coordinate series where the method gives them.
 pub fn solve_with_indices(
     problem: &Problem,
     method: &Method,
+    request: &Request,
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
     match *method {
-        Method::Pc { order } => galerkin::solve_with(problem, order, true, control),
+        Method::Pc { order } => galerkin::solve_indexed(problem, request, order, true, control),
         Method::Collocation { nodes } => {
-            let mut out = super::solve(problem, method, control)?;
+            let mut out = super::solve_with(problem, method, request, control)?;
             let rules: Vec<Rule> = problem.inputs.iter().map(|d| gauss(d.family(), nodes)).collect();
             let runs = Paths::new(problem)?;
             let entries = problem.schedule.points() * problem.outputs.len();
@@ -28,9 +33,9 @@ pub fn solve_with_indices(
             out.sensitivity = Some(indices);
             Ok(out)
         }
-        Method::MonteCarlo { samples, seed } => monte_carlo_with_indices(problem, samples, seed, control),
+        Method::MonteCarlo { samples, seed } => monte_carlo_with_indices(problem, request, samples, seed, control),
         Method::Adaptive { .. } => {
-            let mut out = super::solve(problem, method, control)?;
+            let mut out = super::solve_with(problem, method, request, control)?;
             out.warnings.push(
                 "adaptive collocation gives no Sobol indices: its elements' rules are not tensor rules over the \
                  whole germ space, so it has no conditional means to take; ask pc, collocation or mc for them"
@@ -38,7 +43,7 @@ pub fn solve_with_indices(
             );
             Ok(out)
         }
-        Method::Stability { .. } => super::solve(problem, method, control),
+        Method::Stability { .. } => super::solve_with(problem, method, request, control),
     }
 }
 
@@ -86,9 +91,13 @@ impl<'a> Paths<'a> {
 }
 
 /// Monte Carlo by pick-freeze: `samples` base samples (A from the seed's even streams, B from its odd ones),
-/// `samples (d + 2)` runs; the series' moments come from the 2 `samples` runs of A and B.
+/// `samples (d + 2)` runs; the series' moments come from the 2 `samples` runs of A and B. The derived
+/// outputs and QoIs of `request`, when it asks for any, come with its contact check from a plain Monte Carlo
+/// run of `samples` more samples (its coordinate series are dropped: A and B's are kept); a request with only
+/// the contact check gets none (pick-freeze's runs keep no per-sample values).
 fn monte_carlo_with_indices(
     problem: &Problem,
+    request: &Request,
     samples: u64,
     seed: u64,
     control: &dyn Control,
@@ -110,7 +119,7 @@ fn monte_carlo_with_indices(
             std_stderr: Some(pick(&st.std_stderr, o)),
         })
         .collect();
-    Ok(SolverOutput {
+    let mut out = SolverOutput {
         series,
         samples: Some(result.moments.count),
         runs: samples * (d as u64 + 2),
@@ -119,5 +128,15 @@ fn monte_carlo_with_indices(
         warnings: Vec::new(),
         details: None,
         sensitivity: Some(result.indices),
-    })
+        ..SolverOutput::default()
+    };
+    if !request.outputs.is_empty() || !request.quantities.is_empty() {
+        let plain = monte_carlo::solve_with(problem, request, samples, seed, control)?;
+        out.runs += plain.runs;
+        out.warnings.extend(plain.warnings);
+        out.derived = plain.derived;
+        out.quantities = plain.quantities;
+        out.contact_probability = plain.contact_probability;
+    }
+    Ok(out)
 }
