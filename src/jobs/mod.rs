@@ -8,7 +8,7 @@ mod schema;
 pub mod spec;
 mod validate;
 
-pub use result::{JobResult, QuantityResult, SeriesResult, SolverResult};
+pub use result::{IndicesResult, JobResult, QuantityResult, SensitivityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{
     DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec, WindowSpec,

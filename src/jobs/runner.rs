@@ -6,10 +6,12 @@ use std::time::Instant;
 use indexmap::IndexMap;
 
 use super::result::{
-    AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
+    AdaptiveResult, ElementResult, IndicesResult, JobResult, SensitivityResult, SeriesResult, SolverResult,
+    StabilityCheck, StabilityResult,
 };
-use super::spec::{DistributionSpec, JobSpec, SolverSpec};
+use super::spec::{JobSpec, SolverSpec};
 use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
+use crate::uq::copula::Copula;
 use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
 
@@ -97,8 +99,10 @@ impl Control for SolverControl<'_> {
 pub struct Prepared {
     /// The gear with its uncertain parameters.
     pub model: GearModel,
-    /// One distribution per uncertain parameter.
+    /// One distribution per germ: the parameters' own, or the copula's standard normals.
     pub inputs: Vec<Distribution>,
+    /// The Gaussian copula over the model, when the spec has a `correlation`.
+    pub copula: Option<Copula<GearModel>>,
     /// Time grid and stiffness schedule.
     pub schedule: crate::dynamics::Schedule,
     /// Coordinate indices to report.
@@ -110,7 +114,11 @@ pub struct Prepared {
 impl Prepared {
     /// The problem the solvers take.
     pub fn problem(&self) -> Problem<'_> {
-        Problem { system: &self.model, inputs: &self.inputs, schedule: &self.schedule, outputs: &self.outputs }
+        let system: &dyn uq::ParametricSystem = match &self.copula {
+            Some(copula) => copula,
+            None => &self.model,
+        };
+        Problem { system, inputs: &self.inputs, schedule: &self.schedule, outputs: &self.outputs }
     }
 }
 
@@ -126,10 +134,7 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     for u in &spec.uncertain {
         let p = Parameter::from_name(&u.parameter)
             .ok_or_else(|| RunError::Invalid(format!("unknown parameter {}", u.parameter)))?;
-        let d = match u.distribution {
-            DistributionSpec::Normal { mean, std } => Distribution::Normal { mean, std },
-            DistributionSpec::Uniform { low, high } => Distribution::Uniform { low, high },
-        };
+        let d = u.distribution.distribution();
         base.set(p, d.mean());
         uncertain.push(p);
         inputs.push(d);
@@ -144,8 +149,19 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
         .collect::<Result<_, _>>()?;
+    let model = GearModel { base, uncertain };
+    let copula = match &spec.correlation {
+        Some(r) => Some(
+            Copula::new(model.clone(), inputs.clone(), r).map_err(|e| RunError::Invalid(format!("correlation {e}")))?,
+        ),
+        None => None,
+    };
+    let inputs = match &copula {
+        Some(c) => c.germs(),
+        None => inputs,
+    };
     let request = super::quantities::request(spec).map_err(RunError::Invalid)?;
-    Ok(Prepared { model: GearModel { base, uncertain }, inputs, schedule, outputs, request })
+    Ok(Prepared { model, inputs, copula, schedule, outputs, request })
 }
 
 /// The numerics' method for a solver spec.
@@ -250,8 +266,9 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let began = Instant::now();
         // A split run's blocks hand back moments only: a spec with quantities (one value per sample) runs here.
         let split = match (solver, control.blocks) {
+            // Pick-freeze runs in process: its A, B and A_B^i samples go together.
             (&SolverSpec::Mc { samples, .. }, Some(blocks))
-                if monte_carlo::blocks(samples) > 1 && spec.quantities.is_empty() =>
+                if monte_carlo::blocks(samples) > 1 && spec.quantities.is_empty() && !spec.sensitivity =>
             {
                 Some((blocks, samples))
             }
@@ -264,6 +281,8 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
+            None if spec.sensitivity => uq::solve_with_indices(&problem, &method(solver), request, &ctl)
+                .map_err(|e| RunError::of_solver(solver.label(), e))?,
             None => uq::solve_with(&problem, &method(solver), request, &ctl)
                 .map_err(|e| RunError::of_solver(solver.label(), e))?,
         };
@@ -301,6 +320,28 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             adaptive,
             stability,
             stability_others,
+            sensitivity: out.sensitivity.map(|indices| SensitivityResult {
+                parameters: spec.uncertain.iter().map(|u| u.parameter.clone()).collect(),
+                // The indices are of the coordinate series, in the spec's order.
+                outputs: spec
+                    .outputs
+                    .iter()
+                    .filter(|name| {
+                        !matches!(output_by_name(name), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce))
+                    })
+                    .cloned()
+                    .zip(indices)
+                    .map(|(name, i)| {
+                        let result = IndicesResult {
+                            first_order: i.first_order,
+                            total: i.total,
+                            first_order_ci95: i.first_order_ci95,
+                            total_ci95: i.total_ci95,
+                        };
+                        (name, result)
+                    })
+                    .collect(),
+            }),
             quantities,
         });
     }
@@ -311,7 +352,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
 /// The moments of block `block` of solver `solver` (a Monte Carlo solver) of a validated spec: one batch of a
 /// split run, wherever a worker claimed it. Errors name the solver as [`run_job`]'s do.
 pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Control) -> Result<Moments, RunError> {
-    let Some(&SolverSpec::Mc { samples, seed, ref label }) = spec.solvers.get(solver) else {
+    let Some(&SolverSpec::Mc { samples, seed, ref label, .. }) = spec.solvers.get(solver) else {
         return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
     };
     let prepared = prepare(spec)?;

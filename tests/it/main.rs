@@ -26,3 +26,5 @@ mod toolchain;
 mod truth;
 mod umbridge;
 mod uq_adaptive;
+mod uq_distributions;
+mod uq_sensitivity;

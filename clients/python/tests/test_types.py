@@ -38,6 +38,7 @@ RESPONSES = {
     T.AdaptiveResult: "AdaptiveResult",
     T.StabilityResult: "StabilityResult",
     T.StabilityCheck: "StabilityCheck",
+    T.SensitivityResult: "SensitivityResult",
     T.FieldError: "FieldError",
     T.Problem: "Problem",
     T.Health: "Health",
@@ -45,7 +46,7 @@ RESPONSES = {
     T.PresetParameter: "PresetParameter",
 }
 # What a client submits: the service fills in defaults, so the client may require fewer keys.
-SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec"}
+SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec", T.QuantitySpec: "QuantitySpec", T.WindowSpec: "WindowSpec"}
 # Tagged unions (serde's internally tagged enums, oneOf in the document): the tag, and a TypedDict per variant.
 TAGGED = {
     "SolverSpec": ("method", [T.PcSolver, T.McSolver, T.CollocationSolver, T.AdaptiveSolver, T.StabilitySolver]),
@@ -59,7 +60,20 @@ NAME_OF = {**RESPONSES, **SPECS}
 UNCERTAIN = "JobSpec.uncertain[]"
 DISTRIBUTION = "JobSpec.uncertain[].distribution"
 INLINE = {T.ModelSpec: "JobSpec.model", T.UncertainSpec: UNCERTAIN}
-INLINE_TAGGED = {DISTRIBUTION: ("kind", [T.NormalDistribution, T.UniformDistribution])}
+INLINE_TAGGED = {
+    DISTRIBUTION: (
+        "kind",
+        [
+            T.NormalDistribution,
+            T.UniformDistribution,
+            T.LognormalDistribution,
+            T.TruncatedNormalDistribution,
+            T.BetaDistribution,
+            T.GammaDistribution,
+            T.TriangularDistribution,
+        ],
+    )
+}
 
 
 def is_typeddict(tp: Any) -> bool:

@@ -156,6 +156,8 @@ impl GearConfig {
             quantities: Vec::new(),
             probabilities: None,
             draws: None,
+            correlation: None,
+            sensitivity: false,
         }
     }
 }

@@ -3,6 +3,8 @@
 //! (their checks are in [`uncertain`] and [`solvers`]).
 
 mod checker;
+mod coupling;
+mod distributions;
 mod quantities;
 mod solvers;
 mod uncertain;
@@ -30,8 +32,20 @@ pub struct FieldError {
 pub const PRESETS: &[&str] = &["guerine2015"];
 
 /// The top-level fields of a spec.
-const FIELDS: &[&str] =
-    &["name", "preset", "model", "time", "uncertain", "solvers", "outputs", "quantities", "probabilities", "draws"];
+const FIELDS: &[&str] = &[
+    "name",
+    "preset",
+    "model",
+    "time",
+    "uncertain",
+    "solvers",
+    "outputs",
+    "quantities",
+    "probabilities",
+    "draws",
+    "correlation",
+    "sensitivity",
+];
 /// Longest job name, in characters.
 const MAX_NAME_CHARS: usize = 200;
 /// Most mesh periods, and most steps in each (whatever `max_steps` allows in all).
@@ -73,12 +87,27 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
         // The solver limits are still checked, as for one normal parameter.
         germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
     }
-    let solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let (correlation, sensitivity) =
+        coupling::validate_coupling(&mut c, root, uncertain.len(), &mut solvers, steps, limits);
     let q = quantities::validate_quantities(&mut c, root, time.mesh_periods);
 
     if c.errors.is_empty() {
         let (quantities, probabilities, draws) = (q.quantities, q.probabilities, q.draws);
-        Ok(JobSpec { name, preset, model, time, uncertain, solvers, outputs, quantities, probabilities, draws })
+        Ok(JobSpec {
+            name,
+            preset,
+            model,
+            time,
+            uncertain,
+            solvers,
+            outputs,
+            quantities,
+            probabilities,
+            draws,
+            correlation,
+            sensitivity,
+        })
     } else {
         Err(c.errors)
     }
@@ -119,6 +148,8 @@ fn standard_germ(d: &DistributionSpec) -> Distribution {
     match d {
         DistributionSpec::Normal { .. } => Distribution::Normal { mean: 0.0, std: 1.0 },
         DistributionSpec::Uniform { .. } => Distribution::Uniform { low: -1.0, high: 1.0 },
+        // The germ's family is what matters; the distribution itself carries it.
+        other => other.distribution(),
     }
 }
 
@@ -218,6 +249,7 @@ mod tests {
             "two-parameters",
             "adaptive-sigma10",
             "stability-undamped",
+            "sensitivity",
         ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();

@@ -12,7 +12,7 @@ keys are exactly the schema's. ``JobData`` is the schema ``Job`` (the name :clas
 the client's job object).
 """
 
-from typing import Dict, List, Literal, Optional, TypedDict, Union
+from typing import Any, Dict, List, Literal, Optional, TypedDict, Union
 
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 """Where a job is in its life; the last three are final."""
@@ -53,7 +53,11 @@ UncertainParameter = Literal[
 ]
 """The API names of the parameters that may be uncertain (docs/MODEL.md)."""
 
-Output = Literal["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22"]
+Output = Literal["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force"]
+QuantityOutput = Literal[
+    "x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force", "dynamic_factor", "contact_loss"
+]
+Statistic = Literal["rms", "peak_to_peak", "max", "min", "max_abs"]
 """The coordinates a job can report, in the order of Q."""
 
 PresetName = Literal["guerine2015"]
@@ -100,7 +104,64 @@ class UniformDistribution(TypedDict):
     high: float
 
 
-DistributionSpec = Union[NormalDistribution, UniformDistribution]
+class LognormalDistribution(TypedDict):
+    """A log-normal distribution, by the mean and std of the parameter itself."""
+
+    kind: Literal["lognormal"]
+    mean: float
+    std: float
+
+
+class TruncatedNormalDistribution(TypedDict):
+    """A normal (the parent's mean and std) truncated to [low, high]."""
+
+    kind: Literal["truncated_normal"]
+    mean: float
+    std: float
+    low: float
+    high: float
+
+
+class BetaDistribution(TypedDict):
+    """A beta distribution on [low, high]."""
+
+    kind: Literal["beta"]
+    alpha: float
+    beta: float
+    low: float
+    high: float
+
+
+class _GammaRequired(TypedDict):
+    kind: Literal["gamma"]
+    shape: float
+    scale: float
+
+
+class GammaDistribution(_GammaRequired, total=False):
+    """A gamma distribution: low + scale g, g ~ Gamma(shape, 1); low is 0 when left out."""
+
+    low: float
+
+
+class TriangularDistribution(TypedDict):
+    """A triangular distribution on [low, high] peaking at mode."""
+
+    kind: Literal["triangular"]
+    low: float
+    mode: float
+    high: float
+
+
+DistributionSpec = Union[
+    NormalDistribution,
+    UniformDistribution,
+    LognormalDistribution,
+    TruncatedNormalDistribution,
+    BetaDistribution,
+    GammaDistribution,
+    TriangularDistribution,
+]
 """A distribution of an uncertain parameter, tagged by ``kind``."""
 
 
@@ -137,6 +198,7 @@ class McSolver(_McRequired, total=False):
 
     seed: int
     label: str
+    sensitivity_runs: Optional[int]
 
 
 class _CollocationRequired(TypedDict):
@@ -179,6 +241,26 @@ SolverSpec = Union[PcSolver, McSolver, CollocationSolver, AdaptiveSolver, Stabil
 """A solver with its settings, tagged by ``method``."""
 
 
+class WindowSpec(TypedDict):
+    """A window of whole mesh periods, from_period to to_period."""
+
+    from_period: int
+    to_period: int
+
+
+class _QuantityRequired(TypedDict):
+    output: QuantityOutput
+
+
+class QuantitySpec(_QuantityRequired, total=False):
+    """A quantity of interest: a statistic of an output over a window, or dynamic_factor or contact_loss."""
+
+    statistic: Statistic
+    window: WindowSpec
+    thresholds: List[float]
+    label: str
+
+
 class JobSpec(TypedDict, total=False):
     """A job spec: the gear (a preset and overrides), the uncertain parameters, the solvers, the outputs."""
 
@@ -189,6 +271,11 @@ class JobSpec(TypedDict, total=False):
     uncertain: List[UncertainSpec]
     solvers: List[SolverSpec]
     outputs: List[Output]
+    quantities: List[QuantitySpec]
+    probabilities: List[float]
+    draws: int
+    correlation: Optional[List[List[float]]]
+    sensitivity: bool
 
 
 # --- jobs and events -------------------------------------------------------------------------------------
@@ -293,6 +380,25 @@ class StabilityResult(TypedDict):
     checks: List[StabilityCheck]
 
 
+class _IndicesRequired(TypedDict):
+    first_order: List[float]
+    total: List[float]
+
+
+class IndicesResult(_IndicesRequired, total=False):
+    """The Sobol indices of one output, one per parameter; Monte Carlo adds 95 % intervals."""
+
+    first_order_ci95: List[List[float]]
+    total_ci95: List[List[float]]
+
+
+class SensitivityResult(TypedDict):
+    """First-order and total Sobol indices of every output series, aggregated over the grid."""
+
+    parameters: List[str]
+    outputs: Dict[str, IndicesResult]
+
+
 class _SolverResultRequired(TypedDict):
     label: str
     method: str
@@ -312,6 +418,8 @@ class SolverResult(_SolverResultRequired, total=False):
     adaptive: Optional[AdaptiveResult]
     stability: Optional[StabilityResult]
     stability_others: Optional[List[StabilityResult]]
+    sensitivity: Optional[SensitivityResult]
+    quantities: Optional[Dict[str, Any]]
 
 
 class JobResult(TypedDict):

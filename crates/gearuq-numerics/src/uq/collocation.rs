@@ -52,7 +52,7 @@ pub fn rule_statistics_with(
 ) -> Result<RuleOutput, SolveError> {
     let n = problem.system.dof();
     let points = problem.schedule.points();
-    let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+    let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
     let request = checked_request(problem, request, &nominal)?;
     let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
     let reference = nominal_reference(problem);

@@ -12,12 +12,18 @@ use super::basis::Basis;
 use super::pc_quantities::PcQuantities;
 use super::qoi::Request;
 use super::quadrature::TensorRule;
+use super::sensitivity::ModeSums;
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::{DynamicsError, Integrator, LinearSystem};
 
 /// Extra Gauss nodes per germ for a matrix entry that is not polynomial in it (an entire function such as
 /// sin of the pressure angle): Gauss converges geometrically, so this many reach round-off.
 const NON_POLYNOMIAL_MATRIX_NODES: usize = 16;
+
+/// Extra Gauss nodes per germ where the parameter is not an affine function of its germ (a log-normal's
+/// exponential, an inverse CDF through a uniform germ): such maps have singularities near the germ's support
+/// (the normal quantile's at probability 0), so their rules converge more slowly than an entire function's.
+const NON_AFFINE_NODES: usize = 48;
 
 /// Extra Gauss nodes per germ for the static deflection when it is a rational function of the germ (an
 /// uncertain stiffness), by the number of such germs: converged to round-off for one or two germs (the test
@@ -51,21 +57,39 @@ pub fn project(problem: &Problem, order: usize) -> Result<Projection, SolveError
     let d = problem.inputs.len();
     let families: Vec<_> = problem.inputs.iter().map(|i| i.family()).collect();
     let basis = Basis::total_degree(families.clone(), order);
-    let smooth: Vec<_> = (0..d).map(|i| problem.system.smoothness(i)).collect();
+    // A parameter that is not an affine function of its germ (log-normal, inverse-CDF maps) makes even
+    // polynomial matrices non-polynomial in the germ.
+    let smooth: Vec<_> = (0..d)
+        .map(|i| {
+            let s = problem.system.smoothness(i);
+            if problem.inputs[i].affine() {
+                s
+            } else {
+                super::Smoothness { matrices: None, reference: None }
+            }
+        })
+        .collect();
     let matrix_nodes: Vec<usize> = smooth
         .iter()
         .map(|s| s.matrices.map_or(order + NON_POLYNOMIAL_MATRIX_NODES, |deg| exact_nodes(order, deg)))
         .collect();
     let rough = smooth.iter().filter(|s| s.reference.is_none()).count();
-    let reference_nodes: Vec<usize> = smooth
+    let mut reference_nodes: Vec<usize> = smooth
         .iter()
         .map(|s| s.reference.map_or(order + non_polynomial_reference_nodes(rough), |deg| exact_nodes(order, deg)))
         .collect();
+    let mut matrix_nodes = matrix_nodes;
+    for (i, input) in problem.inputs.iter().enumerate() {
+        if !input.affine() {
+            matrix_nodes[i] = order + NON_AFFINE_NODES;
+            reference_nodes[i] = order + NON_AFFINE_NODES;
+        }
+    }
 
     let n = problem.system.dof();
     let nb = basis.len();
     let size = n * nb;
-    let nominal = system_at(problem, &problem.values_at(&vec![0.0; d]))?;
+    let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
     let levels = nominal.stiffness.len();
     let mut mass = DMatrix::zeros(size, size);
     let mut damping = DMatrix::zeros(size, size);
@@ -138,6 +162,17 @@ pub fn solve_with(
     order: usize,
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
+    solve_indexed(problem, request, order, false, control)
+}
+
+/// [`solve_with`], with the Sobol indices of every output from the modes when `indices`.
+pub fn solve_indexed(
+    problem: &Problem,
+    request: &Request,
+    order: usize,
+    indices: bool,
+    control: &dyn Control,
+) -> Result<SolverOutput, SolveError> {
     let projection = project(problem, order)?;
     let mut extras = PcQuantities::new(problem, request, &projection.basis)?;
     let integrator = Integrator::new(&projection.system, problem.schedule).map_err(SolveError::Dynamics)?;
@@ -153,7 +188,16 @@ pub fn solve_with(
         .collect();
     let mut truncated_std: Vec<Vec<f64>> = vec![Vec::with_capacity(points); problem.outputs.len()];
     let report_every = (points / 200).max(1);
+    let d = problem.inputs.len();
+    let mut mode_sums: Option<Vec<ModeSums>> = indices.then(|| vec![ModeSums::new(d); problem.outputs.len()]);
     let result = integrator.run(problem.schedule, |j, u| {
+        if let Some(sums) = mode_sums.as_mut() {
+            for (o, &i) in problem.outputs.iter().enumerate() {
+                for m in 1..nb {
+                    sums[o].add(&projection.basis.indices[m], u[m * n + i]);
+                }
+            }
+        }
         for (o, &i) in problem.outputs.iter().enumerate() {
             let mut var = 0.0;
             let mut var_top = 0.0;
@@ -210,6 +254,7 @@ pub fn solve_with(
         system_size: n * nb,
         warnings: Vec::new(),
         details: None,
+        sensitivity: mode_sums.map(|sums| sums.iter().map(ModeSums::finish).collect()),
         ..SolverOutput::default()
     };
     if let Some(x) = extras {

@@ -8,6 +8,7 @@
 pub mod adaptive;
 pub mod basis;
 pub mod collocation;
+pub mod copula;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
@@ -16,8 +17,13 @@ pub mod qoi;
 pub mod quadrature;
 pub mod reference;
 mod sampling;
+pub mod sensitivity;
+pub mod special;
 pub mod stability;
 pub mod statistics;
+mod with_indices;
+
+pub use with_indices::solve_with_indices;
 
 pub use distributions::Distribution;
 
@@ -129,6 +135,11 @@ impl Problem<'_> {
         self.inputs.iter().zip(xi).map(|(d, &x)| d.from_germ(x)).collect()
     }
 
+    /// The germ point of the nominal (reference) run: every germ at its mean (0 for Gaussian and uniform germs).
+    pub fn nominal_germ(&self) -> Vec<f64> {
+        self.inputs.iter().map(Distribution::germ_mean).collect()
+    }
+
     /// Describes the inputs at a germ point, for messages: `wheel_radius = 1.46`.
     pub fn describe(&self, values: &[f64]) -> String {
         values
@@ -170,6 +181,8 @@ pub struct SolverOutput {
     pub warnings: Vec<String>,
     /// Method-specific results (adaptive elements, stability maps).
     pub details: Option<Details>,
+    /// Sobol indices of each output (when asked for, from the solvers that give them).
+    pub sensitivity: Option<Vec<sensitivity::Indices>>,
     /// One series per derived output asked for ([`qoi::Request::outputs`]), in order.
     pub derived: Vec<Series>,
     /// One distribution per QoI asked for ([`qoi::Request::quantities`]), in order.

@@ -241,7 +241,7 @@ struct Sampler<'a> {
 
 impl<'a> Sampler<'a> {
     fn new(problem: &'a Problem<'a>, request: &Request, seed: u64) -> Result<Self, SolveError> {
-        let nominal = system_at(problem, &problem.values_at(&vec![0.0; problem.inputs.len()]))?;
+        let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
         let runner = Runner::new(problem.schedule, nominal.stiffness.len(), problem.system.dof());
         let request = checked_request(problem, request, &nominal)?;
         let reference = nominal_reference(problem);
@@ -353,6 +353,7 @@ pub fn output_with(
         system_size: n,
         warnings: Vec::new(),
         details: None,
+        sensitivity: None,
         derived,
         quantities,
         contact_probability,

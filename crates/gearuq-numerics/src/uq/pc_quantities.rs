@@ -66,7 +66,7 @@ impl<'a> PcQuantities<'a> {
         basis: &'a Basis,
     ) -> Result<Option<Self>, SolveError> {
         let d = problem.inputs.len();
-        let nominal_values = problem.values_at(&vec![0.0; d]);
+        let nominal_values = problem.values_at(&problem.nominal_germ());
         let nominal = system_at(problem, &nominal_values)?;
         let request = checked_request(problem, request, &nominal)?;
         if request.is_empty() {

@@ -132,7 +132,7 @@ impl<'a> Runner<'a> {
 pub(crate) fn nominal_reference(problem: &Problem) -> Vec<f64> {
     let n = problem.system.dof();
     let zero = vec![0.0; problem.schedule.points() * n];
-    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let values = problem.values_at(&problem.nominal_germ());
     let Ok(system) = problem.system.system_at(&values) else { return zero };
     match crate::dynamics::integrate(&system, problem.schedule) {
         Ok(path) => path.iter().flat_map(|q| q.iter().copied()).collect(),
@@ -145,7 +145,7 @@ pub(crate) fn nominal_reference(problem: &Problem) -> Vec<f64> {
 pub(crate) fn nominal_derived(problem: &Problem, outputs: &[Output], coordinates: &[f64]) -> Vec<f64> {
     let points = problem.schedule.points();
     let zero = vec![0.0; points * outputs.len()];
-    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let values = problem.values_at(&problem.nominal_germ());
     let Ok(system) = problem.system.system_at(&values) else { return zero };
     let Some(mesh) = problem.system.mesh(&values, &system) else { return zero };
     let n = problem.system.dof();
@@ -165,7 +165,7 @@ pub(crate) fn checked_request(
     nominal: &LinearSystem,
 ) -> Result<Request, SolveError> {
     let mut request = request.clone();
-    let values = problem.values_at(&vec![0.0; problem.inputs.len()]);
+    let values = problem.values_at(&problem.nominal_germ());
     let has_mesh = problem.system.mesh(&values, nominal).is_some();
     if !has_mesh {
         request.contact_window = None;

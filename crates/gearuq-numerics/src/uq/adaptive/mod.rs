@@ -55,6 +55,25 @@ use refine::{initial_boxes, initial_cuts, Partition};
 /// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
 pub const TRUNCATION: f64 = 8.0;
 
+/// The germ at the normal score `z`: the Gaussian germ itself, the others through their quantile, so a
+/// Laguerre germ's partition and truncation mirror the Gaussian's (the same tail masses).
+pub(super) fn germ_at_normal_score(d: &Distribution, z: f64) -> f64 {
+    match d.family() {
+        crate::uq::basis::Family::Hermite => z,
+        _ => d.germ_quantile(crate::uq::special::normal_cdf(z), crate::uq::special::normal_cdf(-z)),
+    }
+}
+
+/// The germ range the partition covers: Gaussian germs truncated at +/- [`TRUNCATION`], a Laguerre germ where
+/// its upper tail holds the Gaussian's mass beyond it, the bounded germs whole.
+pub(super) fn germ_range(d: &Distribution) -> (f64, f64) {
+    match d.family() {
+        crate::uq::basis::Family::Hermite => (-TRUNCATION, TRUNCATION),
+        crate::uq::basis::Family::Laguerre { .. } => (0.0, germ_at_normal_score(d, TRUNCATION)),
+        _ => (-1.0, 1.0),
+    }
+}
+
 /// The response beyond the truncation is taken to stay within this many times the largest deviation met.
 pub const TAIL_FACTOR: f64 = 10.0;
 
@@ -135,7 +154,7 @@ impl<'a> Context<'a> {
         let dim = problem.inputs.len();
         let n = problem.system.dof();
         let points = problem.schedule.points();
-        let nominal = system_at(problem, &problem.values_at(&vec![0.0; dim]))?;
+        let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
         let request = checked_request(problem, request, &nominal)?;
         // The derived outputs are more columns of the assessed series: the tolerance governs them too.
         let outputs = problem.outputs.len() + request.outputs.len();
@@ -150,7 +169,7 @@ impl<'a> Context<'a> {
         let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
         let nominal_rms = nominal_rms(&reference, outputs, points);
         // A derived column's bound: the coordinates' bound through the line of action (and the stiffness).
-        let values = problem.values_at(&vec![0.0; dim]);
+        let values = problem.values_at(&problem.nominal_germ());
         let mesh = problem.system.mesh(&values, &nominal);
         let derived_bounds: Vec<f64> = request
             .outputs

@@ -105,6 +105,7 @@ pub(super) fn output(
         system_size: problem.system.dof(),
         warnings: Vec::new(),
         details: Some(crate::uq::Details::Adaptive(details)),
+        sensitivity: None,
         derived,
         quantities,
         contact_probability,
