@@ -3,7 +3,9 @@
 The OpenAPI document states every rule of a single field, so a schema-valid spec breaks no such rule. A few
 rules join fields, and no JSON Schema can state them: a normal's mean +/- 5 std inside the parameter's domain,
 uniform low < high, each uncertain parameter, solver label and quantity label once, a quantity's statistic
-as its output needs one, a window inside the run and not empty, and the job-size limits over the
+as its output needs one, a window inside the run and not empty, a triangular's mode in
+[low, high], a truncated normal keeping enough probability, a correlation matrix's shape, unit diagonal,
+symmetry and positive definiteness, sensitivity without correlation, stability without correlation, and the job-size limits over the
 grid and the solvers (steps, sample-steps, Galerkin size, collocation runs, the adaptive initial partition).
 A schema-valid spec may still break one of those, and the service rightly answers 422.
 
@@ -35,6 +37,12 @@ CROSS_FIELD = [
     (r"solvers\[\d+\]\.nodes", r"over the limit of \d+ \(max_collocation_runs\)$"),
     (r"solvers\[\d+\]\.method", r"needs \d+ runs to start, over the limit of \d+ \(max_collocation_runs\)$"),
     (r"solvers\[\d+\]\.max_runs", r"must be at least \d+: the initial partition in \d+ germs needs that many runs$"),
+    (r"uncertain\[\d+\]\.distribution\.mode", r"must be in \[low, high\]"),
+    (r"uncertain\[\d+\]\.distribution", r"of the parent normal's probability; at least"),
+    (r"sensitivity", r"^Sobol indices need independent inputs"),
+    (r"solvers\[\d+\]\.method", r"which a correlation does not define"),
+    (r"solvers\[\d+\]\.samples", r"^with sensitivity, .* over the limit of \d+ \(max_sample_steps\)$"),
+    (r"correlation(\[\d+\]\[\d+\])?", r"one row and column per uncertain parameter|a unit diagonal$|is symmetric$|is not positive definite"),
     (r"quantities\[\d+\]\.label", r"is the label of another quantity$"),
     (r"quantities\[\d+\]\.statistic", r"is required for a series output$|takes no statistic$"),
     (r"quantities\[\d+\]\.window\.to_period", r"must be at most the run's \d+ mesh periods; got \d+$"),

@@ -70,6 +70,16 @@ pub fn probabilities() -> impl Into<RefOr<Schema>> {
     )
 }
 
+/// `correlation`: rows of correlations, each in [-1, 1] (the validator's rule of one entry; the shape, the unit
+/// diagonal, symmetry and positive definiteness join entries, and no schema states them).
+pub fn correlation() -> impl Into<RefOr<Schema>> {
+    let entry = ObjectBuilder::new().schema_type(Type::Number).minimum(Some(-1.0)).maximum(Some(1.0));
+    ArrayBuilder::new().items(ArrayBuilder::new().items(entry)).description(Some(
+        "The correlation matrix of the uncertain parameters' normal scores, in `uncertain` order (a Gaussian \
+         copula): symmetric, unit diagonal, positive definite. Every germ is then Gaussian. None when left out.",
+    ))
+}
+
 /// The names a quantity's `output` may take: every output, `dynamic_factor` and `contact_loss`.
 pub const QUANTITY_ONLY: [&str; 2] = ["dynamic_factor", "contact_loss"];
 

@@ -56,7 +56,7 @@ pub struct JobSpec {
     /// The correlation matrix of the uncertain parameters' normal scores, in `uncertain` order (a Gaussian
     /// copula): symmetric, unit diagonal, positive definite. Every germ is then Gaussian. None when left out.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(required = false)]
+    #[schema(schema_with = schema::correlation, required = false)]
     pub correlation: Option<Vec<Vec<f64>>>,
     /// First-order and total Sobol indices of every output series from each solver that can (pc,
     /// collocation, mc); refused with a `correlation`. False when left out.
