@@ -197,19 +197,25 @@ pub fn newmark_monodromy(system: &LinearSystem, schedule: &Schedule) -> Result<D
     Ok(phi)
 }
 
-/// The largest modulus of the eigenvalues of a real matrix.
+/// The largest modulus of the eigenvalues of a real matrix; infinite when an entry is not finite.
 pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    // nalgebra's Schur iteration has no iteration bound here, and on a NaN entry it never converges: a period
+    // map that overflowed would hang its worker (the OpenAPI fuzzer found one on a degenerate gear).
+    if !m.iter().all(|x| x.is_finite()) {
+        return f64::INFINITY;
+    }
     m.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max)
 }
 
 /// The largest Floquet multiplier modulus (rigid modes excluded) of `system`: of the exact period map, or of
 /// the Newmark scheme's when `newmark`.
 pub fn max_multiplier(system: &LinearSystem, schedule: &Schedule, newmark: bool) -> Result<f64, String> {
-    if newmark {
-        Ok(spectral_radius(&newmark_monodromy(&reduced_system(system), schedule)?))
-    } else {
-        Ok(spectral_radius(&monodromy(system, schedule)?))
+    let phi =
+        if newmark { newmark_monodromy(&reduced_system(system), schedule)? } else { monodromy(system, schedule)? };
+    if !phi.iter().all(|x| x.is_finite()) {
+        return Err("the period map is not finite (it overflowed over one mesh period): no multipliers".into());
     }
+    Ok(spectral_radius(&phi))
 }
 
 /// Per-period growth of a long direct integration of the free (unloaded) system by the Newmark scheme:
@@ -394,4 +400,21 @@ pub fn solve(problem: &Problem, settings: Settings, control: &dyn Control) -> Re
         details: Some(super::Details::Stability(maps)),
         ..SolverOutput::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spectral_radius;
+    use nalgebra::DMatrix;
+
+    #[test]
+    fn spectral_radius_of_a_rotation_and_a_scaling_and_of_a_matrix_that_is_not_finite() {
+        // Eigenvalues 0.6 +/- 0.8i (modulus 1) and -2.
+        let m = DMatrix::from_row_slice(3, 3, &[0.6, -0.8, 0.0, 0.8, 0.6, 0.0, 0.0, 0.0, -2.0]);
+        assert!((spectral_radius(&m) - 2.0).abs() < 1e-14);
+        // A NaN entry once hung the Schur iteration; it answers at once now.
+        let mut bad = m.clone();
+        bad[(1, 2)] = f64::NAN;
+        assert_eq!(spectral_radius(&bad), f64::INFINITY);
+    }
 }
