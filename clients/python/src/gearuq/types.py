@@ -274,7 +274,7 @@ class JobSpec(TypedDict, total=False):
     quantities: List[QuantitySpec]
     probabilities: List[float]
     draws: int
-    correlation: Optional[List[List[float]]]
+    correlation: List[List[float]]
     sensitivity: bool
 
 
