@@ -12,6 +12,19 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::common::Oscillator;
 
+/// One unit mass, free and undamped, under the constant force `load`, from rest: `u'' = load`.
+pub(crate) fn unit_mass_under(load: f64) -> LinearSystem {
+    LinearSystem {
+        mass: DMatrix::from_element(1, 1, 1.0),
+        damping: DMatrix::zeros(1, 1),
+        stiffness: vec![DMatrix::zeros(1, 1)],
+        load: DVector::from_element(1, load),
+        reference: DVector::zeros(1),
+        initial_displacement: DVector::zeros(1),
+        initial_velocity: DVector::zeros(1),
+    }
+}
+
 /// u'' = x^3 from rest: u(t) = x^3 t^2 / 2 exactly (average acceleration is exact for constant acceleration).
 pub(crate) struct CubicLoad;
 
@@ -23,15 +36,7 @@ impl ParametricSystem for CubicLoad {
         1
     }
     fn system_at(&self, v: &[f64]) -> Result<LinearSystem, String> {
-        Ok(LinearSystem {
-            mass: DMatrix::from_element(1, 1, 1.0),
-            damping: DMatrix::zeros(1, 1),
-            stiffness: vec![DMatrix::zeros(1, 1)],
-            load: DVector::from_element(1, v[0].powi(3)),
-            reference: DVector::zeros(1),
-            initial_displacement: DVector::zeros(1),
-            initial_velocity: DVector::zeros(1),
-        })
+        Ok(unit_mass_under(v[0].powi(3)))
     }
     fn smoothness(&self, _: usize) -> Smoothness {
         Smoothness { matrices: Some(3), reference: Some(0) }

@@ -4,9 +4,8 @@
 use gearuq::dynamics::{LinearSystem, Schedule};
 use gearuq::uq::qoi::Request;
 use gearuq::uq::{solve_with_indices, Distribution, Method, ParametricSystem, Problem, Smoothness, Unattended};
-use nalgebra::{DMatrix, DVector};
 
-use crate::numerics::CubicLoad;
+use crate::numerics::{unit_mass_under, CubicLoad};
 
 /// u'' = x0^3 + 2 x1^2 from rest: u(t) = (x0^3 + 2 x1^2) t^2 / 2, additive in the two inputs.
 struct AdditiveLoad;
@@ -19,15 +18,7 @@ impl ParametricSystem for AdditiveLoad {
         1
     }
     fn system_at(&self, v: &[f64]) -> Result<LinearSystem, String> {
-        Ok(LinearSystem {
-            mass: DMatrix::from_element(1, 1, 1.0),
-            damping: DMatrix::zeros(1, 1),
-            stiffness: vec![DMatrix::zeros(1, 1)],
-            load: DVector::from_element(1, v[0].powi(3) + 2.0 * v[1] * v[1]),
-            reference: DVector::zeros(1),
-            initial_displacement: DVector::zeros(1),
-            initial_velocity: DVector::zeros(1),
-        })
+        Ok(unit_mass_under(v[0].powi(3) + 2.0 * v[1] * v[1]))
     }
     fn smoothness(&self, _: usize) -> Smoothness {
         Smoothness { matrices: Some(3), reference: Some(0) }
