@@ -1,0 +1,342 @@
+// The mean ± std and std plots of one coordinate on a shared, zoomable time axis, with the legend that hides
+// a solver and reads the values at the cursor.
+
+import uPlot from 'uplot';
+import { SolverResult } from './api';
+import { windowIndices, xAxis, yAxis } from './plot-axes';
+import { SeriesStore } from './series-store';
+import { describe, displayUnit, el, fmtNum, PALETTE, withAlpha } from './units';
+
+/** A zoomed window is drawn from the full series when it holds at most this many points. */
+const FULL_WINDOW_POINTS = 6000;
+const MEAN_HEIGHT = 320;
+const STD_HEIGHT = 220;
+
+type Data = (number | null)[][];
+
+interface Built {
+  mean: Data;
+  std: Data;
+  /** Standard error of each solver's mean (Monte Carlo), scaled like the data; null for other methods. */
+  meanSe: (number[] | null)[];
+  points: number;
+}
+
+/** Series index on the mean plot of solver k's mean + std (mean − std follows it), and of its mean. */
+const upIdx = (k: number) => 1 + 2 * k;
+const meanIdx = (n: number, k: number) => 1 + 2 * n + k;
+
+export class SeriesPlots {
+  readonly legend = el('div', { class: 'legend', 'data-testid': 'legend' });
+  readonly zoomNote = el('span', { class: 'zoom-note', 'data-testid': 'zoom-note' });
+  readonly meanTitle = el('h3', { class: 'plot-title' });
+  readonly stdTitle = el('h3', { class: 'plot-title' });
+  readonly meanEl = el('div', { class: 'plot', 'data-testid': 'plot-mean' });
+  readonly stdEl = el('div', { class: 'plot', 'data-testid': 'plot-std' });
+  window: [number, number] | null = null;
+  private meanPlot: uPlot | null = null;
+  private stdPlot: uPlot | null = null;
+  private factor = 1;
+  private unit = 'm';
+  private built: Built | null = null;
+  private hidden = new Set<string>();
+  private solvers: SolverResult[] = [];
+  private srcIsFull = false;
+  private coord = '';
+
+  constructor(
+    private readonly store: SeriesStore,
+    private readonly syncKey: string,
+  ) {}
+
+  destroy() {
+    this.meanPlot?.destroy();
+    this.stdPlot?.destroy();
+  }
+
+  /** For the end-to-end test: what the plots hold. */
+  inspect() {
+    const series = (u: uPlot | null) =>
+      u ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, axes: u.axes.map((a) => String(a.label ?? '')) } : null;
+    return { coord: this.coord, window: this.window, mean: series(this.meanPlot), std: series(this.stdPlot) };
+  }
+
+  /** Picks the unit from the overview of `coord`, then recreates both plots. */
+  show(coord: string, width: number) {
+    this.coord = coord;
+    const res = this.store.overview.get(coord)!;
+    this.solvers = res.solvers;
+    let maxAbs = 0;
+    for (const s of res.solvers) {
+      const r = s.series[coord];
+      if (!r) continue;
+      for (let i = 0; i < r.mean.length; i++) maxAbs = Math.max(maxAbs, Math.abs(r.mean[i]) + r.std[i]);
+    }
+    ({ unit: this.unit, factor: this.factor } = displayUnit(coord, maxAbs));
+    this.meanTitle.replaceChildren(
+      el('span', { class: 'coord' }, coord),
+      ` mean ± std `,
+      el('span', { class: 'sub' }, `— ${describe(coord)}, dynamic component, ${this.unit}`),
+    );
+    this.stdTitle.replaceChildren(
+      el('span', { class: 'coord' }, coord),
+      ` standard deviation `,
+      el('span', { class: 'sub' }, `— ${this.unit}; Monte Carlo with its ±2 standard-error band`),
+    );
+    this.meanPlot?.destroy();
+    this.stdPlot?.destroy();
+    this.built = this.build();
+    const colour = (k: number) => PALETTE[k % PALETTE.length];
+    const sync = { key: this.syncKey, setSeries: false };
+    const common = (): Partial<uPlot.Options> => ({
+      width,
+      cursor: {
+        sync,
+        drag: { x: true, y: false, setScale: false },
+        bind: {
+          dblclick: () => () => {
+            this.setWindow(null);
+            return null;
+          },
+        },
+      },
+      legend: { show: false },
+      scales: { x: { time: false } },
+      hooks: {
+        setSelect: [(u: uPlot) => this.onSelect(u)],
+        setCursor: [(u: uPlot) => this.onCursor(u)],
+      },
+    });
+
+    // Every band first, then every mean on top of them (uPlot draws in series order).
+    const meanSeries: uPlot.Series[] = [{ label: 't (s)' }];
+    const meanBands: uPlot.Band[] = [];
+    res.solvers.forEach((s, k) => {
+      const c = colour(k);
+      const show = !this.hidden.has(s.label);
+      meanSeries.push(
+        { label: `${s.label} mean + std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
+        { label: `${s.label} mean − std`, stroke: withAlpha(c, 0.35), width: 0.6, show, points: { show: false } },
+      );
+      meanBands.push({ series: [upIdx(k), upIdx(k) + 1], fill: withAlpha(c, 0.1) });
+    });
+    res.solvers.forEach((s, k) => {
+      meanSeries.push({ label: `${s.label} mean`, stroke: colour(k), width: 1.3, show: !this.hidden.has(s.label), points: { show: false } });
+    });
+    this.meanPlot = new uPlot(
+      {
+        ...common(),
+        height: MEAN_HEIGHT,
+        series: meanSeries,
+        bands: meanBands,
+        axes: [xAxis('t (s)'), yAxis(`${coord} (${this.unit})`)],
+      } as uPlot.Options,
+      this.built.mean as uPlot.AlignedData,
+      this.meanEl,
+    );
+
+    const stdSeries: uPlot.Series[] = [{ label: 't (s)' }];
+    const stdBands: uPlot.Band[] = [];
+    res.solvers.forEach((s, k) => {
+      const c = colour(k);
+      const show = !this.hidden.has(s.label);
+      stdSeries.push({ label: `${s.label} std`, stroke: c, width: 1.4, show, points: { show: false } });
+      if (s.series[coord]?.std_stderr) {
+        const i = stdSeries.length;
+        stdSeries.push(
+          { label: `${s.label} std + 2 se`, stroke: 'transparent', width: 0, show, points: { show: false } },
+          { label: `${s.label} std − 2 se`, stroke: 'transparent', width: 0, show, points: { show: false } },
+        );
+        stdBands.push({ series: [i, i + 1], fill: withAlpha(c, 0.16) });
+      }
+    });
+    this.stdPlot = new uPlot(
+      {
+        ...common(),
+        height: STD_HEIGHT,
+        series: stdSeries,
+        bands: stdBands,
+        scales: { x: { time: false }, y: { range: (_u: uPlot, _min: number, max: number) => [0, max > 0 ? max * 1.08 : 1] } },
+        axes: [xAxis('t (s)'), yAxis(`std ${coord} (${this.unit})`)],
+      } as uPlot.Options,
+      this.built.std as uPlot.AlignedData,
+      this.stdEl,
+    );
+    this.renderLegend();
+    this.renderZoomNote();
+  }
+
+  /** Plot data for the current coordinate and window. */
+  private build(): Built {
+    const ov = this.store.overview.get(this.coord)!;
+    let src = ov;
+    let lo = 0;
+    let hi = ov.t.length;
+    const whole = this.store.full.get(this.coord);
+    if (!this.window && whole && whole.t.length <= FULL_WINDOW_POINTS) {
+      src = whole;
+      hi = whole.t.length;
+    }
+    if (this.window) {
+      const full = this.store.full.get(this.coord);
+      if (full) {
+        const [a, b] = windowIndices(full.t, ...this.window);
+        if (b - a <= FULL_WINDOW_POINTS) {
+          src = full;
+          [lo, hi] = [a, b];
+        }
+      }
+      if (src === ov) {
+        [lo, hi] = windowIndices(ov.t, ...this.window);
+        void this.store.ensureFull(this.coord);
+      }
+    }
+    const f = this.factor;
+    const t = src.t.slice(lo, hi);
+    const mean: Data = [t];
+    const std: Data = [t];
+    const means: (number | null)[][] = [];
+    const meanSe: (number[] | null)[] = [];
+    for (const s of src.solvers) {
+      const r = s.series[this.coord];
+      const m = r ? r.mean.slice(lo, hi) : [];
+      const sd = r ? r.std.slice(lo, hi) : [];
+      mean.push(
+        m.map((v, i) => (v + sd[i]) * f),
+        m.map((v, i) => (v - sd[i]) * f),
+      );
+      means.push(m.map((v) => v * f));
+      meanSe.push(r?.mean_stderr ? r.mean_stderr.slice(lo, hi).map((v) => v * f) : null);
+      std.push(sd.map((v) => v * f));
+      if (r?.std_stderr) {
+        const se = r.std_stderr.slice(lo, hi);
+        std.push(
+          sd.map((v, i) => (v + 2 * se[i]) * f),
+          sd.map((v, i) => Math.max(0, v - 2 * se[i]) * f),
+        );
+      }
+    }
+    mean.push(...means);
+    this.srcIsFull = src !== ov || this.store.full.get(this.coord) === ov;
+    return { mean, std, meanSe, points: t.length };
+  }
+
+  redraw() {
+    if (!this.meanPlot || !this.stdPlot) return;
+    this.built = this.build();
+    this.meanPlot.setData(this.built.mean as uPlot.AlignedData);
+    this.stdPlot.setData(this.built.std as uPlot.AlignedData);
+    this.renderZoomNote();
+  }
+
+  private onSelect(u: uPlot) {
+    const { left, width } = u.select;
+    if (width < 4) return;
+    const a = u.posToVal(left, 'x');
+    const b = u.posToVal(left + width, 'x');
+    u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
+    this.setWindow([Math.min(a, b), Math.max(a, b)]);
+  }
+
+  setWindow(w: [number, number] | null) {
+    const same = (p: [number, number] | null, q: [number, number] | null) =>
+      p === q || (!!p && !!q && Math.abs(p[0] - q[0]) < 1e-12 && Math.abs(p[1] - q[1]) < 1e-12);
+    if (same(w, this.window)) return;
+    const t = this.store.overview.get(this.coord)?.t;
+    if (w && t && t.length && w[0] <= t[0] && w[1] >= t[t.length - 1]) w = null;
+    this.window = w;
+    this.redraw();
+  }
+
+  zoomOut() {
+    const t = this.store.overview.get(this.coord)?.t;
+    if (!this.window || !t?.length) return;
+    const [a, b] = this.window;
+    const half = b - a;
+    const t0 = t[0];
+    const t1 = t[t.length - 1];
+    let lo = a - half / 2;
+    let hi = b + half / 2;
+    if (lo < t0) [lo, hi] = [t0, Math.min(t1, hi + (t0 - lo))];
+    if (hi > t1) [lo, hi] = [Math.max(t0, lo - (hi - t1)), t1];
+    this.setWindow([lo, hi]);
+  }
+
+  private renderZoomNote() {
+    const pts = this.built?.points ?? 0;
+    const t = this.built?.mean[0] as number[] | undefined;
+    const span = t && t.length ? `${fmtNum(t[0], 4)} – ${fmtNum(t[t.length - 1], 4)} s` : '';
+    const what = this.window
+      ? this.srcIsFull
+        ? `full resolution, ${pts.toLocaleString()} points`
+        : `${pts.toLocaleString()} overview points, loading the full series…`
+      : this.srcIsFull
+        ? `whole run, all ${pts.toLocaleString()} points`
+        : `whole run, overview of ${pts.toLocaleString()} points`;
+    this.zoomNote.replaceChildren(el('strong', {}, span), ` · ${what}`);
+  }
+
+  private renderLegend() {
+    this.legend.replaceChildren(
+      ...this.solvers.map((s, k) => {
+        const c = PALETTE[k % PALETTE.length];
+        const off = this.hidden.has(s.label);
+        const item = el(
+          'button',
+          { type: 'button', class: `legend-item${off ? ' off' : ''}`, 'aria-pressed': off ? 'false' : 'true', 'data-label': s.label, title: 'show or hide' },
+          el('span', { class: 'swatch', style: `--c:${c}` }),
+          el('span', { class: 'legend-label' }, s.label),
+          el('span', { class: 'legend-value', 'data-k': k }),
+        );
+        item.addEventListener('click', () => this.toggle(s.label, k));
+        return item;
+      }),
+    );
+    this.onCursor(null);
+  }
+
+  private toggle(label: string, k: number) {
+    const show = this.hidden.has(label);
+    if (show) this.hidden.delete(label);
+    else this.hidden.add(label);
+    const n = this.solvers.length;
+    for (const i of [upIdx(k), upIdx(k) + 1, meanIdx(n, k)]) this.meanPlot?.setSeries(i, { show });
+    if (this.stdPlot) {
+      this.stdPlot.series.forEach((se, i) => {
+        if (i > 0 && typeof se.label === 'string' && se.label.startsWith(`${label} std`)) this.stdPlot!.setSeries(i, { show });
+      });
+    }
+    this.renderLegend();
+  }
+
+  private onCursor(u: uPlot | null) {
+    const idx = u?.cursor.idx;
+    const d = this.built?.mean;
+    const values = this.legend.querySelectorAll<HTMLElement>('.legend-value');
+    values.forEach((v) => {
+      const k = Number(v.dataset.k);
+      if (idx === null || idx === undefined || !d) {
+        v.textContent = '';
+        return;
+      }
+      const m = d[meanIdx(this.solvers.length, k)]?.[idx];
+      const up = d[upIdx(k)]?.[idx];
+      if (m === null || m === undefined || up === null || up === undefined) {
+        v.textContent = '';
+        return;
+      }
+      const se = this.built?.meanSe[k]?.[idx];
+      v.textContent = `${fmtNum(m)} ± ${fmtNum(up - m)} ${this.unit}${se !== undefined ? ` (s.e. ${fmtNum(se, 2)})` : ''}`;
+      v.title = 'mean ± std at the cursor' + (se !== undefined ? '; s.e.: standard error of the Monte Carlo mean' : '');
+    });
+    const t = idx !== null && idx !== undefined && d ? (d[0][idx] as number) : null;
+    this.legend.dataset.t = t === null ? '' : `t = ${fmtNum(t, 5)} s`;
+  }
+
+  fit(width: number) {
+    if (this.meanPlot && Math.abs(this.meanPlot.width - width) > 2) {
+      this.meanPlot.setSize({ width, height: MEAN_HEIGHT });
+      this.stdPlot?.setSize({ width, height: STD_HEIGHT });
+    }
+  }
+}
