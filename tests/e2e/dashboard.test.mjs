@@ -3,86 +3,26 @@
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdtempSync, mkdirSync, readFileSync, rmSync } from 'node:fs';
-import { tmpdir } from 'node:os';
-import { dirname, join } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
+import { readFileSync } from 'node:fs';
+import { join } from 'node:path';
+import { artifacts, base, colouredPixels as pixelsUnder, inspect as inspectPage, JOB_TIMEOUT, openBrowser, root } from './browser.mjs';
 
-const here = dirname(fileURLToPath(import.meta.url));
-const root = join(here, '..', '..');
-const base = (process.env.GEARUQ_E2E_URL || 'http://127.0.0.1:8080').replace(/\/$/, '');
-const artifacts = process.env.GEARUQ_E2E_ARTIFACTS || join(root, 'test-artifacts');
 const quick = readFileSync(join(root, 'examples', 'quick.json'), 'utf8');
-const JOB_TIMEOUT = Number(process.env.GEARUQ_E2E_JOB_TIMEOUT_MS || 180_000);
 
-const CHROMIUM_ARGS = [
-  '--headless',
-  '--no-sandbox',
-  '--disable-gpu',
-  '--disable-background-networking',
-  '--disable-component-update',
-  '--no-first-run',
-  '--disable-sync',
-  '--disable-quic',
-];
-
-let context;
+let browser;
 let page;
-let userDataDir;
-const pageErrors = [];
-const failedRequests = [];
 
 before(async () => {
-  mkdirSync(artifacts, { recursive: true });
-  userDataDir = mkdtempSync(join(tmpdir(), 'gearuq-e2e-chromium-'));
-  context = await chromium.launchPersistentContext(userDataDir, {
-    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
-    headless: true,
-    args: CHROMIUM_ARGS,
-    viewport: { width: 1440, height: 1000 },
-    deviceScaleFactor: 1,
-    acceptDownloads: true,
-  });
-  page = context.pages()[0] ?? (await context.newPage());
-  page.on('pageerror', (e) => pageErrors.push(e.message));
-  page.on('console', (m) => {
-    // The browser logs every non-2xx answer; the 422 of the bad spec is expected.
-    if (m.type() === 'error' && !/Failed to load resource/.test(m.text())) pageErrors.push(`console: ${m.text()}`);
-  });
-  page.on('requestfailed', (r) => {
-    // An EventSource closed by the page on purpose is not a failure.
-    if (!r.url().endsWith('/events')) failedRequests.push(`${r.url()} ${r.failure()?.errorText}`);
-  });
-  // No network beyond the service: any other origin is a bug (an asset from a CDN).
-  await context.route(/^(?!http:\/\/127\.0\.0\.1|http:\/\/localhost)/, (route) => {
-    failedRequests.push(`outside request: ${route.request().url()}`);
-    return route.abort();
-  });
+  browser = await openBrowser();
+  page = browser.page;
 });
 
 after(async () => {
-  await context?.close();
-  if (userDataDir) rmSync(userDataDir, { recursive: true, force: true });
+  await browser?.close();
 });
 
-/** Number of coloured (not grey, not blank) pixels on a canvas: drawn series, not axes or grid. */
-async function colouredPixels(testid) {
-  return page.evaluate((id) => {
-    const canvas = document.querySelector(`[data-testid=${id}] canvas`);
-    if (!canvas) return -1;
-    const ctx = canvas.getContext('2d');
-    const { data } = ctx.getImageData(0, 0, canvas.width, canvas.height);
-    let n = 0;
-    for (let i = 0; i < data.length; i += 4) {
-      const [r, g, b, a] = [data[i], data[i + 1], data[i + 2], data[i + 3]];
-      if (a > 0 && Math.max(r, g, b) - Math.min(r, g, b) > 40) n++;
-    }
-    return n;
-  }, testid);
-}
-
-const inspect = () => page.evaluate(() => window.__gearuq.inspect());
+const colouredPixels = (testid) => pixelsUnder(page, `[data-testid=${testid}]`);
+const inspect = () => inspectPage(page);
 
 test('the page loads with its embedded assets', async () => {
   const res = await page.goto(`${base}/`, { waitUntil: 'load' });
@@ -276,6 +216,6 @@ test('a bad spec shows the service\'s errors next to the editor', async () => {
 });
 
 test('no script errors and no request left the service', () => {
-  assert.deepEqual(pageErrors, []);
-  assert.deepEqual(failedRequests, []);
+  assert.deepEqual(browser.pageErrors, []);
+  assert.deepEqual(browser.failedRequests, []);
 });

@@ -99,7 +99,7 @@ done
 
 echo "e2e: running the browser tests"
 cd "$here"
-GEARUQ_E2E_URL="$url" node --test --test-reporter=spec dashboard.test.mjs
+GEARUQ_E2E_URL="$url" node --test --test-concurrency=1 --test-reporter=spec dashboard.test.mjs analysis.test.mjs
 GEARUQ_E2E_AUTH_URL="$auth_url" GEARUQ_E2E_SUBMITTER_TOKEN="$submitter_token" GEARUQ_E2E_READER_TOKEN="$reader_token" \
   node --test --test-reporter=spec auth.test.mjs
 if grep -qF -e "$submitter_token" -e "$reader_token" "$tmp/auth-server.log"; then

@@ -23,6 +23,7 @@ export interface Spec {
   uncertain?: { parameter: string; distribution: Record<string, unknown> }[];
   solvers?: { method: string; label?: string; order?: number; samples?: number; nodes?: number; seed?: number }[];
   outputs?: string[];
+  quantities?: { output: string; statistic?: string; label?: string; thresholds?: number[] }[];
   [k: string]: unknown;
 }
 
@@ -42,6 +43,68 @@ export interface SolverResult {
   error_estimate?: number;
   runs?: number;
   system_size?: number;
+  warnings?: string[];
+  elements?: Element[];
+  adaptive?: AdaptiveInfo;
+  stability?: StabilityMap;
+  stability_others?: StabilityMap[];
+  sensitivity?: Sensitivity;
+  quantities?: Record<string, Quantity>;
+}
+
+/** The distribution of one quantity of interest over the uncertain inputs. */
+export interface Quantity {
+  mean: number;
+  std: number;
+  /** By the probability's shortest decimal form (`"0.05"`). */
+  quantiles: Record<string, number>;
+  quantiles_ci95?: Record<string, [number, number]>;
+  histogram: { edges: number[]; density: number[] };
+  exceedance: { threshold: number; probability: number; ci95?: [number, number] }[];
+  from: 'samples' | 'surrogate' | string;
+  draws: number;
+}
+
+/** Sobol indices, one per parameter in `parameters`' order. */
+export interface Indices {
+  first_order: number[];
+  total: number[];
+  first_order_ci95?: [number, number][];
+  total_ci95?: [number, number][];
+}
+
+export interface Sensitivity {
+  parameters: string[];
+  outputs: Record<string, Indices>;
+  quantities?: Record<string, Indices>;
+}
+
+/** A Floquet stability map of one parameter. */
+export interface StabilityMap {
+  parameter: string;
+  values: number[];
+  max_multiplier: number[];
+  unstable_intervals: [number, number][];
+  probability_unstable: number;
+  range: [number, number];
+  checks: { value: number; multiplier: number; newmark_multiplier: number; integrated: number }[];
+}
+
+/** One element of the adaptive solver's partition. */
+export interface Element {
+  bounds: [number, number][];
+  germ_bounds: [number, number][];
+  probability: number;
+  indicator: number;
+  excluded: boolean;
+}
+
+export interface AdaptiveInfo {
+  converged: boolean;
+  elements: number;
+  truncation: number;
+  tail_probability: number;
+  excluded_probability: number;
 }
 
 export interface JobResult {
@@ -120,6 +183,7 @@ export const api = {
   job: (id: string) => request<Job>('GET', `/v1/jobs/${encodeURIComponent(id)}`),
   submit: (body: string) => request<Job>('POST', '/v1/jobs', body),
   cancel: (id: string) => request<unknown>('POST', `/v1/jobs/${encodeURIComponent(id)}/cancel`),
+  /** A view of the result; no `outputs` keeps every series. */
   result: (id: string, outputs: string[], maxPoints?: number) => {
     const q = new URLSearchParams();
     if (outputs.length) q.set('outputs', outputs.join(','));

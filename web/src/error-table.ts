@@ -2,7 +2,7 @@
 // coordinate, next to the solver's own estimate.
 
 import { JobResult, SolverResult } from './api';
-import { el, fmtPct, fmtSeconds, PALETTE } from './units';
+import { el, fmtPct, fmtSeconds } from './units';
 
 /** Relative L2 distance ‖a − b‖ / ‖b‖ (null when b is all zero or the lengths differ). */
 export function relL2(a: number[], b: number[]): number | null {
@@ -41,7 +41,10 @@ export class ErrorTable {
   private table = el('div', { class: 'table-wrap', 'data-testid': 'error-table' });
   ref = '';
 
-  constructor(private readonly onChange: () => void) {
+  constructor(
+    private readonly onChange: () => void,
+    private readonly colour: (label: string) => string,
+  ) {
     this.select.addEventListener('change', () => {
       this.ref = this.select.value;
       this.onChange();
@@ -54,7 +57,7 @@ export class ErrorTable {
     );
   }
 
-  /** Offers `solvers` as references and picks the default one. */
+  /** Offers `solvers` (those with series) as references and picks the default one. */
   setSolvers(solvers: SolverResult[]) {
     this.ref = defaultReference(solvers);
     this.select.replaceChildren(...solvers.map((s) => el('option', { value: s.label, selected: s.label === this.ref }, s.label)));
@@ -76,7 +79,9 @@ export class ErrorTable {
       el('th', { class: 'num', title: "the solver's own error_estimate (relative L2, the larger of mean and std, over all outputs)" }, 'own estimate'),
     );
     const grade = (v: number | null) => (v === null ? '' : v < 0.01 ? 'good' : v < 0.1 ? 'fair' : 'poor');
-    const rows = res.solvers.map((s, k) => {
+    const rows = res.solvers
+      .filter((s) => s.series[coord])
+      .map((s) => {
       const r = s.series[coord];
       const isRef = s.label === this.ref;
       const em = !isRef && r && refSeries ? relL2(r.mean, refSeries.mean) : null;
@@ -85,7 +90,7 @@ export class ErrorTable {
       return el(
         'tr',
         { class: isRef ? 'ref' : '', 'data-label': s.label },
-        el('td', {}, el('span', { class: 'swatch', style: `--c:${PALETTE[k % PALETTE.length]}` }), s.label, isRef ? el('span', { class: 'tag' }, 'reference') : null),
+        el('td', {}, el('span', { class: 'swatch', style: `--c:${this.colour(s.label)}` }), s.label, isRef ? el('span', { class: 'tag' }, 'reference') : null),
         el('td', {}, s.method),
         el('td', { class: 'num' }, runs),
         el('td', { class: 'num' }, fmtSeconds(s.elapsed_s)),

@@ -4,8 +4,14 @@
 import uPlot from 'uplot';
 import { SolverResult } from './api';
 import { windowIndices, xAxis, yAxis } from './plot-axes';
+import { Rule, ruleY, runs, shadeX, Shade } from './plot-marks';
 import { SeriesStore } from './series-store';
-import { describe, displayUnit, el, fmtNum, PALETTE, withAlpha } from './units';
+import { describe, displayUnit, el, fmtNum, isTotal, withAlpha } from './units';
+
+/** Where teeth separate: the mesh force below zero (mean − std: some of the probability; mean: most of it). */
+const SEPARATION_STD = 'rgba(213, 94, 0, 0.10)';
+const SEPARATION_MEAN = 'rgba(179, 38, 30, 0.22)';
+const ZERO_LINE: Rule = { at: 0, stroke: '#b3261e', label: 'mesh force 0: teeth separate below', dash: [6, 4] };
 
 /** A zoomed window is drawn from the full series when it holds at most this many points. */
 const FULL_WINDOW_POINTS = 6000;
@@ -43,10 +49,14 @@ export class SeriesPlots {
   private solvers: SolverResult[] = [];
   private srcIsFull = false;
   private coord = '';
+  /** Time intervals where the mesh force's mean − std, and its mean, fall below 0 (mesh_force only). */
+  private separation: { minusStd: Shade[]; mean: Shade[] } = { minusStd: [], mean: [] };
+  private zeroDrawn = false;
 
   constructor(
     private readonly store: SeriesStore,
     private readonly syncKey: string,
+    private readonly colour: (label: string) => string,
   ) {}
 
   destroy() {
@@ -58,35 +68,45 @@ export class SeriesPlots {
   inspect() {
     const series = (u: uPlot | null) =>
       u ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, axes: u.axes.map((a) => String(a.label ?? '')) } : null;
-    return { coord: this.coord, window: this.window, mean: series(this.meanPlot), std: series(this.stdPlot) };
+    const separation = this.coord === 'mesh_force' ? { minusStd: this.separation.minusStd.length, mean: this.separation.mean.length, zeroLine: this.zeroDrawn } : null;
+    return {
+      coord: this.coord,
+      window: this.window,
+      solvers: this.solvers.map((s) => s.label),
+      stdCaption: this.stdTitle.textContent ?? '',
+      mean: series(this.meanPlot),
+      std: series(this.stdPlot),
+      separation,
+    };
   }
 
   /** Picks the unit from the overview of `coord`, then recreates both plots. */
   show(coord: string, width: number) {
     this.coord = coord;
     const res = this.store.overview.get(coord)!;
-    this.solvers = res.solvers;
+    // Solvers without this series (the stability solver has none) are left out.
+    this.solvers = res.solvers.filter((s) => s.series[coord]);
     let maxAbs = 0;
-    for (const s of res.solvers) {
+    for (const s of this.solvers) {
       const r = s.series[coord];
-      if (!r) continue;
       for (let i = 0; i < r.mean.length; i++) maxAbs = Math.max(maxAbs, Math.abs(r.mean[i]) + r.std[i]);
     }
     ({ unit: this.unit, factor: this.factor } = displayUnit(coord, maxAbs));
     this.meanTitle.replaceChildren(
       el('span', { class: 'coord' }, coord),
       ` mean ± std `,
-      el('span', { class: 'sub' }, `— ${describe(coord)}, dynamic component, ${this.unit}`),
+      el('span', { class: 'sub' }, `— ${describe(coord)}, ${isTotal(coord) ? 'whole value' : 'dynamic component'}, ${this.unit}`),
     );
+    const withSe = this.solvers.filter((s) => s.series[coord].std_stderr).map((s) => s.label);
     this.stdTitle.replaceChildren(
       el('span', { class: 'coord' }, coord),
       ` standard deviation `,
-      el('span', { class: 'sub' }, `— ${this.unit}; Monte Carlo with its ±2 standard-error band`),
+      el('span', { class: 'sub' }, `— ${this.unit}${withSe.length ? `; Monte Carlo (${withSe.join(', ')}) with its ±2 standard-error band` : ''}`),
     );
     this.meanPlot?.destroy();
     this.stdPlot?.destroy();
     this.built = this.build();
-    const colour = (k: number) => PALETTE[k % PALETTE.length];
+    const colour = (k: number) => this.colour(this.solvers[k].label);
     const sync = { key: this.syncKey, setSeries: false };
     const common = (): Partial<uPlot.Options> => ({
       width,
@@ -107,11 +127,12 @@ export class SeriesPlots {
         setCursor: [(u: uPlot) => this.onCursor(u)],
       },
     });
+    const force = coord === 'mesh_force';
 
     // Every band first, then every mean on top of them (uPlot draws in series order).
     const meanSeries: uPlot.Series[] = [{ label: 't (s)' }];
     const meanBands: uPlot.Band[] = [];
-    res.solvers.forEach((s, k) => {
+    this.solvers.forEach((s, k) => {
       const c = colour(k);
       const show = !this.hidden.has(s.label);
       meanSeries.push(
@@ -120,7 +141,7 @@ export class SeriesPlots {
       );
       meanBands.push({ series: [upIdx(k), upIdx(k) + 1], fill: withAlpha(c, 0.1) });
     });
-    res.solvers.forEach((s, k) => {
+    this.solvers.forEach((s, k) => {
       meanSeries.push({ label: `${s.label} mean`, stroke: colour(k), width: 1.3, show: !this.hidden.has(s.label), points: { show: false } });
     });
     this.meanPlot = new uPlot(
@@ -130,6 +151,17 @@ export class SeriesPlots {
         series: meanSeries,
         bands: meanBands,
         axes: [xAxis('t (s)'), yAxis(`${coord} (${this.unit})`)],
+        // The mesh force's plot keeps 0 in view, with the intervals where teeth would separate shaded.
+        ...(force
+          ? {
+              scales: { x: { time: false }, y: { range: (_u: uPlot, min: number, max: number) => { const lo = Math.min(0, min); const hi = Math.max(0, max); const pad = (hi - lo) * 0.05 || 1; return [lo - pad, hi + pad]; } } },
+              hooks: {
+                ...common().hooks,
+                drawClear: [(u: uPlot) => shadeX(u, [...this.separation.minusStd, ...this.separation.mean])],
+                draw: [(u: uPlot) => (this.zeroDrawn = ruleY(u, ZERO_LINE))],
+              },
+            }
+          : {}),
       } as uPlot.Options,
       this.built.mean as uPlot.AlignedData,
       this.meanEl,
@@ -137,7 +169,7 @@ export class SeriesPlots {
 
     const stdSeries: uPlot.Series[] = [{ label: 't (s)' }];
     const stdBands: uPlot.Band[] = [];
-    res.solvers.forEach((s, k) => {
+    this.solvers.forEach((s, k) => {
       const c = colour(k);
       const show = !this.hidden.has(s.label);
       stdSeries.push({ label: `${s.label} std`, stroke: c, width: 1.4, show, points: { show: false } });
@@ -197,7 +229,10 @@ export class SeriesPlots {
     const std: Data = [t];
     const means: (number | null)[][] = [];
     const meanSe: (number[] | null)[] = [];
+    const shown = new Set(this.solvers.map((s) => s.label));
+    const sep = { minusStd: [] as Shade[], mean: [] as Shade[] };
     for (const s of src.solvers) {
+      if (!shown.has(s.label)) continue;
       const r = s.series[this.coord];
       const m = r ? r.mean.slice(lo, hi) : [];
       const sd = r ? r.std.slice(lo, hi) : [];
@@ -208,6 +243,10 @@ export class SeriesPlots {
       means.push(m.map((v) => v * f));
       meanSe.push(r?.mean_stderr ? r.mean_stderr.slice(lo, hi).map((v) => v * f) : null);
       std.push(sd.map((v) => v * f));
+      if (this.coord === 'mesh_force') {
+        sep.minusStd.push(...runs(t, (i) => m[i] - sd[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_STD })));
+        sep.mean.push(...runs(t, (i) => m[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_MEAN })));
+      }
       if (r?.std_stderr) {
         const se = r.std_stderr.slice(lo, hi);
         std.push(
@@ -217,6 +256,7 @@ export class SeriesPlots {
       }
     }
     mean.push(...means);
+    this.separation = sep;
     this.srcIsFull = src !== ov || this.store.full.get(this.coord) === ov;
     return { mean, std, meanSe, points: t.length };
   }
@@ -279,7 +319,7 @@ export class SeriesPlots {
   private renderLegend() {
     this.legend.replaceChildren(
       ...this.solvers.map((s, k) => {
-        const c = PALETTE[k % PALETTE.length];
+        const c = this.colour(s.label);
         const off = this.hidden.has(s.label);
         const item = el(
           'button',

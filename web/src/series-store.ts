@@ -25,12 +25,9 @@ export class SeriesStore {
   async loadOverview(coord: string): Promise<JobResult> {
     const have = this.overview.get(coord);
     if (have) return have;
-    let res: JobResult;
-    try {
-      res = await api.result(this.jobId, [coord], OVERVIEW_POINTS);
-    } catch {
-      res = await api.result(this.jobId, [coord]);
-    }
+    // `outputs=` is checked against the first solver's series, which a stability solver listed first does
+    // not have: then ask for every series.
+    const res = await api.result(this.jobId, [coord], OVERVIEW_POINTS).catch(() => api.result(this.jobId, [], OVERVIEW_POINTS));
     this.overview.set(coord, res);
     // A short run's overview is already the whole series.
     if (res.t.length <= OVERVIEW_POINTS * 1.05 && !this.full.has(coord) && res.t.length === this.expectedPoints) {
@@ -45,6 +42,7 @@ export class SeriesStore {
     if (!p) {
       p = api
         .result(this.jobId, [coord])
+        .catch(() => api.result(this.jobId, []))
         .then((res) => {
           this.full.set(coord, res);
           this.onFull(coord);

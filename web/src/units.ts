@@ -1,6 +1,8 @@
-// Coordinates of ../../docs/MODEL.md, their units, and number formatting.
+// Coordinates and gear quantities of ../../docs/MODEL.md, their units, and number formatting.
 
 export const COORDS = ['x1', 'y1', 'x2', 'y2', 'theta11', 'theta12', 'theta21', 'theta22'] as const;
+/** Every series a job may report, in the order the result lists them: the coordinates, then the gear quantities. */
+export const OUTPUTS = [...COORDS, 'dte', 'mesh_force'] as const;
 
 const DESCRIPTION: Record<string, string> = {
   x1: 'block 1 (motor wheel 11 + pinion 12), translation x',
@@ -11,16 +13,29 @@ const DESCRIPTION: Record<string, string> = {
   theta12: 'rotation of the pinion 12',
   theta21: 'rotation of the gear 21',
   theta22: 'rotation of the receiving wheel 22',
+  dte: 'dynamic transmission error along the line of action',
+  mesh_force: 'mesh force, static part included (teeth separate below 0)',
 };
 
 export const describe = (coord: string) => DESCRIPTION[coord] ?? coord;
 
-/** SI base unit of a coordinate: m for translations, rad for rotations. */
-export const baseUnit = (coord: string) => (coord.startsWith('theta') ? 'rad' : 'm');
+/** Whether a series is a dynamic component (the coordinates, dte) or a whole value (mesh_force). */
+export const isTotal = (coord: string) => coord === 'mesh_force';
+
+/** SI base unit of a series: N for the mesh force, rad for rotations, m for translations and dte. */
+export const baseUnit = (coord: string) => (coord === 'mesh_force' ? 'N' : coord.startsWith('theta') ? 'rad' : 'm');
 
 /** A display unit (with an SI prefix) that puts `maxAbs` between 1 and 1000. */
 export function displayUnit(coord: string, maxAbs: number): { unit: string; factor: number } {
-  const base = baseUnit(coord);
+  return prefixed(baseUnit(coord), maxAbs);
+}
+
+/** Unit of a quantity of interest of `output`: its series' unit, none for the ratios and fractions. */
+export const quantityUnit = (output: string) => (output === 'dynamic_factor' || output === 'contact_loss' ? '' : baseUnit(output));
+
+/** `base` with the SI prefix that puts `maxAbs` between 1 and 1000 (no prefix for a dimensionless number). */
+export function prefixed(base: string, maxAbs: number): { unit: string; factor: number } {
+  if (!base) return { unit: '', factor: 1 };
   const steps: [number, string][] = [
     [1, ''],
     [1e3, 'm'],

@@ -1,8 +1,9 @@
 """Problem documents become GearuqError subclasses; the token goes with every request.
 
-The first tests provoke each error from the real service. The service has no token auth yet, so 401, 429
-and a proxy's non-problem answer come from a small stand-in server on 127.0.0.1 that also records the
-headers of every request it gets.
+The first tests provoke each error from the real service (run with --auth none). The answers that need a
+particular server state or a proxy in front, a 401, a full queue's 429 with Retry-After and a body that is no
+problem document, come from a small stand-in server on 127.0.0.1 that also records the headers of every
+request it gets, so these tests pin the client's side of the contract without setting up tokens.
 """
 
 from __future__ import annotations
