@@ -47,10 +47,7 @@ export function rulesX(u: uPlot, rules: Rule[]): number {
     ctx.moveTo(x, bbox.top);
     ctx.lineTo(x, bbox.top + bbox.height);
     ctx.stroke();
-    if (r.label) {
-      ctx.fillStyle = r.stroke;
-      ctx.fillText(r.label, x + 4 * px, bbox.top + 12 * px);
-    }
+    if (r.label) label(ctx, r.label, x + 4 * px, bbox.top + 12 * px, r.stroke, px);
     drawn++;
   }
   ctx.restore();
@@ -73,12 +70,24 @@ export function ruleY(u: uPlot, r: Rule): boolean {
   ctx.stroke();
   if (r.label) {
     ctx.font = `${11 * px}px system-ui, sans-serif`;
-    ctx.fillStyle = r.stroke;
-    ctx.textAlign = 'right';
-    ctx.fillText(r.label, bbox.left + bbox.width - 6 * px, y - 4 * px);
+    const w = ctx.measureText(r.label).width;
+    label(ctx, r.label, bbox.left + bbox.width - 6 * px - w, y - 4 * px, r.stroke, px);
   }
   ctx.restore();
   return true;
+}
+
+/** Text on a light backing, readable over the curves. */
+function label(ctx: CanvasRenderingContext2D, text: string, x: number, y: number, colour: string, px: number) {
+  // uPlot leaves its axis labels' alignment on the context.
+  ctx.textAlign = 'left';
+  ctx.textBaseline = 'alphabetic';
+  const w = ctx.measureText(text).width;
+  ctx.setLineDash([]);
+  ctx.fillStyle = 'rgba(255, 255, 255, 0.85)';
+  ctx.fillRect(x - 2 * px, y - 10 * px, w + 4 * px, 13 * px);
+  ctx.fillStyle = colour;
+  ctx.fillText(text, x, y);
 }
 
 /** Maximal runs `[t[i], t[j]]` of consecutive indices where `below(i)` holds. */
