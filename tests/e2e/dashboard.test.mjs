@@ -159,7 +159,8 @@ test('a long job shows live progress and can be cancelled from the page', async 
       return v > 0 && v < 100;
     },
     null,
-    { timeout: 60_000 },
+    // The first progress comes after the first sample block: about 40 s on a 2-core machine under a load of 16.
+    { timeout: JOB_TIMEOUT },
   );
   assert.ok(events.length > 0, 'the page follows the running job through /events');
   await page.click('[data-testid=cancel]');
