@@ -107,7 +107,10 @@ export class ResultView {
       this.status.replaceChildren(this.downloads());
       this.sections.append(renderNotices(meta.solvers, (l) => this.colours.get(l)!));
       const withSeries = meta.solvers.filter((s) => Object.keys(s.series).length > 0);
-      if (withSeries.length) await this.seriesSection(withSeries);
+      // A series that will not load leaves the other sections standing.
+      if (withSeries.length) {
+        await this.seriesSection(withSeries).catch((e: Error) => this.status.append(el('div', { class: 'alert' }, `Could not load the series: ${e.message}`)));
+      }
       if (this.destroyed) return;
       this.quantitiesSection(meta.solvers);
       this.sensitivitySection(meta.solvers);
