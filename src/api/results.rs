@@ -67,7 +67,13 @@ impl ResultView {
     /// The result as this view shows it.
     pub fn apply(&self, result: &JobResult) -> Result<JobResult, ApiError> {
         if let Some(outputs) = &self.outputs {
-            let computed: Vec<&String> = result.solvers.first().map(|s| s.series.keys().collect()).unwrap_or_default();
+            // Every solver's series, not the first one's: a stability solver has none, and may come first.
+            let mut computed: Vec<&String> = Vec::new();
+            for name in result.solvers.iter().flat_map(|s| s.series.keys()) {
+                if !computed.contains(&name) {
+                    computed.push(name);
+                }
+            }
             if let Some(missing) = outputs.iter().find(|o| !computed.contains(o)) {
                 let list: Vec<&str> = computed.iter().map(|s| s.as_str()).collect();
                 return Err(ApiError::bad_field(
@@ -340,6 +346,40 @@ mod tests {
         assert_eq!(stride_indices(10001, 1000).len(), 1000);
         assert_eq!(*stride_indices(10001, 1000).last().unwrap(), 10000);
         assert_eq!(stride_indices(5, 10), vec![0, 1, 2, 3, 4]);
+    }
+
+    /// A stability solver (no series) listed first, then a solver with `x1`.
+    fn stability_first() -> JobResult {
+        let solver = |method: &str, series: serde_json::Value| {
+            serde_json::json!({ "label": method, "method": method, "elapsed_s": 0.0, "series": series,
+                                "runs": 1, "system_size": 8 })
+        };
+        serde_json::from_value(serde_json::json!({
+            "job_id": "j", "t": [0.0, 1.0, 2.0],
+            "solvers": [solver("stability", serde_json::json!({})),
+                        solver("mc", serde_json::json!({ "x1": { "mean": [1.0, 2.0, 3.0], "std": [0.1, 0.2, 0.3] } }))]
+        }))
+        .expect("a result document")
+    }
+
+    #[test]
+    fn outputs_are_looked_up_in_every_solver_not_only_the_first() {
+        let view = ResultView { outputs: Some(vec!["x1".into()]), max_points: Some(2) };
+        let shown = view.apply(&stability_first()).expect("x1 is computed by the second solver");
+        assert!(shown.solvers[0].series.is_empty());
+        assert_eq!(shown.solvers[1].series["x1"].mean, vec![1.0, 3.0]);
+        let missing = ResultView { outputs: Some(vec!["y1".into()]), max_points: None };
+        match missing.apply(&stability_first()) {
+            Err(ApiError::BadRequest { errors, .. }) => {
+                assert_eq!(errors[0].path, "outputs");
+                assert!(
+                    errors[0].message.contains("y1 was not computed by this job; it has x1"),
+                    "{}",
+                    errors[0].message
+                );
+            }
+            other => panic!("y1: {other:?}"),
+        }
     }
 
     #[test]

@@ -109,7 +109,13 @@ fn block_on_signals(log: &str, main: impl Future<Output = Result<(), String>> + 
             return ExitCode::from(1);
         }
     };
-    match runtime.block_on(main) {
+    let outcome = runtime.block_on(main);
+    // The worker pool has already waited out the shutdown grace for its jobs. A job still computing (a phase
+    // that checks no cancel flag, such as a large Galerkin projection) runs on a blocking thread, and dropping
+    // the runtime would wait for it without limit; leave it behind instead. Its lease expires and the next
+    // start requeues it, as after a crash.
+    runtime.shutdown_background();
+    match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");

@@ -81,3 +81,72 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
     server.kill().unwrap();
     server.wait().unwrap();
 }
+
+/// A job in a phase that checks no cancel flag (here the Galerkin projection and factorisation of a PC run
+/// of 7,752 unknowns, tens of seconds) must not hold a stopping process past its shutdown grace: SIGTERM
+/// ends `gearuq serve` about a grace later, and the job, left running, is back in the queue at the next start.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_ends_the_process_after_the_grace_even_when_a_job_does_not_stop() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("jobs.db");
+    let url = crate::common::database_url(&db);
+    let client = reqwest::Client::new();
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let addr = format!("127.0.0.1:{port}");
+    let args =
+        ["serve", "--addr", &addr, "--workers", "1", "--shutdown-grace-secs", "1", "--max-galerkin-size", "10000"];
+    let mut server = crate::common::gearuq(&args, &url);
+    wait_healthy(&client, &base).await;
+    let spec = serde_json::json!({
+        "uncertain": [
+            { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } },
+            { "parameter": "mesh_stiffness_mean", "distribution": { "kind": "uniform", "low": 1.8e8, "high": 2.2e8 } },
+            { "parameter": "shaft_stiffness_1", "distribution": { "kind": "uniform", "low": 0.9, "high": 1.1 } }
+        ],
+        "solvers": [{ "method": "pc", "order": 16 }]
+    });
+    let r = client.post(format!("{base}/v1/jobs")).json(&spec).send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let job: Value = client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap();
+        if job["status"] == "running" {
+            // Still projecting: the solve reports its first progress only once it integrates.
+            assert_eq!(job["progress"], 0.0, "{job}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "the job did not start: {job}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let stopping = Instant::now();
+    crate::common::signal(server.id(), "-TERM");
+    let exited = loop {
+        if let Some(status) = server.try_wait().unwrap() {
+            break status;
+        }
+        if stopping.elapsed() > Duration::from_secs(20) {
+            server.kill().unwrap();
+            server.wait().unwrap();
+            panic!("gearuq serve was still running 20 s after SIGTERM with a 1 s grace");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let took = stopping.elapsed();
+    assert!(exited.success(), "{exited}");
+    assert!(took < Duration::from_secs(8), "took {took:?} to stop with a 1 s grace");
+
+    // API only: the job is back in the queue, not lost and not run.
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let addr = format!("127.0.0.1:{port}");
+    let mut server = crate::common::gearuq(&["serve", "--addr", &addr, "--no-workers"], &url);
+    wait_healthy(&client, &base).await;
+    let job: Value = client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(job["status"], "queued", "{job}");
+    assert_eq!(job["attempts"], 1, "{job}");
+    server.kill().unwrap();
+    server.wait().unwrap();
+}
