@@ -5,6 +5,7 @@ pub mod quantities;
 pub mod result;
 pub mod runner;
 mod schema;
+mod sensitivity;
 pub mod spec;
 mod validate;
 

@@ -51,7 +51,8 @@ pub struct SolverResult {
     /// The stability maps of the other uncertain parameters, each scanned with the rest at their means.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stability_others: Option<Vec<StabilityResult>>,
-    /// Sobol indices of every output series (with `sensitivity: true`, from pc, collocation and mc).
+    /// Sobol indices of every output series and quantity (with `sensitivity: true`, from pc, collocation and
+    /// mc).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensitivity: Option<SensitivityResult>,
     /// The distribution of each quantity of the spec, by label (absent when the spec has none, and for a
@@ -62,14 +63,31 @@ pub struct SolverResult {
 }
 
 /// First-order and total Sobol indices, one per uncertain parameter, of every output series aggregated over
-/// the grid.
+/// the grid, and of every quantity of interest.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SensitivityResult {
     /// The uncertain parameters, in `uncertain` order: the order of every index list.
     pub parameters: Vec<String>,
-    /// Per output (in the order of `series`): an `IndicesResult` each.
+    /// Per output (in the order of `series`, `dte` and `mesh_force` included): an `IndicesResult` each.
     #[schema(value_type = Object)]
     pub outputs: IndexMap<String, IndicesResult>,
+    /// Per quantity of the spec, by label (absent when the spec has none): an `IndicesResult` each.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub quantities: Option<IndexMap<String, IndicesResult>>,
+}
+
+impl SensitivityResult {
+    /// Every number of it, for the finiteness check.
+    fn numbers(&self) -> impl Iterator<Item = f64> + '_ {
+        self.outputs.values().chain(self.quantities.iter().flat_map(|q| q.values())).flat_map(|i| {
+            i.first_order
+                .iter()
+                .chain(&i.total)
+                .copied()
+                .chain(i.first_order_ci95.iter().chain(&i.total_ci95).flatten().flatten().copied())
+        })
+    }
 }
 
 /// The indices of one output.
@@ -276,6 +294,7 @@ impl JobResult {
                     r.mean.iter().chain(&r.std).all(|x| x.is_finite())
                         && r.mean_stderr.iter().chain(&r.std_stderr).flatten().all(|x| x.is_finite())
                 }) && s.quantities.iter().flat_map(|q| q.values()).all(|q| q.numbers().all(f64::is_finite))
+                    && s.sensitivity.iter().all(|i| i.numbers().all(f64::is_finite))
             })
     }
 }

@@ -6,8 +6,7 @@ use std::time::Instant;
 use indexmap::IndexMap;
 
 use super::result::{
-    AdaptiveResult, ElementResult, IndicesResult, JobResult, SensitivityResult, SeriesResult, SolverResult,
-    StabilityCheck, StabilityResult,
+    AdaptiveResult, ElementResult, JobResult, SeriesResult, SolverResult, StabilityCheck, StabilityResult,
 };
 use super::spec::{JobSpec, SolverSpec};
 use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
@@ -306,6 +305,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             })
             .collect();
         let quantities = super::quantities::results(spec, std::mem::take(&mut out.quantities));
+        let sensitivity = out.sensitivity.take().map(|s| super::sensitivity::result(spec, s, &mut out.warnings));
         solvers.push(SolverResult {
             label: solver.label().to_string(),
             method: solver.method().to_string(),
@@ -320,28 +320,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             adaptive,
             stability,
             stability_others,
-            sensitivity: out.sensitivity.map(|indices| SensitivityResult {
-                parameters: spec.uncertain.iter().map(|u| u.parameter.clone()).collect(),
-                // The indices are of the coordinate series, in the spec's order.
-                outputs: spec
-                    .outputs
-                    .iter()
-                    .filter(|name| {
-                        !matches!(output_by_name(name), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce))
-                    })
-                    .cloned()
-                    .zip(indices)
-                    .map(|(name, i)| {
-                        let result = IndicesResult {
-                            first_order: i.first_order,
-                            total: i.total,
-                            first_order_ci95: i.first_order_ci95,
-                            total_ci95: i.total_ci95,
-                        };
-                        (name, result)
-                    })
-                    .collect(),
-            }),
+            sensitivity,
             quantities,
         });
     }

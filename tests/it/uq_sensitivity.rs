@@ -1,5 +1,6 @@
 //! Sobol indices through the solvers: an additive two-germ system (`S_i = ST_i`, summing to 1), one germ
-//! (`S = ST = 1`), and a gear job with `sensitivity: true` through the runner.
+//! (`S = ST = 1`), QoIs with closed-form indices (Ishigami, a bilinear load), and gear jobs with
+//! `sensitivity: true` through the runner.
 
 use gearuq::dynamics::{LinearSystem, Schedule};
 use gearuq::uq::qoi::Request;
@@ -44,7 +45,7 @@ fn an_additive_two_germ_system_has_equal_indices_summing_to_one_by_every_estimat
     let exact = [v0 / (v0 + v1), v1 / (v0 + v1)];
     for method in [Method::Pc { order: 3 }, Method::Collocation { nodes: 4 }] {
         let out = solve_with_indices(&problem, &method, &Request::default(), &Unattended).unwrap();
-        let idx = &out.sensitivity.as_ref().unwrap()[0];
+        let idx = &out.sensitivity.as_ref().unwrap().series[0];
         for i in 0..2 {
             assert!((idx.first_order[i] - idx.total[i]).abs() < 1e-12, "{method:?}: {idx:?}");
             assert!((idx.first_order[i] - exact[i]).abs() < 1e-12, "{method:?}: {idx:?} vs {exact:?}");
@@ -60,7 +61,7 @@ fn an_additive_two_germ_system_has_equal_indices_summing_to_one_by_every_estimat
     .unwrap();
     assert_eq!(out.runs, 80_000);
     assert_eq!(out.samples, Some(40_000));
-    let idx = &out.sensitivity.as_ref().unwrap()[0];
+    let idx = &out.sensitivity.as_ref().unwrap().series[0];
     for (i, &want) in exact.iter().enumerate() {
         for (name, ci) in [("first", &idx.first_order_ci95), ("total", &idx.total_ci95)] {
             let [lo, hi] = ci.as_ref().unwrap()[i];
@@ -76,7 +77,7 @@ fn one_germ_has_unit_indices() {
     let problem = Problem { system: &CubicLoad, inputs: &inputs, schedule: &s, outputs: &[0] };
     for method in [Method::Pc { order: 3 }, Method::Collocation { nodes: 4 }] {
         let out = solve_with_indices(&problem, &method, &Request::default(), &Unattended).unwrap();
-        let idx = &out.sensitivity.as_ref().unwrap()[0];
+        let idx = &out.sensitivity.as_ref().unwrap().series[0];
         assert!((idx.first_order[0] - 1.0).abs() < 1e-12 && (idx.total[0] - 1.0).abs() < 1e-12, "{idx:?}");
     }
     let out = solve_with_indices(
@@ -127,4 +128,53 @@ fn a_gear_job_with_sensitivity_reports_indices_per_solver_and_output() {
     }
     let text = serde_json::to_value(&result).unwrap();
     assert!(text["solvers"][2]["sensitivity"]["outputs"]["x1"]["total_ci95"].is_array(), "{}", text["solvers"][2]);
+    // The contact check runs with pick-freeze too, with no quantity asked (the preset's gear loses contact).
+    let mc = &result.solvers[2];
+    assert!(mc.warnings.iter().any(|w| w.contains("contact loss")), "{:?}", mc.warnings);
+    assert_eq!(mc.runs, 2000);
+}
+
+#[test]
+fn a_gear_job_gives_indices_of_its_derived_series_and_quantities_alike_by_pc_and_collocation() {
+    use gearuq::jobs::{self, JobControl, Limits};
+    let body = br#"{
+        "time": { "mesh_periods": 5, "steps_per_period": 100 },
+        "uncertain": [
+            { "parameter": "wheel_radius", "distribution": { "kind": "beta", "alpha": 2, "beta": 2, "low": 0.98, "high": 1.02 } },
+            { "parameter": "mesh_stiffness_mean", "distribution": { "kind": "lognormal", "mean": 2e8, "std": 4e6 } }
+        ],
+        "sensitivity": true,
+        "quantities": [{ "output": "dte", "statistic": "rms" }, { "output": "dynamic_factor" }],
+        "solvers": [{ "method": "pc", "order": 6 }, { "method": "collocation", "nodes": 10 },
+                    { "method": "mc", "samples": 500 }],
+        "outputs": ["x1", "dte", "theta22"]
+    }"#;
+    let spec = jobs::parse_spec(body, &Limits::default()).unwrap();
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let result = jobs::run_job(&spec, "t", &JobControl::local(&|_| {}, &cancel)).unwrap();
+    let (pc, col) = (result.solvers[0].sensitivity.as_ref().unwrap(), result.solvers[1].sensitivity.as_ref().unwrap());
+    let series: Vec<&String> = result.solvers[0].series.keys().collect();
+    assert_eq!(pc.outputs.keys().collect::<Vec<_>>(), series, "the indices follow `series`");
+    assert!(series.contains(&&"dte".to_string()), "{series:?}");
+    let labels =
+        |s: &gearuq::jobs::SensitivityResult| s.quantities.as_ref().unwrap().keys().cloned().collect::<Vec<_>>();
+    assert_eq!(labels(pc), ["rms(dte)", "dynamic_factor"]);
+    assert_eq!(labels(col), labels(pc));
+    // Measured: dte agrees to 1e-6, rms(dte) to 5e-5, the dynamic factor (a maximum, with kinks) to 2.4e-3.
+    let pairs = [
+        (&pc.outputs["dte"], &col.outputs["dte"], 1e-5),
+        (&pc.quantities.as_ref().unwrap()["rms(dte)"], &col.quantities.as_ref().unwrap()["rms(dte)"], 1e-3),
+        (&pc.quantities.as_ref().unwrap()["dynamic_factor"], &col.quantities.as_ref().unwrap()["dynamic_factor"], 1e-2),
+    ];
+    for (p, c, tolerance) in pairs {
+        for i in 0..2 {
+            assert!((p.first_order[i] - c.first_order[i]).abs() < tolerance, "pc {p:?} vs collocation {c:?}");
+            assert!((p.total[i] - c.total[i]).abs() < tolerance, "pc {p:?} vs collocation {c:?}");
+        }
+    }
+    let mc = &result.solvers[2];
+    assert_eq!(mc.runs, 2000, "N (d + 2) runs, the quantities' included");
+    assert_eq!(mc.quantities.as_ref().unwrap()["rms(dte)"].draws, 1000);
+    let q = &mc.sensitivity.as_ref().unwrap().quantities.as_ref().unwrap()["dynamic_factor"];
+    assert_eq!(q.first_order_ci95.as_ref().unwrap().len(), 2);
 }

@@ -392,11 +392,15 @@ class IndicesResult(_IndicesRequired, total=False):
     total_ci95: List[List[float]]
 
 
-class SensitivityResult(TypedDict):
-    """First-order and total Sobol indices of every output series, aggregated over the grid."""
-
+class _SensitivityRequired(TypedDict):
     parameters: List[str]
     outputs: Dict[str, IndicesResult]
+
+
+class SensitivityResult(_SensitivityRequired, total=False):
+    """First-order and total Sobol indices of every output series (aggregated over the grid) and quantity."""
+
+    quantities: Optional[Dict[str, IndicesResult]]
 
 
 class _SolverResultRequired(TypedDict):

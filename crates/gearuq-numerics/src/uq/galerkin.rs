@@ -13,7 +13,7 @@ use super::pc_quantities::PcQuantities;
 use super::qoi::Request;
 use super::quadrature::TensorRule;
 use super::sensitivity::ModeSums;
-use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
+use super::{system_at, Control, Problem, Sensitivity, Series, SolveError, SolverOutput};
 use crate::dynamics::{DynamicsError, Integrator, LinearSystem};
 
 /// Extra Gauss nodes per germ for a matrix entry that is not polynomial in it (an entire function such as
@@ -165,7 +165,8 @@ pub fn solve_with(
     solve_indexed(problem, request, order, false, control)
 }
 
-/// [`solve_with`], with the Sobol indices of every output from the modes when `indices`.
+/// [`solve_with`], with the Sobol indices when `indices`: of the coordinate series from the modes, of the
+/// derived series and QoIs from their projections on the basis (`pc_quantities`).
 pub fn solve_indexed(
     problem: &Problem,
     request: &Request,
@@ -174,7 +175,7 @@ pub fn solve_indexed(
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
     let projection = project(problem, order)?;
-    let mut extras = PcQuantities::new(problem, request, &projection.basis)?;
+    let mut extras = PcQuantities::new(problem, request, &projection.basis, indices)?;
     let integrator = Integrator::new(&projection.system, problem.schedule).map_err(SolveError::Dynamics)?;
     let n = problem.system.dof();
     let nb = projection.basis.len();
@@ -254,7 +255,8 @@ pub fn solve_indexed(
         system_size: n * nb,
         warnings: Vec::new(),
         details: None,
-        sensitivity: mode_sums.map(|sums| sums.iter().map(ModeSums::finish).collect()),
+        sensitivity: mode_sums
+            .map(|sums| Sensitivity { series: sums.iter().map(ModeSums::finish).collect(), ..Sensitivity::default() }),
         ..SolverOutput::default()
     };
     if let Some(x) = extras {

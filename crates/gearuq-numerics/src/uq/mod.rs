@@ -181,8 +181,8 @@ pub struct SolverOutput {
     pub warnings: Vec<String>,
     /// Method-specific results (adaptive elements, stability maps).
     pub details: Option<Details>,
-    /// Sobol indices of each output (when asked for, from the solvers that give them).
-    pub sensitivity: Option<Vec<sensitivity::Indices>>,
+    /// Sobol indices (when asked for, from the solvers that give them).
+    pub sensitivity: Option<Sensitivity>,
     /// One series per derived output asked for ([`qoi::Request::outputs`]), in order.
     pub derived: Vec<Series>,
     /// One distribution per QoI asked for ([`qoi::Request::quantities`]), in order.
@@ -202,6 +202,17 @@ impl SolverOutput {
             ));
         }
     }
+}
+
+/// The Sobol indices of a solver's outputs ([`solve_with_indices`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sensitivity {
+    /// One per coordinate output, in [`Problem::outputs`] order, aggregated over the grid.
+    pub series: Vec<sensitivity::Indices>,
+    /// One per derived output of the request ([`qoi::Request::outputs`]), aggregated over the grid.
+    pub derived: Vec<sensitivity::Indices>,
+    /// One per QoI of the request ([`qoi::Request::quantities`]), in order.
+    pub quantities: Vec<sensitivity::Indices>,
 }
 
 /// Method-specific results beyond the series.

@@ -2,7 +2,10 @@
 //! derived series by a Gauss rule over the germs (order + 1 nodes per germ where the mesh does not depend on
 //! the germs, so the rule is exact; order + 16 where it does), QoI moments by the Gauss rule of order + 1
 //! nodes per germ applied to the QoI of the expansion's trajectory at its nodes, and QoI distributions by
-//! seeded draws of the expansion.
+//! seeded draws of the expansion. With Sobol indices asked for, the derived series and the QoIs, which are
+//! not linear in the modes (except `dte` with a fixed mesh), are projected on the basis: the derived series
+//! at each step by their Gauss rule, the QoIs by a finer one ([`projection_nodes`]); the indices are those of
+//! the projections, surrogate indices.
 
 use rayon::prelude::*;
 
@@ -12,12 +15,31 @@ use super::qoi::{
 };
 use super::quadrature::TensorRule;
 use super::sampling::{checked_request, nominal_derived, nominal_reference};
+use super::sensitivity::{Indices, ModeSums};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::Schedule;
 
 /// Extra Gauss nodes per germ for derived series whose mesh depends on the germs (not polynomial in them).
 const NON_POLYNOMIAL_MESH_NODES: usize = 16;
+
+/// The most nodes in all of the rule that projects the QoIs on the basis for their indices.
+const PROJECTION_BUDGET: usize = 40_000;
+
+/// Gauss nodes per germ of the rule that projects the QoIs on the basis of `order` in `d` germs: 2 (order + 1),
+/// so that the components of a QoI up to degree 3 order + 3 in each germ are projected without aliasing,
+/// fewer where that rule would pass [`PROJECTION_BUDGET`] nodes (never fewer than the moments' order + 1).
+pub(crate) fn projection_nodes(order: usize, d: usize) -> usize {
+    let fits = |m: usize| (m as f64).powi(d as i32) <= PROJECTION_BUDGET as f64;
+    (order + 1..=2 * (order + 1)).rev().find(|&m| fits(m)).unwrap_or(order + 1)
+}
+
+/// The derived series' projection on the basis, step by step, for their indices.
+struct DerivedProjection {
+    /// `coefficients[k * modes + m]`: mode m of output k at the current step.
+    coefficients: Vec<f64>,
+    sums: Vec<ModeSums>,
+}
 
 /// Germ points at which the expansion is evaluated step by step, with what each needs.
 struct Nodes {
@@ -56,14 +78,18 @@ pub(crate) struct PcQuantities<'a> {
     derived_sums: Option<PowerSums>,
     values: Vec<f64>,
     qoi_accumulators: Vec<Accumulator>,
+    projection: Option<DerivedProjection>,
+    indices: bool,
 }
 
 impl<'a> PcQuantities<'a> {
-    /// The tracking of `request` for a PC run of `basis`, or None if nothing is asked.
+    /// The tracking of `request` for a PC run of `basis`, or None if nothing is asked; with the projections the
+    /// Sobol indices need when `indices`.
     pub(crate) fn new(
         problem: &'a Problem<'a>,
         request: &Request,
         basis: &'a Basis,
+        indices: bool,
     ) -> Result<Option<Self>, SolveError> {
         let d = problem.inputs.len();
         let nominal_values = problem.values_at(&problem.nominal_germ());
@@ -91,6 +117,10 @@ impl<'a> PcQuantities<'a> {
         let window = qois.iter().map(|q| q.window.first).min().zip(qois.iter().map(|q| q.window.last).max());
         let qoi_accumulators =
             qoi_nodes.psi.iter().flat_map(|_| qois.iter().map(|q| Accumulator::new(*q))).collect::<Vec<_>>();
+        let projection = (indices && !request.outputs.is_empty()).then(|| DerivedProjection {
+            coefficients: vec![0.0; request.outputs.len() * basis.len()],
+            sums: vec![ModeSums::new(d); request.outputs.len()],
+        });
         Ok(Some(PcQuantities {
             problem,
             request,
@@ -107,6 +137,8 @@ impl<'a> PcQuantities<'a> {
             derived_sums,
             values,
             qoi_accumulators,
+            projection,
+            indices,
         }))
     }
 
@@ -134,7 +166,25 @@ impl<'a> PcQuantities<'a> {
                 for (y, output) in self.values.iter_mut().zip(outputs) {
                     *y = output.value(mesh, schedule.level(j), &self.q);
                 }
-                sums.add_point(j, &self.values, reference, self.derived_nodes.weights[p]);
+                let w = self.derived_nodes.weights[p];
+                sums.add_point(j, &self.values, reference, w);
+                if let Some(projection) = self.projection.as_mut() {
+                    // Centred on the nominal value: the modes above the constant stay, the sums cancel less.
+                    let psi = &self.derived_nodes.psi[p];
+                    for (k, c) in projection.coefficients.chunks_exact_mut(psi.len()).enumerate() {
+                        let y = w * (self.values[k] - reference[k]);
+                        c.iter_mut().zip(psi).for_each(|(c, p)| *c += y * p);
+                    }
+                }
+            }
+            if let Some(projection) = self.projection.as_mut() {
+                let nb = self.basis.len();
+                for (c, sums) in projection.coefficients.chunks_exact_mut(nb).zip(&mut projection.sums) {
+                    for (alpha, &coefficient) in self.basis.indices.iter().zip(c.iter()).skip(1) {
+                        sums.add(alpha, coefficient);
+                    }
+                    c.fill(0.0);
+                }
             }
         }
         if let Some((first, last)) = self.window {
@@ -155,7 +205,8 @@ impl<'a> PcQuantities<'a> {
         }
     }
 
-    /// The derived series, QoI summaries and contact probability, into `out`.
+    /// The derived series, QoI summaries and contact probability, into `out`; with the indices, theirs into
+    /// `out.sensitivity` (which the caller has set).
     pub(crate) fn finish(mut self, out: &mut SolverOutput) {
         let o = self.request.outputs.len();
         if o > 0 {
@@ -175,13 +226,50 @@ impl<'a> PcQuantities<'a> {
         if self.request.contact_window.is_some() {
             out.contact_probability = Some(rule_probability(&at_nodes(k - 1), &self.qoi_nodes.weights));
         }
+        if let (true, Some(s)) = (self.indices, out.sensitivity.as_mut()) {
+            if let Some(projection) = &self.projection {
+                s.derived = projection.sums.iter().map(ModeSums::finish).collect();
+            }
+            s.quantities = self.quantity_indices(wanted);
+        }
         if wanted == 0 {
             return;
         }
         let moments: Vec<(f64, f64)> =
             (0..wanted).map(|c| rule_moments(&at_nodes(c), &self.qoi_nodes.weights)).collect();
-        let draws = self.draw(wanted);
+        let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
+        let draws = self.values_at(&germs, wanted);
         out.quantities = surrogate_summaries(&self.request, &moments, &draws);
+    }
+
+    /// The indices of the first `wanted` QoIs of the expansion: each QoI at the nodes of a Gauss rule of
+    /// [`projection_nodes`] per germ, projected on the basis (centred on its rule mean, which leaves the modes
+    /// above the constant as they are and keeps their sums from cancelling); the indices of that projection.
+    fn quantity_indices(&self, wanted: usize) -> Vec<Indices> {
+        if wanted == 0 {
+            return Vec::new();
+        }
+        let families: Vec<_> = self.problem.inputs.iter().map(|i| i.family()).collect();
+        let m = projection_nodes(self.basis.order, families.len());
+        let rule = TensorRule::gauss(&families, &vec![m; families.len()]);
+        let values = self.values_at(&rule.nodes, wanted);
+        let psi: Vec<Vec<f64>> = rule.nodes.par_iter().map(|xi| self.basis.eval(xi)).collect();
+        values
+            .iter()
+            .map(|v| {
+                let mean: f64 = v.iter().zip(&rule.weights).map(|(y, w)| w * y).sum();
+                let mut modes = vec![0.0; self.basis.len()];
+                for ((y, w), p) in v.iter().zip(&rule.weights).zip(&psi) {
+                    let y = w * (y - mean);
+                    modes.iter_mut().zip(p).for_each(|(c, p)| *c += y * p);
+                }
+                let mut sums = ModeSums::new(families.len());
+                for (alpha, &c) in self.basis.indices.iter().zip(&modes).skip(1) {
+                    sums.add(alpha, c);
+                }
+                sums.finish()
+            })
+            .collect()
     }
 
     /// Where the mesh does not depend on the germs, each QoI's per-step value is linear in the modes: its
@@ -209,14 +297,13 @@ impl<'a> PcQuantities<'a> {
         out
     }
 
-    /// The first `wanted` QoIs of the expansion at the request's seeded draws, per QoI.
-    fn draw(&self, wanted: usize) -> Vec<Vec<f64>> {
+    /// The first `wanted` QoIs of the expansion at the germ points `germs`, per QoI.
+    fn values_at(&self, germs: &[Vec<f64>], wanted: usize) -> Vec<Vec<f64>> {
         let Some((first, last)) = self.window else { return vec![Vec::new(); wanted] };
         if let (true, Some(mesh)) = (self.fixed_mesh, self.nominal_mesh.as_ref()) {
-            return self.draw_linear(wanted, mesh);
+            return self.values_linear(germs, wanted, mesh);
         }
         let size = self.basis.len() * self.problem.system.dof();
-        let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
         let qois = &self.qois[..wanted];
         let per_draw: Vec<Vec<f64>> = germs
             .par_iter()
@@ -256,12 +343,11 @@ impl<'a> PcQuantities<'a> {
         (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
     }
 
-    /// [`PcQuantities::draw`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`].
-    fn draw_linear(&self, wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
+    /// [`PcQuantities::values_at`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`].
+    fn values_linear(&self, germs: &[Vec<f64>], wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
         let nb = self.basis.len();
         let qois = &self.qois[..wanted];
         let tables: Vec<Vec<f64>> = qois.iter().map(|q| self.coefficients(q, mesh)).collect();
-        let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
         let per_draw: Vec<Vec<f64>> = germs
             .par_iter()
             .map(|xi| {

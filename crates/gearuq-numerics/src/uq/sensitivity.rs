@@ -3,11 +3,16 @@
 //! estimators: from chaos modes, by conditional quadrature over a tensor rule, and by pick-freeze sampling
 //! (Saltelli 2010 first order, Jansen 1999 total, with 95 % intervals). Each estimator takes the model as a
 //! function of the germs, so closed-form test functions (Ishigami) go through the same code as the gear.
+//! Besides series, an estimator takes scalars (QoIs, one number per run) in the same output vector, as its
+//! [`Layout`] says.
 
 use rayon::prelude::*;
 
 use super::quadrature::Rule;
-use super::statistics::{Moments, PowerSums};
+
+#[path = "pick_freeze.rs"]
+mod pick_freeze;
+pub use pick_freeze::{pick_freeze, PickFreeze};
 
 /// The indices of one output, one entry per germ.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -20,6 +25,60 @@ pub struct Indices {
     pub first_order_ci95: Option<Vec<[f64; 2]>>,
     /// 95 % intervals of the total indices (sampling estimators only).
     pub total_ci95: Option<Vec<[f64; 2]>>,
+    /// The variance the indices are shares of (summed over the grid for a series); 0 for a deterministic
+    /// output, whose indices are then 0.
+    pub variance: f64,
+}
+
+/// How an estimator's output vector is laid out: `series` values at each of `points` grid points
+/// (point-major), then `scalars` single numbers (QoIs). Output `o < series` is a series, whose indices are
+/// aggregated over the grid; output `series + k` is scalar k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Grid points of the series.
+    pub points: usize,
+    /// Series, each with a value at every point.
+    pub series: usize,
+    /// Scalars after the series.
+    pub scalars: usize,
+}
+
+impl Layout {
+    /// Series only.
+    pub fn series(points: usize, series: usize) -> Self {
+        Layout { points, series, scalars: 0 }
+    }
+
+    /// Scalars only.
+    pub fn scalars(scalars: usize) -> Self {
+        Layout { points: 0, series: 0, scalars }
+    }
+
+    /// Values in the output vector.
+    pub fn entries(&self) -> usize {
+        self.points * self.series + self.scalars
+    }
+
+    /// Outputs: the series, then the scalars.
+    pub fn outputs(&self) -> usize {
+        self.series + self.scalars
+    }
+
+    /// The values of the series, `points * series`, before the scalars.
+    pub fn grid(&self) -> usize {
+        self.points * self.series
+    }
+
+    /// The output entry `e` belongs to.
+    #[inline]
+    pub fn output(&self, e: usize) -> usize {
+        let grid = self.grid();
+        if e < grid {
+            e % self.series
+        } else {
+            self.series + (e - grid)
+        }
+    }
 }
 
 /// `x / total`, or 0 where the total variance is 0 (a deterministic output).
@@ -69,6 +128,7 @@ impl ModeSums {
             total: self.total.iter().map(|&x| share(x, self.variance)).collect(),
             first_order_ci95: None,
             total_ci95: None,
+            variance: self.variance,
         }
     }
 }
@@ -103,18 +163,18 @@ const ROUND_OFF: f64 = 1e-12;
 /// Groups of other germs' nodes handled by one task (a fixed split, so the sums do not depend on threads).
 const GROUPS_PER_TASK: usize = 8;
 
-/// Indices by conditional quadrature over the tensor product of `rules`: `f(xi)` is the output series at a
-/// node (`entries` values, point-major with `outputs` per point), best centred on a reference path. Each germ
+/// Indices by conditional quadrature over the tensor product of `rules`: `f(xi)` is the output vector at a
+/// node (as `layout` says), best centred on a reference path. Each germ
 /// takes one pass over the rule with that germ varying fastest: `Var(E[Y | xi_i])` from the conditional means
 /// over the others' nodes, `ST_i = 1 - Var(E[Y | xi_~i]) / Var(Y)` from the conditional means over its own.
 /// Costs `d` times the rule's runs.
 pub fn tensor<E: Send>(
     rules: &[Rule],
-    outputs: usize,
-    entries: usize,
+    layout: Layout,
     f: impl Fn(&[f64]) -> Result<Vec<f64>, E> + Sync,
 ) -> Result<Vec<Indices>, E> {
     let d = rules.len();
+    let (outputs, entries) = (layout.outputs(), layout.entries());
     let mut first = vec![vec![0.0; d]; outputs];
     let mut total = vec![vec![0.0; d]; outputs];
     let mut variance = vec![0.0; outputs];
@@ -147,11 +207,11 @@ pub fn tensor<E: Send>(
                         for (e, &v) in y.iter().enumerate() {
                             given[e] += wk * v;
                             pass.conditional[k][e] += wg * v;
-                            pass.second[e % outputs] += wg * wk * v * v;
+                            pass.second[layout.output(e)] += wg * wk * v * v;
                         }
                     }
                     for (e, &v) in given.iter().enumerate() {
-                        pass.given_others[e % outputs] += wg * v * v;
+                        pass.given_others[layout.output(e)] += wg * v * v;
                     }
                 }
                 Ok(pass)
@@ -169,13 +229,13 @@ pub fn tensor<E: Send>(
         }
         let mut mean2 = vec![0.0; outputs];
         for (e, &m) in mean.iter().enumerate() {
-            mean2[e % outputs] += m * m;
+            mean2[layout.output(e)] += m * m;
         }
         let mut cond2 = vec![0.0; outputs];
         for (k, m) in pass.conditional.iter().enumerate() {
             let wk = rules[i].weights[k];
             for (e, &v) in m.iter().enumerate() {
-                cond2[e % outputs] += wk * v * v;
+                cond2[layout.output(e)] += wk * v * v;
             }
         }
         for o in 0..outputs {
@@ -195,124 +255,9 @@ pub fn tensor<E: Send>(
             total: total[o].iter().map(|&x| share(x, variance[o])).collect(),
             first_order_ci95: None,
             total_ci95: None,
+            variance: variance[o],
         })
         .collect())
-}
-
-/// Base samples per task of the pick-freeze estimator (a fixed split, merged in order).
-const PICK_FREEZE_CHUNK: u64 = 64;
-
-/// What the pick-freeze estimator gives: the indices, and the moments of the A and B samples.
-pub struct PickFreeze {
-    /// One entry per output.
-    pub indices: Vec<Indices>,
-    /// Moments of the 2N samples of A and B, per entry (`points * outputs`).
-    pub moments: Moments,
-}
-
-/// Running sums of one chunk: per (germ, output) sums of the Saltelli and Jansen terms and their squares.
-struct Terms {
-    u: Vec<f64>,
-    u2: Vec<f64>,
-    v: Vec<f64>,
-    v2: Vec<f64>,
-}
-
-/// Pick-freeze indices from `samples` base samples: `germs(k)` is the k-th independent draw of the germs (A's
-/// row n is draw 2n, B's draw 2n + 1), `f` the output series (`points * outputs`, point-major), `reference`
-/// a path to centre on. Costs `samples (d + 2)` runs. First order `mean(f(B) (f(A_B^i) - f(A)))`, total
-/// `mean((f(A) - f(A_B^i))^2) / 2`, each summed over the grid and divided by the summed variance of A and B
-/// together; the intervals are +/- 1.96 standard errors of the numerator's mean, over that variance.
-pub fn pick_freeze<E: Send>(
-    d: usize,
-    samples: u64,
-    points: usize,
-    outputs: usize,
-    reference: &[f64],
-    germs: impl Fn(u64) -> Vec<f64> + Sync,
-    f: impl Fn(&[f64]) -> Result<Vec<f64>, E> + Sync,
-) -> Result<PickFreeze, E> {
-    let entries = points * outputs;
-    let chunks: Vec<(u64, u64)> =
-        (0..samples).step_by(PICK_FREEZE_CHUNK as usize).map(|s| (s, (s + PICK_FREEZE_CHUNK).min(samples))).collect();
-    let parts: Vec<Result<(Moments, Terms), E>> = chunks
-        .par_iter()
-        .map(|&(start, end)| {
-            let mut sums = PowerSums::new(points, outputs);
-            let size = d * outputs;
-            let mut t = Terms { u: vec![0.0; size], u2: vec![0.0; size], v: vec![0.0; size], v2: vec![0.0; size] };
-            for n in start..end {
-                let (a, b) = (germs(2 * n), germs(2 * n + 1));
-                let (ya, yb) = (f(&a)?, f(&b)?);
-                for y in [&ya, &yb] {
-                    for p in 0..points {
-                        sums.add_point(p, &y[p * outputs..(p + 1) * outputs], &reference[p * outputs..], 1.0);
-                    }
-                    sums.finish_trajectory(1.0);
-                }
-                for i in 0..d {
-                    let mut ab = a.clone();
-                    ab[i] = b[i];
-                    let yab = f(&ab)?;
-                    let (mut u, mut v) = (vec![0.0; outputs], vec![0.0; outputs]);
-                    for e in 0..entries {
-                        let r = reference[e];
-                        let (fa, fb, fab) = (ya[e] - r, yb[e] - r, yab[e] - r);
-                        u[e % outputs] += fb * (fab - fa);
-                        v[e % outputs] += 0.5 * (fa - fab) * (fa - fab);
-                    }
-                    for o in 0..outputs {
-                        let k = i * outputs + o;
-                        t.u[k] += u[o];
-                        t.u2[k] += u[o] * u[o];
-                        t.v[k] += v[o];
-                        t.v2[k] += v[o] * v[o];
-                    }
-                }
-            }
-            Ok((Moments::from_power_sums(&sums, reference), t))
-        })
-        .collect();
-    let mut moments = Moments::empty(entries);
-    let size = d * outputs;
-    let mut t = Terms { u: vec![0.0; size], u2: vec![0.0; size], v: vec![0.0; size], v2: vec![0.0; size] };
-    for part in parts {
-        let (m, p) = part?;
-        moments.merge(&m);
-        for k in 0..size {
-            t.u[k] += p.u[k];
-            t.u2[k] += p.u2[k];
-            t.v[k] += p.v[k];
-            t.v2[k] += p.v2[k];
-        }
-    }
-    let st = moments.sample_statistics();
-    let mut variance = vec![0.0; outputs];
-    for (e, s) in st.std.iter().enumerate() {
-        variance[e % outputs] += s * s;
-    }
-    let n = samples as f64;
-    let interval = |sum: f64, sum2: f64, total: f64| -> (f64, [f64; 2]) {
-        let mean = sum / n;
-        let spread = ((sum2 / n - mean * mean).max(0.0) * n / (n - 1.0)).sqrt();
-        let half = 1.96 * spread / n.sqrt();
-        (share(mean, total), [share(mean - half, total), share(mean + half, total)])
-    };
-    let indices = (0..outputs)
-        .map(|o| {
-            let firsts: Vec<(f64, [f64; 2])> =
-                (0..d).map(|i| interval(t.u[i * outputs + o], t.u2[i * outputs + o], variance[o])).collect();
-            let totals: Vec<(f64, [f64; 2])> =
-                (0..d).map(|i| interval(t.v[i * outputs + o], t.v2[i * outputs + o], variance[o])).collect();
-            Indices {
-                first_order: firsts.iter().map(|x| x.0).collect(),
-                total: totals.iter().map(|x| x.0).collect(),
-                first_order_ci95: Some(firsts.iter().map(|x| x.1).collect()),
-                total_ci95: Some(totals.iter().map(|x| x.1).collect()),
-            }
-        })
-        .collect();
-    Ok(PickFreeze { indices, moments })
 }
 
 #[cfg(test)]

@@ -32,7 +32,7 @@ fn legendre(n: usize) -> Rule {
 fn ishigami_by_conditional_quadrature_matches_its_closed_form() {
     let (s, st) = ishigami_indices();
     let rules = vec![legendre(40), legendre(40), legendre(40)];
-    let out = tensor(&rules, 1, 1, |xi| Ok::<_, ()>(vec![ishigami(xi)])).unwrap();
+    let out = tensor(&rules, Layout::series(1, 1), |xi| Ok::<_, ()>(vec![ishigami(xi)])).unwrap();
     for i in 0..3 {
         assert!((out[0].first_order[i] - s[i]).abs() < 1e-6, "S{i}: {} vs {}", out[0].first_order[i], s[i]);
         assert!((out[0].total[i] - st[i]).abs() < 1e-6, "ST{i}: {} vs {}", out[0].total[i], st[i]);
@@ -71,7 +71,7 @@ fn ishigami_by_pick_freeze_holds_the_closed_form_in_its_intervals() {
         rng.set_stream(k);
         (0..3).map(|_| rng.random_range(-1.0..=1.0)).collect()
     };
-    let out = pick_freeze(3, 40_000, 1, 1, &[0.0], draw, |xi| Ok::<_, ()>(vec![ishigami(xi)])).unwrap();
+    let out = pick_freeze(3, 40_000, Layout::series(1, 1), &[0.0], draw, |xi| Ok::<_, ()>(vec![ishigami(xi)])).unwrap();
     let idx = &out.indices[0];
     let (fc, tc) = (idx.first_order_ci95.as_ref().unwrap(), idx.total_ci95.as_ref().unwrap());
     for i in 0..3 {
@@ -90,7 +90,7 @@ fn an_additive_model_has_equal_first_and_total_indices_summing_to_one() {
         Ok(vec![a + b, a - 2.0 * b, 3.0 * a, b])
     };
     let rules = vec![gauss(Family::Hermite, 30), legendre(20)];
-    let out = tensor(&rules, 2, 4, f).unwrap();
+    let out = tensor(&rules, Layout::series(2, 2), f).unwrap();
     for idx in &out {
         for i in 0..2 {
             assert!((idx.first_order[i] - idx.total[i]).abs() < 1e-12, "{idx:?}");
@@ -110,7 +110,7 @@ fn an_additive_model_has_equal_first_and_total_indices_summing_to_one() {
 #[test]
 fn one_germ_has_unit_indices_and_a_constant_output_zero() {
     let rules = vec![gauss(Family::Hermite, 12)];
-    let out = tensor(&rules, 2, 2, |xi| Ok::<_, ()>(vec![xi[0].sin(), 4.0])).unwrap();
+    let out = tensor(&rules, Layout::series(1, 2), |xi| Ok::<_, ()>(vec![xi[0].sin(), 4.0])).unwrap();
     assert!((out[0].first_order[0] - 1.0).abs() < 1e-14 && (out[0].total[0] - 1.0).abs() < 1e-14, "{:?}", out[0]);
     assert_eq!(out[1].first_order, vec![0.0]);
     assert_eq!(out[1].total, vec![0.0]);
@@ -118,4 +118,38 @@ fn one_germ_has_unit_indices_and_a_constant_output_zero() {
     sums.add(&[2], 0.4);
     assert_eq!(sums.finish().first_order, vec![1.0]);
     assert_eq!(sums.finish().total, vec![1.0]);
+}
+
+#[test]
+fn scalars_after_series_get_their_own_indices_by_both_estimators() {
+    // A series of two points, x0 + 2 x1 and 3 x0 (one germ each), then the scalar Ishigami.
+    let (s, st) = ishigami_indices();
+    let f = |xi: &[f64]| -> Result<Vec<f64>, ()> { Ok(vec![xi[0] + 2.0 * xi[1], 3.0 * xi[0], ishigami(xi)]) };
+    let layout = Layout { points: 2, series: 1, scalars: 1 };
+    assert_eq!((layout.entries(), layout.outputs(), layout.output(1), layout.output(2)), (3, 2, 0, 1));
+    let rules = vec![legendre(40), legendre(40), legendre(40)];
+    let out = tensor(&rules, layout, f).unwrap();
+    // The series: Var(x0 + 2 x1) + Var(3 x0) = (1 + 4 + 9) / 3, of which x0 has 10 / 3.
+    assert!((out[0].first_order[0] - 10.0 / 14.0).abs() < 1e-12 && out[0].total[2].abs() < 1e-12, "{:?}", out[0]);
+    assert!((out[0].variance - 14.0 / 3.0).abs() < 1e-12, "{:?}", out[0]);
+    for i in 0..3 {
+        assert!((out[1].first_order[i] - s[i]).abs() < 1e-6 && (out[1].total[i] - st[i]).abs() < 1e-6, "{:?}", out[1]);
+    }
+    use rand::{Rng, SeedableRng};
+    let draw = |k: u64| -> Vec<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        rng.set_stream(k);
+        (0..3).map(|_| rng.random_range(-1.0..=1.0)).collect()
+    };
+    let out = pick_freeze(3, 20_000, layout, &[0.0, 0.0, 3.5], draw, f).unwrap();
+    assert_eq!(out.scalars.len(), 1);
+    assert_eq!(out.scalars[0].len(), 40_000);
+    assert_eq!(out.scalars[0][1], ishigami(&draw(1)), "B's row 0 is draw 1");
+    assert_eq!(out.moments.mean.len(), 2);
+    let idx = &out.indices[1];
+    let (fc, tc) = (idx.first_order_ci95.as_ref().unwrap(), idx.total_ci95.as_ref().unwrap());
+    for i in 0..3 {
+        assert!(fc[i][0] <= s[i] && s[i] <= fc[i][1], "S{i} = {} not in {:?}", s[i], fc[i]);
+        assert!(tc[i][0] <= st[i] && st[i] <= tc[i][1], "ST{i} = {} not in {:?}", st[i], tc[i]);
+    }
 }
