@@ -13,6 +13,7 @@
 
 mod definition;
 mod evaluate;
+mod lanes;
 mod request;
 #[cfg(test)]
 mod solver_tests;
@@ -21,6 +22,8 @@ mod surrogate;
 #[cfg(test)]
 mod tests;
 mod track;
+#[cfg(test)]
+mod track_tests;
 
 pub use definition::{Output, Qoi, Quantity, Statistic, Window};
 pub use evaluate::{evaluate, evaluate_at, series, Accumulator};

@@ -3,7 +3,8 @@
 
 use std::ops::RangeInclusive;
 
-use super::{Accumulator, Mesh, Output, Qoi, Quantity};
+use super::lanes::{LaneGroup, LaneMesh};
+use super::{Accumulator, Mesh, Output, Qoi};
 use crate::dynamics::batch::{Observed, LANES};
 use crate::dynamics::Schedule;
 use crate::uq::statistics::PowerSums;
@@ -37,7 +38,8 @@ impl Tracking<'_> {
     }
 }
 
-/// The tracked state of one batch: derived power sums and one accumulator per (run, QoI).
+/// The tracked state of one batch: derived power sums, and the QoIs of each run: in lane form for the groups
+/// the batch kernel reports ([`Tracker::observe_lanes`]), one [`Accumulator`] per (run, QoI) otherwise.
 pub(crate) struct Tracker<'a> {
     what: Tracking<'a>,
     schedule: &'a Schedule,
@@ -45,19 +47,23 @@ pub(crate) struct Tracker<'a> {
     weights: Vec<f64>,
     /// Power sums of the derived outputs about their reference.
     pub sums: PowerSums,
-    /// `accumulators[run * qois + k]`.
+    /// `accumulators[run * qois + k]`, for the runs tracked one by one.
     accumulators: Vec<Accumulator>,
     values: Vec<f64>,
-    /// Each group's meshes in lane form, built on first use.
-    lanes: Vec<Option<LaneMesh>>,
+    /// Each batch group's state, by group index, set on first sight.
+    groups: Vec<GroupState>,
+    /// Where each run's lane-form QoIs are: (group, lane), or None for a run tracked one by one.
+    slots: Vec<Option<(usize, usize)>>,
 }
 
-/// A group's meshes side by side: entry l of each array is lane l's.
-struct LaneMesh {
-    line: Vec<[f64; LANES]>,
-    stiffness: Vec<[f64; LANES]>,
-    static_deflection: [f64; LANES],
-    static_force: [f64; LANES],
+/// How one batch group is tracked.
+enum GroupState {
+    /// Not seen yet.
+    Unseen,
+    /// In lane form.
+    Lanes(LaneGroup),
+    /// Run by run (a run of the group has no mesh or a mesh of another shape).
+    PerRun,
 }
 
 impl<'a> Tracker<'a> {
@@ -70,10 +76,11 @@ impl<'a> Tracker<'a> {
             schedule,
             sums: PowerSums::new(schedule.points(), what.outputs.len()),
             weights: weights.to_vec(),
+            slots: vec![None; meshes.len()],
             meshes,
             accumulators,
             values: vec![0.0; what.outputs.len()],
-            lanes: Vec::new(),
+            groups: Vec::new(),
         }
     }
 
@@ -102,58 +109,53 @@ impl<'a> Tracker<'a> {
     }
 
     /// Adds one group's lanes at a point, as the batch stepper reports them; `runs[b]` maps the batch's
-    /// system b to this tracker's run. The mesh quantities are formed lane by lane, in the order
-    /// [`Mesh::dte`] uses, so they equal [`Tracker::observe`]'s bit for bit.
+    /// system b to this tracker's run. The group's QoIs are kept in lane form ([`LaneGroup`]), whose values
+    /// equal [`Tracker::observe`]'s bit for bit; a group with a run without a mesh goes run by run.
     pub(crate) fn observe_lanes<const N: usize>(&mut self, seen: Observed<'_, N>, runs: &[usize]) {
         let used = seen.used.min(LANES);
         let group = &runs[seen.first..seen.first + used];
-        if lane_mesh::<N>(&mut self.lanes, &self.meshes, seen.first / LANES, group).is_none() {
-            let mut q = [0.0; N];
-            for (l, &run) in group.iter().enumerate() {
-                for (i, x) in q.iter_mut().enumerate() {
-                    *x = seen.lanes[i][l];
-                }
-                self.observe(run, seen.point, &q);
-            }
-            return;
+        let g = seen.first / LANES;
+        if self.groups.len() <= g {
+            self.groups.resize_with(g + 1, || GroupState::Unseen);
         }
-        let mesh = self.lanes[seen.first / LANES].as_ref().expect("built above");
+        if matches!(self.groups[g], GroupState::Unseen) {
+            let meshes: Vec<Option<&Mesh>> = group.iter().map(|&r| self.meshes[r].as_ref()).collect();
+            self.groups[g] = match LaneMesh::new(&meshes, N) {
+                Some(mesh) => {
+                    for (lane, &run) in group.iter().enumerate() {
+                        self.slots[run] = Some((g, lane));
+                    }
+                    GroupState::Lanes(LaneGroup::new(mesh, self.what.qois))
+                }
+                None => GroupState::PerRun,
+            };
+        }
         let level = self.schedule.level(seen.point);
-        let mut dte = [0.0; LANES];
-        for (row, q) in mesh.line.iter().zip(seen.lanes.iter()) {
-            for l in 0..LANES {
-                dte[l] += row[l] * q[l];
-            }
-        }
-        let stiffness = mesh.stiffness[level];
-        let value = |output: Output, l: usize| match output {
-            Output::Coordinate(i) => seen.lanes[i][l],
-            Output::Dte => dte[l],
-            Output::MeshForce => stiffness[l] * (dte[l] + mesh.static_deflection[l]),
-        };
-        let o = self.what.outputs.len();
-        if o > 0 {
-            let reference = &self.what.reference[seen.point * o..(seen.point + 1) * o];
-            for (l, &run) in group.iter().enumerate() {
-                for (y, &output) in self.values.iter_mut().zip(self.what.outputs) {
-                    *y = value(output, l);
+        match &mut self.groups[g] {
+            GroupState::Lanes(lanes) => {
+                let o = self.what.outputs.len();
+                if o > 0 {
+                    let at = lanes.series(level, seen.lanes);
+                    let reference = &self.what.reference[seen.point * o..(seen.point + 1) * o];
+                    for (l, &run) in group.iter().enumerate() {
+                        for (y, &output) in self.values.iter_mut().zip(self.what.outputs) {
+                            *y = at.value(output, l);
+                        }
+                        self.sums.add_point(seen.point, &self.values, reference, self.weights[run]);
+                    }
                 }
-                self.sums.add_point(seen.point, &self.values, reference, self.weights[run]);
+                lanes.observe(self.what.qois, seen.point, level, seen.lanes);
             }
-        }
-        let k = self.what.qois.len();
-        for (c, qoi) in self.what.qois.iter().enumerate() {
-            if seen.point < qoi.window.first || seen.point > qoi.window.last {
-                continue;
-            }
-            for (l, &run) in group.iter().enumerate() {
-                let acc = &mut self.accumulators[run * k + c];
-                match qoi.quantity {
-                    Quantity::Statistic { output, .. } => acc.add(value(output, l)),
-                    Quantity::DynamicFactor => acc.add(value(Output::MeshForce, l) / mesh.static_force[l]),
-                    Quantity::ContactLoss => acc.add_contact(dte[l] + mesh.static_deflection[l] < 0.0),
+            GroupState::PerRun => {
+                let mut q = [0.0; N];
+                for (l, &run) in group.iter().enumerate() {
+                    for (i, x) in q.iter_mut().enumerate() {
+                        *x = seen.lanes[i][l];
+                    }
+                    self.observe(run, seen.point, &q);
                 }
             }
+            GroupState::Unseen => unreachable!("set above"),
         }
     }
 
@@ -165,35 +167,16 @@ impl<'a> Tracker<'a> {
     /// The QoI values of run `run`, one per QoI.
     pub(crate) fn qoi_values(&self, run: usize) -> impl Iterator<Item = f64> + '_ {
         let k = self.what.qois.len();
-        self.accumulators[run * k..(run + 1) * k].iter().map(|a| a.value())
+        let lanes = match self.slots[run] {
+            Some((g, lane)) => match &self.groups[g] {
+                GroupState::Lanes(group) => Some((group, lane)),
+                _ => None,
+            },
+            None => None,
+        };
+        (0..k).map(move |c| match lanes {
+            Some((group, lane)) => group.value(self.what.qois, c, lane),
+            None => self.accumulators[run * k + c].value(),
+        })
     }
-}
-
-/// The meshes of group `g` (its runs `group`) in lane form, built on first use; None if a run has none.
-fn lane_mesh<'l, const N: usize>(
-    lanes: &'l mut Vec<Option<LaneMesh>>,
-    meshes: &[Option<Mesh>],
-    g: usize,
-    group: &[usize],
-) -> Option<&'l LaneMesh> {
-    if lanes.len() <= g {
-        lanes.resize_with(g + 1, || None);
-    }
-    if lanes[g].is_none() {
-        let meshes: Option<Vec<&Mesh>> = group.iter().map(|&r| meshes[r].as_ref()).collect();
-        let meshes = meshes?;
-        let levels = meshes[0].stiffness.len();
-        if meshes.iter().any(|m| m.line.len() != N || m.stiffness.len() != levels) {
-            return None;
-        }
-        let lane =
-            |f: &dyn Fn(&Mesh) -> f64| -> [f64; LANES] { std::array::from_fn(|l| meshes.get(l).map_or(0.0, |m| f(m))) };
-        lanes[g] = Some(LaneMesh {
-            line: (0..N).map(|i| lane(&|m| m.line[i])).collect(),
-            stiffness: (0..levels).map(|v| lane(&|m| m.stiffness[v])).collect(),
-            static_deflection: lane(&|m| m.static_deflection),
-            static_force: lane(&|m| m.static_force),
-        });
-    }
-    lanes[g].as_ref()
 }

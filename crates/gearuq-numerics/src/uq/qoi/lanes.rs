@@ -1,0 +1,244 @@
+//! The QoIs of one batch group in lane form: the group's meshes side by side and each QoI's running statistics
+//! for its eight lanes, updated by loops over the lanes (which the compiler vectorises) once per observed point,
+//! instead of one [`Accumulator`](super::Accumulator) per run. Every lane sees exactly the operations, in the
+//! order, that [`Accumulator::observe`](super::Accumulator::observe) applies to its run, so the values agree
+//! bit for bit (`track::tests`).
+
+use super::{Mesh, Output, Qoi, Quantity, Statistic};
+use crate::dynamics::batch::LANES;
+
+/// One value per lane.
+type Lanes = [f64; LANES];
+
+/// A group's meshes side by side: entry l of each array is lane l's (unused lanes hold zeros, and a static force of 1).
+pub(super) struct LaneMesh {
+    line: Vec<Lanes>,
+    stiffness: Vec<Lanes>,
+    static_deflection: Lanes,
+    static_force: Lanes,
+}
+
+impl LaneMesh {
+    /// The meshes of a group's runs in lane form; None if a run has none, or their shapes differ from the
+    /// system's `dof` or from one another.
+    pub(super) fn new(meshes: &[Option<&Mesh>], dof: usize) -> Option<Self> {
+        let meshes: Vec<&Mesh> = meshes.iter().copied().collect::<Option<_>>()?;
+        let levels = meshes.first()?.stiffness.len();
+        if meshes.iter().any(|m| m.line.len() != dof || m.stiffness.len() != levels) {
+            return None;
+        }
+        // Unused lanes get a static force of 1, so that their (unread) dynamic factor is no NaN.
+        let lane = |f: &dyn Fn(&Mesh) -> f64, unused: f64| -> Lanes {
+            std::array::from_fn(|l| meshes.get(l).map_or(unused, |m| f(m)))
+        };
+        Some(LaneMesh {
+            line: (0..dof).map(|i| lane(&|m| m.line[i], 0.0)).collect(),
+            stiffness: (0..levels).map(|v| lane(&|m| m.stiffness[v], 0.0)).collect(),
+            static_deflection: lane(&|m| m.static_deflection, 0.0),
+            static_force: lane(&|m| m.static_force, 1.0),
+        })
+    }
+}
+
+/// One QoI's running statistics over the eight lanes of a group. Only the fields the QoI's value reads are
+/// updated.
+#[derive(Clone)]
+struct LaneStats {
+    sum_squares: Lanes,
+    max: Lanes,
+    min: Lanes,
+    max_abs: Lanes,
+    /// Steps with the mesh deflection negative (an integer count, exact in f64).
+    lost: Lanes,
+}
+
+impl LaneStats {
+    fn new() -> Self {
+        LaneStats {
+            sum_squares: [0.0; LANES],
+            max: [f64::NEG_INFINITY; LANES],
+            min: [f64::INFINITY; LANES],
+            max_abs: [0.0; LANES],
+            lost: [0.0; LANES],
+        }
+    }
+}
+
+/// The derived quantities of one point that the group's QoIs need, each formed only if one needs it.
+struct Derived {
+    dte: Lanes,
+    deflection: Lanes,
+    force: Lanes,
+}
+
+/// Every output's value at one point, lane by lane.
+pub(super) struct SeriesPoint<'q, const N: usize> {
+    derived: Derived,
+    q: &'q [Lanes; N],
+}
+
+impl<const N: usize> SeriesPoint<'_, N> {
+    /// `output`'s value in lane `lane`: [`Output::value`]'s bits.
+    #[inline]
+    pub(super) fn value(&self, output: Output, lane: usize) -> f64 {
+        match output {
+            Output::Coordinate(i) => self.q[i][lane],
+            Output::Dte => self.derived.dte[lane],
+            Output::MeshForce => self.derived.force[lane],
+        }
+    }
+}
+
+/// What the group's QoIs need of each point: which derived quantities to form.
+#[derive(Clone, Copy)]
+struct Needs {
+    deflection: bool,
+    force: bool,
+}
+
+/// The QoI state of one group: its meshes, and per QoI its statistics and the steps seen (the same for every
+/// lane: all are observed at the same points).
+pub(super) struct LaneGroup {
+    mesh: LaneMesh,
+    stats: Vec<LaneStats>,
+    steps: Vec<usize>,
+    needs: Needs,
+}
+
+impl LaneGroup {
+    /// A fresh group state for `qois` over `mesh`.
+    pub(super) fn new(mesh: LaneMesh, qois: &[Qoi]) -> Self {
+        let force = qois.iter().any(|q| {
+            matches!(q.quantity, Quantity::DynamicFactor | Quantity::Statistic { output: Output::MeshForce, .. })
+        });
+        let deflection = force || qois.iter().any(|q| q.quantity == Quantity::ContactLoss);
+        LaneGroup {
+            mesh,
+            stats: vec![LaneStats::new(); qois.len()],
+            steps: vec![0; qois.len()],
+            needs: Needs { deflection, force },
+        }
+    }
+
+    /// Adds grid point `point` (stiffness level `level`, dynamic component `q`, coordinate-major) to every QoI
+    /// whose window holds it.
+    #[inline]
+    pub(super) fn observe<const N: usize>(&mut self, qois: &[Qoi], point: usize, level: usize, q: &[Lanes; N]) {
+        if !qois.iter().any(|qoi| (qoi.window.first..=qoi.window.last).contains(&point)) {
+            return;
+        }
+        let derived = self.derived(level, q, self.needs);
+        for (c, qoi) in qois.iter().enumerate() {
+            if point < qoi.window.first || point > qoi.window.last {
+                continue;
+            }
+            self.steps[c] += 1;
+            let stats = &mut self.stats[c];
+            match qoi.quantity {
+                Quantity::Statistic { output, statistic } => {
+                    let y: &Lanes = match output {
+                        Output::Coordinate(i) => &q[i],
+                        Output::Dte => &derived.dte,
+                        Output::MeshForce => &derived.force,
+                    };
+                    add(stats, statistic, y);
+                }
+                Quantity::DynamicFactor => {
+                    let factor: Lanes = std::array::from_fn(|l| derived.force[l] / self.mesh.static_force[l]);
+                    add(stats, Statistic::Max, &factor);
+                }
+                Quantity::ContactLoss => {
+                    for l in 0..LANES {
+                        stats.lost[l] += if derived.deflection[l] < 0.0 { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+        }
+    }
+
+    /// `dte = L^T q` lane by lane, summed in [`Mesh::dte`]'s order with plain multiply-adds, and the deflection
+    /// and force of [`Mesh::deflection`] and [`Mesh::force`] where `needs` asks for them.
+    #[inline]
+    fn derived<const N: usize>(&self, level: usize, q: &[Lanes; N], needs: Needs) -> Derived {
+        let mesh = &self.mesh;
+        let mut dte = [0.0; LANES];
+        for (row, x) in mesh.line.iter().zip(q) {
+            for l in 0..LANES {
+                dte[l] += row[l] * x[l];
+            }
+        }
+        let mut deflection = [0.0; LANES];
+        let mut force = [0.0; LANES];
+        if needs.deflection {
+            for l in 0..LANES {
+                deflection[l] = dte[l] + mesh.static_deflection[l];
+            }
+        }
+        if needs.force {
+            let k = &mesh.stiffness[level];
+            for l in 0..LANES {
+                force[l] = k[l] * deflection[l];
+            }
+        }
+        Derived { dte, deflection, force }
+    }
+
+    /// The derived outputs at a point, every lane's, for the derived series' power sums.
+    pub(super) fn series<'q, const N: usize>(&self, level: usize, q: &'q [Lanes; N]) -> SeriesPoint<'q, N> {
+        SeriesPoint { derived: self.derived(level, q, Needs { deflection: true, force: true }), q }
+    }
+
+    /// QoI `c`'s value in lane `lane`, as [`Accumulator::value`](super::Accumulator::value) computes it.
+    pub(super) fn value(&self, qois: &[Qoi], c: usize, lane: usize) -> f64 {
+        let steps = self.steps[c];
+        if steps == 0 {
+            return 0.0;
+        }
+        let s = &self.stats[c];
+        match qois[c].quantity {
+            Quantity::Statistic { statistic, .. } => match statistic {
+                Statistic::Rms => (s.sum_squares[lane] / steps as f64).sqrt(),
+                Statistic::PeakToPeak => s.max[lane] - s.min[lane],
+                Statistic::Max => s.max[lane],
+                Statistic::Min => s.min[lane],
+                Statistic::MaxAbs => s.max_abs[lane],
+            },
+            Quantity::DynamicFactor => s.max[lane],
+            Quantity::ContactLoss => s.lost[lane] / steps as f64,
+        }
+    }
+}
+
+/// Adds one point's values `y` to the statistic's running fields (the [`Accumulator::add`](super::Accumulator::add)
+/// updates the statistic's value reads).
+#[inline]
+fn add(stats: &mut LaneStats, statistic: Statistic, y: &Lanes) {
+    match statistic {
+        Statistic::Rms => {
+            for l in 0..LANES {
+                stats.sum_squares[l] += y[l] * y[l];
+            }
+        }
+        Statistic::PeakToPeak => {
+            for l in 0..LANES {
+                stats.max[l] = stats.max[l].max(y[l]);
+                stats.min[l] = stats.min[l].min(y[l]);
+            }
+        }
+        Statistic::Max => {
+            for l in 0..LANES {
+                stats.max[l] = stats.max[l].max(y[l]);
+            }
+        }
+        Statistic::Min => {
+            for l in 0..LANES {
+                stats.min[l] = stats.min[l].min(y[l]);
+            }
+        }
+        Statistic::MaxAbs => {
+            for l in 0..LANES {
+                stats.max_abs[l] = stats.max_abs[l].max(y[l].abs());
+            }
+        }
+    }
+}
