@@ -12,7 +12,6 @@ use super::result::{
 use super::spec::{JobSpec, SolverSpec};
 use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::copula::Copula;
-use crate::uq::statistics::Moments;
 use crate::uq::{self, monte_carlo, Control, Distribution, Method, Problem, SolveError};
 
 /// Why a job did not produce a result.
@@ -54,13 +53,13 @@ pub enum BlockError {
 }
 
 /// Spreads the sample blocks of a large Monte Carlo solver over other workers (other processes, other hosts)
-/// and folds their moments: how the service splits one run. [`crate::uq::monte_carlo::blocks`] says how many
+/// and folds their moments and QoI values: how the service splits one run. [`crate::uq::monte_carlo::blocks`] says how many
 /// blocks a run has; each is computed by [`run_block`] wherever it is claimed.
 pub trait SampleBlocks: Sync {
-    /// The moments of the `samples`-sample run of solver `solver` (its index in the spec): every block's
-    /// moments folded in block order, as [`crate::uq::monte_carlo::moments`] folds them, so the result is bitwise
-    /// that of a one-process run.
-    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError>;
+    /// The moments and QoI values of the `samples`-sample run of solver `solver` (its index in the spec): every
+    /// block folded in block order ([`monte_carlo::Block::fold`]), as [`crate::uq::monte_carlo::moments_with`]
+    /// folds them, so the result is bitwise that of a one-process run.
+    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<monte_carlo::Block, BlockError>;
 }
 
 /// Progress and cancellation for a whole job: solvers report their own fraction, this scales it to the job.
@@ -264,11 +263,11 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     for (index, (solver, c)) in spec.solvers.iter().zip(&costs).enumerate() {
         let ctl = SolverControl { job: control, start, share: c / total };
         let began = Instant::now();
-        // A split run's blocks hand back moments only: a spec with quantities (one value per sample) runs here.
+        // A split run's blocks hand back their moments and their samples' QoI values.
         let split = match (solver, control.blocks) {
             // Pick-freeze runs in process: its A, B and A_B^i samples go together.
             (&SolverSpec::Mc { samples, .. }, Some(blocks))
-                if monte_carlo::blocks(samples) > 1 && spec.quantities.is_empty() && !spec.sensitivity =>
+                if monte_carlo::blocks(samples) > 1 && !spec.sensitivity =>
             {
                 Some((blocks, samples))
             }
@@ -277,7 +276,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let request = &prepared.request;
         let mut out = match split {
             Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
-                Ok(moments) => monte_carlo::output_with(&problem, request, &moments, None),
+                Ok(run) => monte_carlo::output_with(&problem, request, &run.moments, Some(&run.values)),
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
@@ -349,14 +348,19 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
     Ok(JobResult { job_id: job_id.to_string(), t: prepared.schedule.times(), solvers })
 }
 
-/// The moments of block `block` of solver `solver` (a Monte Carlo solver) of a validated spec: one batch of a
-/// split run, wherever a worker claimed it. Errors name the solver as [`run_job`]'s do.
-pub fn run_block(spec: &JobSpec, solver: usize, block: u64, control: &dyn Control) -> Result<Moments, RunError> {
+/// The moments and QoI values of block `block` of solver `solver` (a Monte Carlo solver) of a validated spec:
+/// one batch of a split run, wherever a worker claimed it. Errors name the solver as [`run_job`]'s do.
+pub fn run_block(
+    spec: &JobSpec,
+    solver: usize,
+    block: u64,
+    control: &dyn Control,
+) -> Result<monte_carlo::Block, RunError> {
     let Some(&SolverSpec::Mc { samples, seed, ref label, .. }) = spec.solvers.get(solver) else {
         return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
     };
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
-    monte_carlo::block_moments_with(&problem, &prepared.request, samples, block, seed, control)
+    monte_carlo::block_with(&problem, &prepared.request, samples, block, seed, control)
         .map_err(|e| RunError::of_solver(label, e))
 }

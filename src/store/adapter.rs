@@ -117,10 +117,10 @@ macro_rules! impl_job_store {
                 &self,
                 key: $crate::store::BatchKey,
                 attempt: u32,
-                moments: &$crate::uq::statistics::Moments,
+                block: &$crate::uq::monte_carlo::Block,
             ) -> $crate::store::StoreFuture<'_, bool> {
-                let moments = moments.clone();
-                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&moments)).await })
+                let block = block.clone();
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&block)).await })
             }
             fn fail_batch(
                 &self,
@@ -141,11 +141,11 @@ macro_rules! impl_job_store {
             ) -> $crate::store::StoreFuture<'_, $crate::store::BatchSummary> {
                 Box::pin(self.summarize_batches(job, solver))
             }
-            fn batch_moments(
+            fn batch_block(
                 &self,
                 key: $crate::store::BatchKey,
-            ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::statistics::Moments>> {
-                Box::pin(self.load_batch_moments(key))
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::monte_carlo::Block>> {
+                Box::pin(self.load_batch_block(key))
             }
             fn create_token(&self, token: $crate::store::NewToken) -> $crate::store::StoreFuture<'_, ()> {
                 Box::pin(self.insert_token(token))

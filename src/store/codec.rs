@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::StoreError;
 use crate::jobs::{JobResult, SeriesResult, SolverResult};
+use crate::uq::monte_carlo::Block;
 use crate::uq::statistics::Moments;
 
 #[derive(Serialize, Deserialize)]
@@ -95,16 +96,20 @@ pub fn decode(meta: &str, data: &[u8]) -> Result<JobResult, StoreError> {
     Ok(JobResult { job_id: meta.job_id, t, solvers })
 }
 
-/// The first bytes of an encoded block of moments, with the format's version.
+/// The first bytes of an encoded block of moments alone (the format before blocks carried QoI values).
 const MOMENTS_MAGIC: &[u8; 4] = b"GQM1";
+/// The first bytes of an encoded block: its moments, then its QoI values.
+const BLOCK_MAGIC: &[u8; 4] = b"GQM2";
 
-/// Encodes the moments of one Monte Carlo block (a batch's output): a header (magic, count, weight, entries)
-/// and the four arrays as little-endian f64, uncompressed (sums of noise do not compress, and the fold reads
-/// them back at once).
-pub fn encode_moments(m: &Moments) -> Vec<u8> {
+/// Encodes one Monte Carlo block (a batch's output), uncompressed (sums of noise do not compress, and the fold
+/// reads them back at once): a header (magic, count, weight, entries), the moments' four arrays, then the
+/// number of QoIs and, per QoI, its number of values and the values; every number little-endian.
+pub fn encode_block(block: &Block) -> Vec<u8> {
+    let m = &block.moments;
     let entries = m.mean.len();
-    let mut out = Vec::with_capacity(28 + 32 * entries);
-    out.extend_from_slice(MOMENTS_MAGIC);
+    let values: usize = block.values.iter().map(|v| 8 + 8 * v.len()).sum();
+    let mut out = Vec::with_capacity(36 + 32 * entries + values);
+    out.extend_from_slice(BLOCK_MAGIC);
     out.extend_from_slice(&m.count.to_le_bytes());
     out.extend_from_slice(&m.weight.to_le_bytes());
     out.extend_from_slice(&(entries as u64).to_le_bytes());
@@ -113,29 +118,53 @@ pub fn encode_moments(m: &Moments) -> Vec<u8> {
             out.extend_from_slice(&x.to_le_bytes());
         }
     }
+    out.extend_from_slice(&(block.values.len() as u64).to_le_bytes());
+    for v in &block.values {
+        out.extend_from_slice(&(v.len() as u64).to_le_bytes());
+        for x in v {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
     out
 }
 
-/// Decodes what [`encode_moments`] wrote.
-pub fn decode_moments(data: &[u8]) -> Result<Moments, StoreError> {
-    let corrupt = |what: &str| StoreError::Corrupt(format!("stored block moments: {what}"));
-    if data.len() < 28 || &data[..4] != MOMENTS_MAGIC {
+/// Decodes what [`encode_block`] wrote (or a block of moments alone, stored before blocks had values).
+pub fn decode_block(data: &[u8]) -> Result<Block, StoreError> {
+    let corrupt = |what: &str| StoreError::Corrupt(format!("stored sample block: {what}"));
+    let with_values = data.get(..4) == Some(BLOCK_MAGIC.as_slice());
+    if data.len() < 28 || !(with_values || &data[..4] == MOMENTS_MAGIC) {
         return Err(corrupt("no header"));
     }
-    let word = |at: usize| -> [u8; 8] { data[at..at + 8].try_into().expect("8 bytes") };
-    let count = u64::from_le_bytes(word(4));
-    let weight = f64::from_le_bytes(word(12));
-    let entries = u64::from_le_bytes(word(20)) as usize;
-    if data.len() != 28 + 32 * entries {
+    let word = |at: usize| -> Option<[u8; 8]> { data.get(at..at + 8).map(|w| w.try_into().expect("8 bytes")) };
+    let float = |at: usize| f64::from_le_bytes(word(at).expect("checked"));
+    let count = u64::from_le_bytes(word(4).expect("checked"));
+    let weight = f64::from_le_bytes(word(12).expect("checked"));
+    let entries = u64::from_le_bytes(word(20).expect("checked"));
+    let moments_end = entries.checked_mul(32).and_then(|b| b.checked_add(28)).filter(|&e| e <= data.len() as u64);
+    let Some(moments_end) = moments_end.map(|e| e as usize) else {
         return Err(corrupt(&format!("{} bytes for {entries} entries", data.len())));
-    }
-    let array = |k: usize| -> Vec<f64> {
-        data[28 + 8 * entries * k..28 + 8 * entries * (k + 1)]
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-            .collect()
     };
-    Ok(Moments { weight, count, mean: array(0), m2: array(1), m3: array(2), m4: array(3) })
+    let entries = entries as usize;
+    let array = |k: usize| -> Vec<f64> { (0..entries).map(|i| float(28 + 8 * (entries * k + i))).collect() };
+    let moments = Moments { weight, count, mean: array(0), m2: array(1), m3: array(2), m4: array(3) };
+    let mut values = Vec::new();
+    let mut at = moments_end;
+    if with_values {
+        let qois = word(at).map(u64::from_le_bytes).ok_or_else(|| corrupt("no QoI count"))?;
+        at += 8;
+        for _ in 0..qois {
+            let n = word(at).map(u64::from_le_bytes).ok_or_else(|| corrupt("a QoI without its length"))?;
+            at += 8;
+            let end = n.checked_mul(8).and_then(|b| b.checked_add(at as u64)).filter(|&e| e <= data.len() as u64);
+            let end = end.ok_or_else(|| corrupt("fewer QoI values than their length says"))? as usize;
+            values.push((at..end).step_by(8).map(float).collect());
+            at = end;
+        }
+    }
+    if at != data.len() {
+        return Err(corrupt(&format!("{} bytes left over", data.len() - at)));
+    }
+    Ok(Block { moments, values })
 }
 
 #[cfg(test)]
@@ -188,8 +217,8 @@ mod tests {
     }
 
     #[test]
-    fn moments_round_trip_bit_for_bit_and_refuse_a_truncated_blob() {
-        let m = Moments {
+    fn blocks_round_trip_bit_for_bit_and_refuse_a_truncated_blob() {
+        let moments = Moments {
             weight: 8192.0,
             count: 8192,
             mean: vec![1.5, -2.5e-300, f64::MIN_POSITIVE],
@@ -197,10 +226,19 @@ mod tests {
             m3: vec![-1e-20, 0.0, 7.0],
             m4: vec![9.0, 1e300, 2.0],
         };
-        let data = encode_moments(&m);
-        assert_eq!(decode_moments(&data).unwrap(), m);
-        assert!(matches!(decode_moments(&data[..data.len() - 8]), Err(StoreError::Corrupt(_))));
-        assert!(matches!(decode_moments(b"nope"), Err(StoreError::Corrupt(_))));
+        let block = Block { moments: moments.clone(), values: vec![vec![1e-6, -0.0, 3.5], vec![], vec![2.0]] };
+        let data = encode_block(&block);
+        assert_eq!(decode_block(&data).unwrap(), block);
+        for cut in [8, 16, data.len() - 8] {
+            assert!(matches!(decode_block(&data[..data.len() - cut]), Err(StoreError::Corrupt(_))), "cut {cut}");
+        }
+        assert!(matches!(decode_block(b"nope"), Err(StoreError::Corrupt(_))));
+        // A block stored before blocks carried values (moments alone, `GQM1`) reads back with none.
+        let mut old = b"GQM1".to_vec();
+        old.extend_from_slice(&data[4..28 + 32 * 3]);
+        assert_eq!(decode_block(&old).unwrap(), Block { moments, values: Vec::new() });
+        old.push(0);
+        assert!(matches!(decode_block(&old), Err(StoreError::Corrupt(_))));
     }
 
     #[test]

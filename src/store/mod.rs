@@ -19,7 +19,7 @@ use serde::Serialize;
 use uuid::Uuid;
 
 use crate::jobs::{JobResult, JobSpec};
-use crate::uq::statistics::Moments;
+use crate::uq::monte_carlo::Block;
 
 pub use postgres::PostgresStore;
 pub use sqlite::SqliteStore;
@@ -360,16 +360,17 @@ pub trait JobStore: Send + Sync + 'static {
     ) -> StoreFuture<'_, Option<BatchClaim>>;
     /// Renews a block's lease; `Lost` when the claim was overtaken or the job ended or was cancelled.
     fn heartbeat_batch(&self, key: BatchKey, attempt: u32, lease: std::time::Duration) -> StoreFuture<'_, Lease>;
-    /// Stores a block's moments and marks it done; false when fenced out or the job no longer runs.
-    fn complete_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> StoreFuture<'_, bool>;
+    /// Stores a block's moments and QoI values and marks it done; false when fenced out or the job no longer
+    /// runs.
+    fn complete_batch(&self, key: BatchKey, attempt: u32, block: &Block) -> StoreFuture<'_, bool>;
     /// Marks a block failed (its samples diverged); the job's worker fails the job with `error`.
     fn fail_batch(&self, key: BatchKey, attempt: u32, error: &str) -> StoreFuture<'_, bool>;
     /// Gives a block back without counting the attempt (its worker is stopping).
     fn release_batch(&self, key: BatchKey, attempt: u32) -> StoreFuture<'_, bool>;
     /// Where the blocks of one solver of a job stand.
     fn batch_summary(&self, job: Uuid, solver: u32) -> StoreFuture<'_, BatchSummary>;
-    /// The stored moments of a done block.
-    fn batch_moments(&self, key: BatchKey) -> StoreFuture<'_, Option<Moments>>;
+    /// The stored moments and QoI values of a done block.
+    fn batch_block(&self, key: BatchKey) -> StoreFuture<'_, Option<Block>>;
     /// Stores a new API token (`TokenExists` when its hash is taken).
     fn create_token(&self, token: NewToken) -> StoreFuture<'_, ()>;
     /// Every token, oldest first, revoked and expired ones too.

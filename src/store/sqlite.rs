@@ -17,7 +17,7 @@ use super::{
     NewJob, Reclaim, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
-use crate::uq::statistics::Moments;
+use crate::uq::monte_carlo::Block;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -432,10 +432,10 @@ impl SqliteStore {
         &self,
         key: BatchKey,
         attempt: u32,
-        outcome: Result<&Moments, &str>,
+        outcome: Result<&Block, &str>,
     ) -> Result<bool, StoreError> {
         let (status, data, error) = match outcome {
-            Ok(moments) => ("done", Some(codec::encode_moments(moments)), None),
+            Ok(block) => ("done", Some(codec::encode_block(block)), None),
             Err(error) => ("failed", None, Some(error)),
         };
         // Moments only while the job runs (nobody would fold them); a failure is kept, as it says why.
@@ -482,7 +482,7 @@ impl SqliteStore {
         Ok(super::summarize(&common::batch_rows::<Sqlite>(&rows)?, now_ms()))
     }
 
-    async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
+    async fn load_batch_block(&self, key: BatchKey) -> Result<Option<Block>, StoreError> {
         let data: Option<Option<Vec<u8>>> = sqlx::query_scalar(
             "SELECT moments FROM mc_batches WHERE job_id = ?1 AND solver = ?2 AND block = ?3 AND status = 'done'",
         )
@@ -491,7 +491,7 @@ impl SqliteStore {
         .bind(key.block as i64)
         .fetch_optional(&self.reader)
         .await?;
-        data.flatten().map(|d| codec::decode_moments(&d)).transpose()
+        data.flatten().map(|d| codec::decode_block(&d)).transpose()
     }
 
     async fn load_result(&self, id: Uuid) -> Result<Option<JobResult>, StoreError> {

@@ -12,7 +12,6 @@ use super::lease::{supervise, Supervised};
 use super::Pool;
 use crate::jobs::{run_block, BlockError, JobSpec, RunError, SampleBlocks};
 use crate::store::{BatchClaim, BatchKey, StoreError};
-use crate::uq::statistics::Moments;
 use crate::uq::{monte_carlo, Control};
 
 /// How often a running sample block renews its lease (and so learns that its job was cancelled).
@@ -20,7 +19,7 @@ const BLOCK_BEAT: Duration = Duration::from_secs(1);
 /// How often a split solver's worker looks at its blocks while other workers run the last ones.
 const BLOCKS_POLL: Duration = Duration::from_millis(100);
 
-/// Runs one claimed sample block and stores its moments (or why it failed), fenced on the block's attempt.
+/// Runs one claimed sample block and stores its moments and QoI values (or why it failed), fenced on the block's attempt.
 /// `job_cancel` is the flag of the job's own worker when it runs the block itself, so a cancel stops it at
 /// once rather than at the next heartbeat.
 pub(super) async fn run_batch(pool: &Arc<Pool>, batch: BatchClaim, job_cancel: Option<Arc<AtomicBool>>) {
@@ -53,7 +52,7 @@ pub(super) async fn run_batch(pool: &Arc<Pool>, batch: BatchClaim, job_cancel: O
     };
     let store = &pool.store;
     let written = match outcome {
-        Ok(Ok(moments)) => store.complete_batch(key, attempt, &moments).await,
+        Ok(Ok(block)) => store.complete_batch(key, attempt, &block).await,
         Ok(Err(RunError::Cancelled)) => store.release_batch(key, attempt).await,
         Ok(Err(e)) => store.fail_batch(key, attempt, &e.to_string()).await,
         Err(join) => {
@@ -103,7 +102,7 @@ impl StoreBlocks {
 }
 
 impl SampleBlocks for StoreBlocks {
-    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError> {
+    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<monte_carlo::Block, BlockError> {
         let (store, job) = (&self.pool.store, self.job);
         let label = self.spec.solvers.get(solver).map_or("mc", |s| s.label());
         let unavailable =
@@ -143,15 +142,15 @@ impl SampleBlocks for StoreBlocks {
                 }
             }
         }
-        // As `monte_carlo::fold_blocks`, one block in memory at a time: merging into an empty total takes the
-        // first block as it is, so the start needs no size.
-        let mut total = Moments::empty(0);
+        // As `monte_carlo::Block::fold`, one block's moments in memory at a time (the QoI values, one number per
+        // sample and QoI, are kept for the distributions).
+        let mut total = monte_carlo::Block::fold([]);
         for block in 0..blocks {
             let key = BatchKey { job, solver, block };
-            let moments = self.handle.block_on(store.batch_moments(key)).map_err(unavailable)?.ok_or_else(|| {
+            let stored = self.handle.block_on(store.batch_block(key)).map_err(unavailable)?.ok_or_else(|| {
                 BlockError::Failed(format!("solver {label}: sample block {block} lost its stored moments"))
             })?;
-            total.merge(&moments);
+            total.merge(&stored);
         }
         Ok(total)
     }

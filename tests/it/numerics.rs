@@ -233,6 +233,49 @@ fn monte_carlo_blocks_folded_in_order_equal_one_run_bit_for_bit() {
     assert!(block_moments(&problem, samples, 3, 99, &Unattended).is_err());
 }
 
+/// A split run with QoIs: each block hands back its samples' QoI values with its moments, and the blocks
+/// folded in block order give `solve_with`'s moments, distributions and contact warning bit for bit.
+#[test]
+fn monte_carlo_blocks_with_quantities_fold_to_one_run_bit_for_bit() {
+    use gearuq::uq::monte_carlo::{block_with, blocks, moments_with, output_with, Block, BLOCK_SAMPLES};
+    use gearuq::uq::qoi::{Output, Qoi, Quantity, Request, Statistic, Wanted, Window};
+    let base = ParameterSet::guerine2015();
+    let sched = schedule(&base, TimeGrid { mesh_periods: 5, steps_per_period: 20 });
+    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let inputs = [Distribution::Normal { mean: 1.0, std: 0.05 }];
+    let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[0, 6] };
+    let window = Window::default_for(5, 20);
+    let rms = Quantity::Statistic { output: Output::Dte, statistic: Statistic::Rms };
+    let request = Request {
+        outputs: vec![Output::MeshForce],
+        quantities: vec![
+            Wanted { qoi: Qoi { quantity: rms, window }, thresholds: vec![] },
+            Wanted { qoi: Qoi { quantity: Quantity::DynamicFactor, window }, thresholds: vec![1.5, 2.0] },
+        ],
+        contact_window: Some(window),
+        ..Request::default()
+    };
+    let samples = 2 * BLOCK_SAMPLES + 700;
+    assert_eq!(blocks(samples), 3);
+    let (one, values) = moments_with(&problem, &request, samples, 4, &Unattended).unwrap();
+    let parts: Vec<Block> =
+        (0..3).map(|b| block_with(&problem, &request, samples, b, 4, &Unattended).unwrap()).collect();
+    // One value per sample and wanted QoI, never more: the contact check's stay behind.
+    assert_eq!(parts.iter().map(|b| b.values.len()).collect::<Vec<_>>(), vec![2, 2, 2]);
+    assert_eq!(parts[2].values[0].len(), 700);
+    let folded = Block::fold(&parts);
+    assert_eq!(folded.moments, one);
+    assert_eq!(folded.values[..], values[..2]);
+    let solved =
+        gearuq::uq::solve_with(&problem, &Method::MonteCarlo { samples, seed: 4 }, &request, &Unattended).unwrap();
+    let split = output_with(&problem, &request, &folded.moments, Some(&folded.values));
+    assert_eq!(split.quantities, solved.quantities);
+    assert_eq!(split.quantities.len(), 2);
+    assert_eq!(split.warnings, solved.warnings);
+    assert!(split.warnings.iter().any(|w| w.starts_with("contact loss")), "{:?}", split.warnings);
+    assert_eq!(split.contact_probability, solved.contact_probability);
+}
+
 fn gear_problem_parts(periods: u32, std: f64) -> (GearModel, Vec<Distribution>, Schedule) {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: periods, steps_per_period: 100 });

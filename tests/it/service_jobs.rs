@@ -434,19 +434,37 @@ async fn split_monte_carlo_equals_gearuq_run_bit_for_bit() {
         "time": { "mesh_periods": 4, "steps_per_period": 40 },
         "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
         "solvers": [ { "method": "pc", "order": 3 }, { "method": "mc", "samples": samples, "seed": 11 } ],
-        "outputs": ["x1", "theta12"]
+        "outputs": ["x1", "theta12", "dte"],
+        // Every block hands back its samples' QoI values with its moments.
+        "quantities": [
+            { "output": "dte", "statistic": "rms" },
+            { "output": "dynamic_factor", "thresholds": [1.5] },
+            { "output": "mesh_force", "statistic": "max_abs", "window": { "from_period": 1, "to_period": 4 } }
+        ],
+        "probabilities": [0.05, 0.5, 0.95]
     });
     let id = server.submit_ok(&spec).await;
     let done = server.wait_for(&id, &["succeeded", "failed"], Duration::from_secs(120)).await;
     assert_eq!(done["status"], "succeeded", "{done}");
     let (_, result) = server.get_json(&format!("/v1/jobs/{id}/result")).await;
     assert_eq!(result["solvers"][1]["samples"], samples);
+    let mc = &result["solvers"][1];
+    assert_eq!(mc["quantities"]["rms(dte)"]["draws"], samples, "{}", mc["quantities"]);
+    assert_eq!(mc["quantities"]["dynamic_factor"]["exceedance"].as_array().unwrap().len(), 1);
 
     let cli = run_cli(&spec, dir.path());
     for (a, b) in result["solvers"].as_array().unwrap().iter().zip(cli["solvers"].as_array().unwrap()) {
         // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
         assert_eq!(a["series"], b["series"], "solver {}", a["label"]);
+        assert_eq!(a["quantities"], b["quantities"], "solver {}", a["label"]);
+        // The contact-loss warning (the nominal gear loses contact) is the same too.
+        assert_eq!(a["warnings"], b["warnings"], "solver {}", a["label"]);
     }
+    assert!(
+        mc["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().starts_with("contact loss")),
+        "{}",
+        mc["warnings"]
+    );
 
     // Three blocks, each run once and done; their moments freed once the job ended.
     let rows = block_rows(&crate::common::database_url(&db), &id).await;

@@ -93,7 +93,8 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
         "time": { "mesh_periods": 20, "steps_per_period": 50 },
         "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
         "solvers": [ { "method": "mc", "samples": 100000, "seed": 2015 } ],
-        "outputs": ["x1", "y2", "theta12"]
+        "outputs": ["x1", "y2", "theta12"],
+        "quantities": [ { "output": "dte", "statistic": "rms" }, { "output": "dynamic_factor", "thresholds": [1.2] } ]
     });
     let r = client.post(format!("{}/v1/jobs", fleet.base)).json(&split_spec).send().await.unwrap();
     assert_eq!(r.status(), 202);
@@ -165,6 +166,10 @@ async fn three_workers_one_killed_every_job_succeeds_once() {
     assert_eq!(result["solvers"][0]["samples"], 100000);
     // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
     assert_eq!(result["solvers"][0]["series"], one["solvers"][0]["series"]);
+    // The blocks' QoI values, concatenated in block order, give the same distributions and warnings.
+    assert_eq!(result["solvers"][0]["quantities"], one["solvers"][0]["quantities"]);
+    assert_eq!(result["solvers"][0]["quantities"]["rms(dte)"]["draws"], 100000);
+    assert_eq!(result["solvers"][0]["warnings"], one["solvers"][0]["warnings"]);
 }
 
 /// Throughput of the same 120 jobs with 1, 2 and 3 worker processes (one job at a time each). Run with

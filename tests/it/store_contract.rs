@@ -142,15 +142,17 @@ async fn concurrent_claims_take_each_job_once() {
     assert_eq!(claimed, ids, "every job claimed once, none twice");
 }
 
-fn block_moments(tag: f64) -> gearuq::uq::statistics::Moments {
-    gearuq::uq::statistics::Moments {
+/// A block's output tagged by `tag`: its moments and two QoIs' values (what a split run with quantities keeps).
+fn block_moments(tag: f64) -> gearuq::uq::monte_carlo::Block {
+    let moments = gearuq::uq::statistics::Moments {
         weight: 8192.0,
         count: 8192,
         mean: vec![tag, -tag],
         m2: vec![1.0, 2.0],
         m3: vec![0.5, -0.5],
         m4: vec![3.0, 4.0],
-    }
+    };
+    gearuq::uq::monte_carlo::Block { moments, values: vec![vec![tag, 1e-7, -0.0], vec![2.0 * tag, 3.0, 4.0]] }
 }
 
 #[tokio::test]
@@ -183,9 +185,9 @@ async fn sample_blocks_are_planned_by_the_job_attempt_claimed_in_order_and_fence
     assert!(!store.complete_batch(b0.key, 1, &block_moments(9.0)).await.unwrap());
     assert_eq!(store.heartbeat_batch(b0.key, 2, LONG).await.unwrap(), Lease::Held);
     assert!(store.complete_batch(b0.key, 2, &block_moments(1.0)).await.unwrap());
-    assert_eq!(store.batch_moments(b0.key).await.unwrap().unwrap(), block_moments(1.0));
+    assert_eq!(store.batch_block(b0.key).await.unwrap().unwrap(), block_moments(1.0));
     // A block not done has no moments to read.
-    assert!(store.batch_moments(b1.key).await.unwrap().is_none());
+    assert!(store.batch_block(b1.key).await.unwrap().is_none());
 
     // A stopping worker gives its block back without spending the attempt.
     assert!(store.release_batch(b1.key, 1).await.unwrap());
@@ -199,7 +201,7 @@ async fn sample_blocks_are_planned_by_the_job_attempt_claimed_in_order_and_fence
 
     // The job ends: its blocks' moments are freed.
     assert!(store.complete(id, job.attempt, &tiny_result(id)).await.unwrap());
-    assert!(store.batch_moments(b0.key).await.unwrap().is_none());
+    assert!(store.batch_block(b0.key).await.unwrap().is_none());
 }
 
 #[tokio::test]
@@ -272,7 +274,7 @@ async fn deleting_a_job_removes_it_with_its_result_and_blocks_and_fences_out_its
     assert!(!store.complete_batch(block.key, block.attempt, &block_moments(1.0)).await.unwrap());
     assert_eq!(store.batch_summary(running, 0).await.unwrap().total, 0, "its blocks are gone");
     assert!(store.claim_batch("b", LONG, None).await.unwrap().is_none());
-    assert!(store.batch_moments(BatchKey { job: running, solver: 0, block: 0 }).await.unwrap().is_none());
+    assert!(store.batch_block(BatchKey { job: running, solver: 0, block: 0 }).await.unwrap().is_none());
 
     // A succeeded job: its result goes with it.
     let done = submit_one(&store, 100).await.unwrap();

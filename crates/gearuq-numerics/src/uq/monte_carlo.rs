@@ -193,7 +193,7 @@ pub fn block_moments(
 }
 
 /// [`block_moments`] with `request`'s derived outputs and contact check appended, as [`moments_with`]
-/// appends them (the QoIs' values stay behind: a split run gives no QoI distributions).
+/// appends them.
 pub fn block_moments_with(
     problem: &Problem,
     request: &Request,
@@ -202,6 +202,53 @@ pub fn block_moments_with(
     seed: u64,
     control: &dyn Control,
 ) -> Result<Moments, SolveError> {
+    Ok(block_with(problem, request, samples, block, seed, control)?.moments)
+}
+
+/// What one block of a split run hands back: its moments ([`block_moments_with`]) and the values of each of
+/// the request's wanted QoIs ([`Request::quantities`]), one per sample in sample order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Block {
+    /// The block's moments, laid out as [`moments_with`] makes them.
+    pub moments: Moments,
+    /// `values[k][i]`: wanted QoI k of the block's sample i.
+    pub values: Vec<Vec<f64>>,
+}
+
+impl Block {
+    /// Folds blocks in the order given into the run's moments and QoI values: with every block of a run in
+    /// index order, they equal [`moments_with`]'s bit for bit (its values cut to the wanted QoIs).
+    pub fn fold<'a>(blocks: impl IntoIterator<Item = &'a Block>) -> Block {
+        let mut total = Block { moments: Moments::empty(0), values: Vec::new() };
+        for block in blocks {
+            total.merge(block);
+        }
+        total
+    }
+
+    /// Appends the next block: its moments merged, its values after these.
+    pub fn merge(&mut self, next: &Block) {
+        // Merging into an empty total takes the first block as it is, so the start needs no size.
+        self.moments.merge(&next.moments);
+        if self.values.len() < next.values.len() {
+            self.values.resize(next.values.len(), Vec::new());
+        }
+        for (all, v) in self.values.iter_mut().zip(&next.values) {
+            all.extend_from_slice(v);
+        }
+    }
+}
+
+/// Block `block` of a run of `samples` with `request`: its moments and its samples' values of the wanted QoIs
+/// (bounded by [`BLOCK_SAMPLES`] per QoI). Fails with the block's diverged samples (their indices are the run's).
+pub fn block_with(
+    problem: &Problem,
+    request: &Request,
+    samples: u64,
+    block: u64,
+    seed: u64,
+    control: &dyn Control,
+) -> Result<Block, SolveError> {
     let (first, end) = block_range(samples, block);
     if first >= end {
         return Err(SolveError::Invalid(format!("block {block} is past the run's {samples} samples")));
@@ -214,7 +261,10 @@ pub fn block_moments_with(
             format!("{}; samples {first} to {}", describe_failures(problem, &failures, end - first, "sample"), end - 1);
         return Err(SolveError::Diverged(what));
     }
-    Ok(chunk.moments)
+    // The contact check's values stay behind: the block's moments carry its indicator.
+    let mut values = chunk.values;
+    values.truncate(request.quantities.len());
+    Ok(Block { moments: chunk.moments, values })
 }
 
 /// Folds block moments in the order given, as one run does: with every block of a run in index order, the
@@ -299,7 +349,8 @@ pub fn output(problem: &Problem, moments: &Moments) -> SolverOutput {
 }
 
 /// The Monte Carlo output of merged moments laid out as [`moments_with`] makes them for `request`, with
-/// the QoI distributions when the tracked QoIs' values are given (a run split into blocks has none).
+/// the QoI distributions when the wanted QoIs' values are given (in sample order: [`moments_with`]'s, or the
+/// blocks' of a split run, [`Block::fold`]).
 pub fn output_with(
     problem: &Problem,
     request: &Request,
