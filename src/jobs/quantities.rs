@@ -80,5 +80,6 @@ fn result(s: Summary) -> QuantityResult {
         }
         .to_string(),
         draws: s.draws,
+        error_estimate: s.error_estimate,
     }
 }

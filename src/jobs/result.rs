@@ -110,6 +110,10 @@ pub struct QuantityResult {
     pub from: String,
     /// Samples or draws the distribution was taken from.
     pub draws: u64,
+    /// The method's bound on the relative error of `mean` and `std` (the larger; adaptive only, whose
+    /// tolerance governs it). The mean's error is relative to the larger of `|mean|` and `std`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_estimate: Option<f64>,
 }
 
 /// A density histogram: 40 equal bins from the smallest to the largest value, the last bin closed.
@@ -138,6 +142,7 @@ impl QuantityResult {
     fn numbers(&self) -> impl Iterator<Item = f64> + '_ {
         [self.mean, self.std]
             .into_iter()
+            .chain(self.error_estimate)
             .chain(self.quantiles.values().copied())
             .chain(self.quantiles_ci95.iter().flat_map(|m| m.values().flatten().copied()))
             .chain(self.histogram.edges.iter().chain(&self.histogram.density).copied())

@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 
 use super::evaluate::Leaf;
+use super::qoi_error::{assess_qois, qoi_indicator, QoiAssessment, QoiSums};
 use super::{germ_range, Context, TAIL_FACTOR, TRUNCATION};
 use crate::uq::basis::Family;
 
@@ -22,6 +23,8 @@ pub(super) struct Global {
     /// Largest |d| met at a node of the outer band so far.
     /// The peak deviation at outer nodes, per column group.
     peak: Vec<f64>,
+    /// The wanted QoIs' sums.
+    qoi: QoiSums,
 }
 
 impl Global {
@@ -47,11 +50,13 @@ impl Global {
             excluded: 0.0,
             bounds: ctx.bounds.clone(),
             peak: vec![0.0; ctx.bounds.len()],
+            qoi: QoiSums::new(ctx.request.quantities.len()),
         }
     }
 
     /// Adds a new leaf's weighted moments to the sums and its outer-band deviation to the peak.
     pub(super) fn add(&mut self, leaf: &Leaf) {
+        self.qoi.add(&leaf.qoi, leaf.probability, 1.0);
         for (p, l) in self.peak.iter_mut().zip(&leaf.peak) {
             *p = p.max(*l);
         }
@@ -63,6 +68,7 @@ impl Global {
 
     /// Takes a leaf that is being split out of the sums (its outer-band deviation stays in the peak).
     pub(super) fn remove(&mut self, leaf: &Leaf) {
+        self.qoi.add(&leaf.qoi, leaf.probability, -1.0);
         for e in 0..self.s1.len() {
             self.s1[e] -= leaf.probability * leaf.k1[e] as f64;
             self.s2[e] -= leaf.probability * leaf.k2[e] as f64;
@@ -90,6 +96,8 @@ pub(super) struct Assessment {
     std_norm: Vec<f64>,
     /// The part of the estimate no refinement can reduce (the unresolved mass alone).
     pub(super) floor: f64,
+    /// The wanted QoIs' part: their moments' error estimates (in `estimate` and `floor` too).
+    pub(super) qoi: QoiAssessment,
 }
 
 /// The statistics of the global sums and the error bound, the unresolved mass included.
@@ -148,8 +156,11 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
             0.0
         }
     };
-    let estimate = (0..outputs).map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(0.0, f64::max);
-    let floor = (0..outputs).map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(0.0, f64::max);
+    let qoi =
+        assess_qois(ctx, &global.qoi, leaves.iter().map(|l| (l.probability, &l.qoi)), (global.tail, global.excluded));
+    let estimate =
+        (0..outputs).map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(qoi.estimate, f64::max);
+    let floor = (0..outputs).map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(qoi.floor, f64::max);
     Assessment {
         mean,
         std,
@@ -158,11 +169,19 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
         mean_norm: mean2.iter().map(|x| x.sqrt()).collect(),
         std_norm: std2.iter().map(|x| x.sqrt()).collect(),
         floor,
+        qoi,
     }
 }
 
-/// A leaf's share of the bound: the larger of its mean and std parts, over the outputs (relative L2).
-pub(super) fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64 {
+/// A leaf's share of the bound, the series' and the QoIs' (the larger), and whether the QoIs' is the larger.
+pub(super) fn indicators(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> (f64, bool) {
+    let series = indicator(ctx, global, a, leaf);
+    let qoi = qoi_indicator(&a.qoi, &leaf.qoi, leaf.probability);
+    (series.max(qoi), qoi > series)
+}
+
+/// A leaf's share of the series' bound: the larger of its mean and std parts, over the outputs (relative L2).
+fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64 {
     let outputs = ctx.columns;
     let mut m = vec![0.0; outputs];
     let mut s = vec![0.0; outputs];

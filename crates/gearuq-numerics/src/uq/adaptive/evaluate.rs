@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::qoi_error::LeafQoi;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::trajectory::trajectory;
 use crate::dynamics::{DynamicsError, LinearSystem};
@@ -34,6 +35,10 @@ pub(super) struct Leaf {
     pub(super) peak: Vec<f64>,
     /// The tracked QoIs' values at every node, node-major (empty when none are tracked).
     pub(super) qoi_values: Vec<f64>,
+    /// The wanted QoIs' moments and Gauss-Kronrod differences.
+    pub(super) qoi: LeafQoi,
+    /// Whether the QoIs' share of the indicator is the larger (then they choose the split direction).
+    pub(super) split_by_qoi: bool,
 }
 
 /// An element that could not be used: a node diverged.
@@ -91,18 +96,17 @@ impl Context<'_> {
                 Ok(a)
             })
             .unwrap_or_else(|| Ok(fresh()))?;
-        Ok(acc.finish(germ, probability))
+        let mut evaluated = acc.finish(germ, probability);
+        if let Evaluated::Leaf(leaf) = &mut evaluated {
+            leaf.qoi = self.leaf_qoi(&rules, &leaf.qoi_values);
+        }
+        Ok(evaluated)
     }
 
     /// Runs node `index` of the box's tensor rule and adds its weighted deviations into `acc` (or its failure).
     fn run_node(&self, rules: &[IntervalRule], index: usize, acc: &mut Acc) {
-        let inputs = self.problem.inputs;
         let (xi, wk, gk) = node(rules, index);
-        let outer = xi.iter().zip(inputs).any(|(&x, d)| match d.family() {
-            Family::Hermite => x.abs() >= TRUNCATION - 2.0,
-            Family::Laguerre { .. } => x >= germ_at_normal_score(d, TRUNCATION - 2.0),
-            Family::Legendre | Family::Jacobi { .. } => false,
-        });
+        let outer = self.outer(&xi);
         let values = self.problem.values_at(&xi);
         acc.runs += 1;
         let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
@@ -121,6 +125,16 @@ impl Context<'_> {
 }
 
 impl Context<'_> {
+    /// Whether the germ point `xi` is in the outer band of a Gaussian (or Laguerre) germ, whose deviations
+    /// bound the tail beyond the truncation.
+    pub(super) fn outer(&self, xi: &[f64]) -> bool {
+        xi.iter().zip(self.problem.inputs).any(|(&x, d)| match d.family() {
+            Family::Hermite => x.abs() >= TRUNCATION - 2.0,
+            Family::Laguerre { .. } => x >= germ_at_normal_score(d, TRUNCATION - 2.0),
+            Family::Legendre | Family::Jacobi { .. } => false,
+        })
+    }
+
     /// A node's run when derived outputs or QoIs are asked: the whole state is recorded, the assessed columns
     /// (the chosen coordinates, then the derived outputs) are copied out of it, and the node's QoIs are kept.
     fn run_tracked(&self, sys: &LinearSystem, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
@@ -292,6 +306,8 @@ impl Acc {
             per_germ,
             indicator: 0.0,
             peak: self.peak,
+            qoi: LeafQoi::default(),
+            split_by_qoi: false,
         })
     }
 }

@@ -37,19 +37,20 @@
 
 mod assess;
 mod evaluate;
+mod qoi_error;
 mod quantities;
 mod refine;
 mod report;
 
 use rayon::prelude::*;
 
-use super::qoi::{Output, Qoi, Request};
+use super::qoi::{evaluate_at, Mesh, Output, Qoi, Quantity, Request, Statistic};
 use super::quadrature::KRONROD_NODES;
 use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
 use crate::dynamics::batch::StepPlan;
 use crate::dynamics::DIVERGENCE_FACTOR;
-use assess::{assess, indicator, Global};
+use assess::{assess, indicators, Global};
 use refine::{initial_boxes, initial_cuts, Partition};
 
 /// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
@@ -136,6 +137,12 @@ struct Context<'a> {
     request: Request,
     /// The QoIs each node evaluates ([`Request::tracked_qois`]).
     qois: Vec<Qoi>,
+    /// The wanted QoIs' values at the nominal inputs: the reference their moments are taken about.
+    qoi_reference: Vec<f64>,
+    /// Their scales (the nominal value's size, 1 where it is zero), to compare QoIs of other units.
+    qoi_scale: Vec<f64>,
+    /// Their divergence bounds, in their units: what an excluded box's mass is charged.
+    qoi_bounds: Vec<f64>,
     /// The divergence bound of each column group: the coordinates share `bound`, each derived column has its
     /// own, in its units (see [`Context::group`]).
     bounds: Vec<f64>,
@@ -183,8 +190,18 @@ impl<'a> Context<'a> {
                 }
             })
             .collect();
+        let wanted: Vec<Qoi> = request.quantities.iter().map(|w| w.qoi).collect();
+        let qoi_reference = evaluate_at(problem.system, &values, problem.schedule, &wanted)
+            .ok()
+            .filter(|v| v.iter().all(|x| x.is_finite()))
+            .unwrap_or_else(|| vec![0.0; wanted.len()]);
+        let qoi_scale = qoi_reference.iter().map(|x| if *x != 0.0 { x.abs() } else { 1.0 }).collect();
+        let qoi_bounds = wanted.iter().map(|q| qoi_bound(q, bound, mesh.as_ref())).collect();
         Ok(Context {
             problem,
+            qoi_reference,
+            qoi_scale,
+            qoi_bounds,
             settings,
             plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
             reference,
@@ -215,6 +232,30 @@ impl<'a> Context<'a> {
     fn negligible(&self, p: f64) -> bool {
         let b = self.bound / self.nominal_rms;
         p * b < 0.01 * self.settings.tolerance && p.sqrt() * b < 0.01 * self.settings.tolerance
+    }
+}
+
+/// A QoI's divergence bound: the coordinates' bound `bound` carried through its output (the line of action, the
+/// stiffness, the static force), twice for a peak-to-peak; 1 for the contact-loss share.
+fn qoi_bound(qoi: &Qoi, bound: f64, mesh: Option<&Mesh>) -> f64 {
+    let line = mesh.map_or(1.0, |m| m.line.iter().map(|l| l.abs()).sum::<f64>());
+    let k = mesh.map_or(1.0, |m| m.stiffness.iter().fold(0.0_f64, |a, &b| a.max(b.abs())));
+    let force = bound * line * k + mesh.map_or(0.0, |m| m.static_force.abs());
+    match qoi.quantity {
+        Quantity::ContactLoss => 1.0,
+        Quantity::DynamicFactor => force / mesh.map_or(1.0, |m| m.static_force.abs().max(f64::MIN_POSITIVE)),
+        Quantity::Statistic { output, statistic } => {
+            let b = match output {
+                Output::Coordinate(_) => bound,
+                Output::Dte => bound * line,
+                Output::MeshForce => force,
+            };
+            if statistic == Statistic::PeakToPeak {
+                2.0 * b
+            } else {
+                b
+            }
+        }
     }
 }
 
@@ -289,7 +330,9 @@ pub fn solve_with(
             return Err(report::divergence(&ctx, fatal));
         }
         let a = assess(&ctx, &global, &partition.leaves);
-        partition.leaves.par_iter_mut().for_each(|leaf| leaf.indicator = indicator(&ctx, &global, &a, leaf));
+        partition.leaves.par_iter_mut().for_each(|leaf| {
+            (leaf.indicator, leaf.split_by_qoi) = indicators(&ctx, &global, &a, leaf);
+        });
         let first = *first_estimate.get_or_insert(a.estimate.max(settings.tolerance * 1.0001));
         control.report(progress(first, a.estimate, partition.runs, settings));
         if a.estimate <= settings.tolerance {
@@ -311,6 +354,7 @@ pub fn solve_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::uq::quadrature::kronrod_interval;
 
     #[test]
     fn gear_short_grid_meets_the_tolerance_against_a_composite_reference() {
@@ -330,5 +374,73 @@ mod tests {
         let error = crate::uq::relative_l2(&out.series, &finer);
         let estimate = out.error_estimate.unwrap();
         assert!(estimate <= 1e-3 && error <= estimate, "error {error}, estimate {estimate}");
+    }
+
+    /// The QoIs' moments, by a germ rule: `nodes` with their `weights` (normalised here).
+    fn qoi_moments(problem: &Problem, qoi: &Qoi, nodes: &[(Vec<f64>, f64)]) -> (f64, f64) {
+        let values: Vec<(f64, f64)> = nodes
+            .par_iter()
+            .map(|(xi, w)| {
+                let v = crate::uq::qoi::evaluate_at(problem.system, &problem.values_at(xi), problem.schedule, &[*qoi]);
+                (v.unwrap()[0], *w)
+            })
+            .collect();
+        let total: f64 = values.iter().map(|v| v.1).sum();
+        let mean = values.iter().map(|(v, w)| v * w).sum::<f64>() / total;
+        let var = values.iter().map(|(v, w)| w * (v - mean) * (v - mean)).sum::<f64>() / total;
+        (mean, var.sqrt())
+    }
+
+    #[test]
+    fn the_tolerance_governs_a_qois_moments_beyond_what_the_coordinates_need() {
+        use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
+        use crate::uq::qoi::{Quantity, Statistic, Wanted, Window};
+        let base = ParameterSet::guerine2015();
+        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
+        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        // No coordinate series: their bound alone is met by the initial partition, which leaves the QoI's
+        // moments off by about 1e-4.
+        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[] };
+        let window = Window::default_for(10, 100);
+        let quantity = Quantity::Statistic { output: Output::MeshForce, statistic: Statistic::MaxAbs };
+        let qoi = Qoi { quantity, window };
+        let request =
+            Request { quantities: vec![Wanted { qoi, thresholds: vec![] }], draws: 100, ..Request::default() };
+        let settings = Settings { tolerance: 3e-5, max_runs: 20_000 };
+        // The truth: a composite Gauss rule, checked against one twice as fine.
+        let composite = |elements: usize| -> Vec<(Vec<f64>, f64)> {
+            let rule = crate::uq::reference::composite(&inputs[0], 8.0, elements, 8);
+            rule.nodes.into_iter().zip(rule.weights).collect()
+        };
+        let truth = qoi_moments(&problem, &qoi, &composite(800));
+        let coarser = qoi_moments(&problem, &qoi, &composite(400));
+        let relative = |(m, s): (f64, f64)| -> f64 {
+            ((m - truth.0).abs() / truth.0.abs().max(truth.1)).max((s - truth.1).abs() / truth.1)
+        };
+        assert!(relative(coarser) < 3e-6, "the reference is not converged: {truth:?} vs {coarser:?}");
+        // Refined for the coordinates alone, the partition leaves the QoI's moments off by more than the tolerance.
+        let plain = solve(&problem, settings, &crate::uq::Unattended).unwrap();
+        let Some(crate::uq::Details::Adaptive(details)) = &plain.details else { panic!("adaptive details") };
+        let mut nodes = Vec::new();
+        for e in details.elements.iter().filter(|e| !e.excluded) {
+            let rules: Vec<_> = e.germ.iter().zip(&inputs).map(|(&(a, b), d)| kronrod_interval(d, a, b)).collect();
+            nodes.extend((0..NODES).map(|i| {
+                let (xi, w, _) = evaluate::node(&rules, i);
+                (xi, e.probability * w)
+            }));
+        }
+        let coordinates_only = relative(qoi_moments(&problem, &qoi, &nodes));
+        eprintln!("coordinates only: QoI error {coordinates_only:.2e} after {} runs", plain.runs);
+        assert!(coordinates_only > settings.tolerance, "the QoI needed no more refinement: {coordinates_only}");
+        // With the QoI asked for, refinement goes on until its moments are within the tolerance, as estimated.
+        let out = solve_with(&problem, &request, settings, &crate::uq::Unattended).unwrap();
+        let s = &out.quantities[0];
+        let estimate = s.error_estimate.expect("the adaptive solver estimates a QoI's error");
+        let error = relative((s.mean, s.std));
+        assert!(out.runs > plain.runs, "{} runs, {} for the coordinates", out.runs, plain.runs);
+        assert!(estimate <= settings.tolerance && error <= estimate, "error {error}, estimate {estimate}");
+        assert!(out.error_estimate.unwrap() >= estimate);
+        eprintln!("coordinates only: {coordinates_only:.2e} ({} runs); with the QoI: error {error:.2e}, estimate {estimate:.2e} ({} runs)", plain.runs, out.runs);
     }
 }

@@ -8,8 +8,9 @@ use super::{Context, NODES};
 use crate::uq::qoi::{draw_germs, rule_moments, rule_probability, surrogate_summaries, Summary, TensorInterpolant};
 use crate::uq::quadrature::kronrod_interval;
 
-/// The wanted QoIs' summaries and the contact probability, from the leaves' node values.
-pub(super) fn summaries(ctx: &Context, leaves: &[Leaf]) -> (Vec<Summary>, Option<f64>) {
+/// The wanted QoIs' summaries (each with its moments' error estimate, `errors[k]`) and the contact probability,
+/// from the leaves' node values.
+pub(super) fn summaries(ctx: &Context, leaves: &[Leaf], errors: &[f64]) -> (Vec<Summary>, Option<f64>) {
     let tracked = ctx.qois.len();
     if tracked == 0 || leaves.iter().any(|l| l.qoi_values.is_empty()) {
         return (Vec::new(), None);
@@ -48,5 +49,11 @@ pub(super) fn summaries(ctx: &Context, leaves: &[Leaf]) -> (Vec<Summary>, Option
         })
         .collect();
     let draws: Vec<Vec<f64>> = (0..wanted).map(|k| drawn.iter().flatten().map(|v| v[k]).collect()).collect();
-    (surrogate_summaries(&ctx.request, &moments, &draws), contact)
+    let mut summaries = surrogate_summaries(&ctx.request, &moments, &draws);
+    if summaries.len() == errors.len() {
+        for (s, &e) in summaries.iter_mut().zip(errors) {
+            s.error_estimate = Some(e);
+        }
+    }
+    (summaries, contact)
 }

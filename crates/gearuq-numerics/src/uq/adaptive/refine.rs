@@ -80,6 +80,12 @@ fn widest_germ(germ: &GermBox) -> usize {
 /// The germ along which a leaf is bisected: the one with the largest Gauss-Kronrod difference, mean and
 /// second-moment parts together (the latter scaled by the nominal RMS).
 fn split_germ(leaf: &Leaf, nominal_rms: f64) -> usize {
+    if leaf.split_by_qoi && !leaf.qoi.per_germ.is_empty() {
+        // The QoIs dominate the leaf's share: split where their Gauss-Kronrod difference is largest.
+        return (0..leaf.qoi.per_germ.len())
+            .max_by(|&x, &y| leaf.qoi.per_germ[x].total_cmp(&leaf.qoi.per_germ[y]))
+            .unwrap_or(0);
+    }
     (0..leaf.per_germ.len())
         .max_by(|&x, &y| {
             let (ax, ay) = (leaf.per_germ[x], leaf.per_germ[y]);

@@ -60,7 +60,8 @@ pub(super) fn output(
         |i: usize| Series { mean: pick(&assessment.mean, i), std: pick(&assessment.std, i), ..Series::default() };
     let series = (0..outputs).map(column).collect();
     let derived = (outputs..columns).map(column).collect();
-    let (quantities, contact_probability) = super::quantities::summaries(ctx, &partition.leaves);
+    let (quantities, contact_probability) =
+        super::quantities::summaries(ctx, &partition.leaves, &assessment.qoi.errors);
     let to_parameter = |g: &GermBox| -> Vec<(f64, f64)> {
         g.iter().zip(problem.inputs).map(|(&(a, b), d)| (d.from_germ(a), d.from_germ(b))).collect()
     };

@@ -122,4 +122,7 @@ pub struct Summary {
     pub from: Source,
     /// How many samples or draws the distribution was taken from.
     pub draws: u64,
+    /// The method's estimate of the relative error of `mean` and `std` (the larger), where it has one (the
+    /// adaptive solver, whose tolerance governs it).
+    pub error_estimate: Option<f64>,
 }

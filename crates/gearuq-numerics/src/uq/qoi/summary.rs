@@ -106,5 +106,6 @@ pub fn summarize(
             }
         })
         .collect();
-    Summary { mean, std, quantiles, histogram: histogram(&sorted), exceedance, from, draws: values.len() as u64 }
+    let draws = values.len() as u64;
+    Summary { mean, std, quantiles, histogram: histogram(&sorted), exceedance, from, draws, error_estimate: None }
 }
