@@ -47,6 +47,22 @@ struct Row {
     threads: usize,
 }
 
+/// The best wall time of `repeat` (at least one) runs of `solve` in `pool`, and the last run's output.
+fn best_of<T>(repeat: usize, pool: &rayon::ThreadPool, solve: impl Fn() -> T + Send + Sync) -> (f64, T)
+where
+    T: Send,
+{
+    let mut best = f64::INFINITY;
+    let mut output = None;
+    for _ in 0..repeat.max(1) {
+        let began = Instant::now();
+        let out = pool.install(&solve);
+        best = best.min(began.elapsed().as_secs_f64());
+        output = Some(out);
+    }
+    (best, output.expect("at least one repetition"))
+}
+
 /// Runs the benchmarks and prints the table.
 pub fn run(args: BenchArgs) -> std::process::ExitCode {
     let spec_json = include_str!("../examples/paper-sigma10.json");
@@ -79,15 +95,8 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
         for solver in &spec.solvers {
             let method = jobs::runner::method(solver);
-            let mut best = f64::INFINITY;
-            let mut output = None;
-            for _ in 0..args.repeat.max(1) {
-                let began = Instant::now();
-                let out = pool.install(|| uq::solve(&problem, &method, &Unattended));
-                best = best.min(began.elapsed().as_secs_f64());
-                output = Some(out);
-            }
-            let out = match output.expect("at least one repetition") {
+            let (best, out) = best_of(args.repeat, &pool, || uq::solve(&problem, &method, &Unattended));
+            let out = match out {
                 Ok(o) => o,
                 Err(e) => {
                     eprintln!("{}: {e}", solver.label());
@@ -107,26 +116,61 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             rows.push(Row { method: solver.label().to_string(), size, seconds: best, sample_steps, flops, threads });
         }
     }
+    // The Monte Carlo QoI row: mc-N with a job's usual QoIs and its contact check (the QoIs' overhead is this
+    // row's time over mc-N's).
+    let window = Window::default_for(spec.time.mesh_periods, spec.time.steps_per_period);
+    let statistic = |output, statistic| Quantity::Statistic { output, statistic };
+    let qois = [
+        statistic(Output::Dte, Statistic::Rms),
+        Quantity::DynamicFactor,
+        Quantity::ContactLoss,
+        statistic(Output::MeshForce, Statistic::MaxAbs),
+    ];
+    let mc_request = Request {
+        quantities: qois
+            .iter()
+            .map(|&quantity| Wanted { qoi: Qoi { quantity, window }, thresholds: Vec::new() })
+            .collect(),
+        contact_window: Some(window),
+        ..Request::default()
+    };
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let method = uq::Method::MonteCarlo { samples: args.samples, seed: 2015 };
+        let (best, out) = best_of(args.repeat, &pool, || uq::solve_with(&problem, &method, &mc_request, &Unattended));
+        let runs = match out {
+            Ok(o) => o.runs as f64,
+            Err(e) => {
+                eprintln!("mc-{} + QoIs: {e}", args.samples);
+                return std::process::ExitCode::from(1);
+            }
+        };
+        let ss = runs * steps;
+        rows.push(Row {
+            method: format!("mc-{} + QoIs", args.samples),
+            size: format!("{runs} runs x {steps} steps"),
+            seconds: best,
+            sample_steps: ss,
+            flops: ss * FLOPS_PER_SAMPLE_STEP,
+            threads,
+        });
+    }
     // The QoI row: pc-8 with 20,000 draws of its expansion's rms(dte) over the default window (the solve
     // included: the draws are what it adds).
     for &threads in &thread_counts {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
-        let window = Window::default_for(spec.time.mesh_periods, spec.time.steps_per_period);
         let quantity = Quantity::Statistic { output: Output::Dte, statistic: Statistic::Rms };
         let request = Request {
             quantities: vec![Wanted { qoi: Qoi { quantity, window }, thresholds: Vec::new() }],
             draws: QOI_DRAWS,
             ..Request::default()
         };
-        let mut best = f64::INFINITY;
-        for _ in 0..args.repeat.max(1) {
-            let began = Instant::now();
-            let out = pool.install(|| uq::solve_with(&problem, &uq::Method::Pc { order: 8 }, &request, &Unattended));
-            best = best.min(began.elapsed().as_secs_f64());
-            if let Err(e) = out {
-                eprintln!("pc-8 rms(dte): {e}");
-                return std::process::ExitCode::from(1);
-            }
+        let (best, out) = best_of(args.repeat, &pool, || {
+            uq::solve_with(&problem, &uq::Method::Pc { order: 8 }, &request, &Unattended)
+        });
+        if let Err(e) = out {
+            eprintln!("pc-8 rms(dte): {e}");
+            return std::process::ExitCode::from(1);
         }
         let draw_steps = QOI_DRAWS as f64 * window.len() as f64;
         rows.push(Row {
