@@ -157,7 +157,7 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
         }
     };
     let qoi =
-        assess_qois(ctx, &global.qoi, leaves.iter().map(|l| (l.probability, &l.qoi)), (global.tail, global.excluded));
+        assess_qois(ctx, &global.qoi, leaves.iter().map(|l| (l.probability, &*l.qoi)), (global.tail, global.excluded));
     let estimate =
         (0..outputs).map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(qoi.estimate, f64::max);
     let floor = (0..outputs).map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(qoi.floor, f64::max);

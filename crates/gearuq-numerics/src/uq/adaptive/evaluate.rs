@@ -36,7 +36,7 @@ pub(super) struct Leaf {
     /// The tracked QoIs' values at every node, node-major (empty when none are tracked).
     pub(super) qoi_values: Vec<f64>,
     /// The wanted QoIs' moments and Gauss-Kronrod differences.
-    pub(super) qoi: LeafQoi,
+    pub(super) qoi: Box<LeafQoi>,
     /// Whether the QoIs' share of the indicator is the larger (then they choose the split direction).
     pub(super) split_by_qoi: bool,
 }
@@ -98,7 +98,7 @@ impl Context<'_> {
             .unwrap_or_else(|| Ok(fresh()))?;
         let mut evaluated = acc.finish(germ, probability);
         if let Evaluated::Leaf(leaf) = &mut evaluated {
-            leaf.qoi = self.leaf_qoi(&rules, &leaf.qoi_values);
+            *leaf.qoi = self.leaf_qoi(&rules, &leaf.qoi_values);
         }
         Ok(evaluated)
     }
@@ -306,7 +306,7 @@ impl Acc {
             per_germ,
             indicator: 0.0,
             peak: self.peak,
-            qoi: LeafQoi::default(),
+            qoi: Box::default(),
             split_by_qoi: false,
         })
     }

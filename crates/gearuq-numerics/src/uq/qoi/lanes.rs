@@ -215,29 +215,29 @@ impl LaneGroup {
 fn add(stats: &mut LaneStats, statistic: Statistic, y: &Lanes) {
     match statistic {
         Statistic::Rms => {
-            for l in 0..LANES {
-                stats.sum_squares[l] += y[l] * y[l];
+            for (s, y) in stats.sum_squares.iter_mut().zip(y) {
+                *s += y * y;
             }
         }
         Statistic::PeakToPeak => {
-            for l in 0..LANES {
-                stats.max[l] = stats.max[l].max(y[l]);
-                stats.min[l] = stats.min[l].min(y[l]);
+            for ((max, min), y) in stats.max.iter_mut().zip(stats.min.iter_mut()).zip(y) {
+                *max = max.max(*y);
+                *min = min.min(*y);
             }
         }
         Statistic::Max => {
-            for l in 0..LANES {
-                stats.max[l] = stats.max[l].max(y[l]);
+            for (max, y) in stats.max.iter_mut().zip(y) {
+                *max = max.max(*y);
             }
         }
         Statistic::Min => {
-            for l in 0..LANES {
-                stats.min[l] = stats.min[l].min(y[l]);
+            for (min, y) in stats.min.iter_mut().zip(y) {
+                *min = min.min(*y);
             }
         }
         Statistic::MaxAbs => {
-            for l in 0..LANES {
-                stats.max_abs[l] = stats.max_abs[l].max(y[l].abs());
+            for (max_abs, y) in stats.max_abs.iter_mut().zip(y) {
+                *max_abs = max_abs.max(y.abs());
             }
         }
     }

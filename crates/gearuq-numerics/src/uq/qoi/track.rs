@@ -61,7 +61,7 @@ enum GroupState {
     /// Not seen yet.
     Unseen,
     /// In lane form.
-    Lanes(LaneGroup),
+    Lanes(Box<LaneGroup>),
     /// Run by run (a run of the group has no mesh or a mesh of another shape).
     PerRun,
 }
@@ -125,7 +125,7 @@ impl<'a> Tracker<'a> {
                     for (lane, &run) in group.iter().enumerate() {
                         self.slots[run] = Some((g, lane));
                     }
-                    GroupState::Lanes(LaneGroup::new(mesh, self.what.qois))
+                    GroupState::Lanes(Box::new(LaneGroup::new(mesh, self.what.qois)))
                 }
                 None => GroupState::PerRun,
             };
