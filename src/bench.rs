@@ -107,6 +107,41 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             rows.push(Row { method: solver.label().to_string(), size, seconds: best, sample_steps, flops, threads });
         }
     }
+    // The backlash row: the same Monte Carlo samples with `model.mesh_contact = "backlash"` (b = 1e-4 m), and
+    // its cost over the linear row's.
+    let mut ratios = Vec::new();
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let mut backlash = spec.clone();
+        backlash.model.mesh_contact = jobs::MeshContactSpec::Backlash;
+        backlash.model.backlash = Some(jobs::DEFAULT_BACKLASH);
+        let prepared = prepare(&backlash).expect("the backlash spec prepares");
+        let problem = prepared.problem();
+        let method = uq::Method::MonteCarlo { samples: args.samples, seed: 2015 };
+        let mut best = f64::INFINITY;
+        for _ in 0..args.repeat.max(1) {
+            let began = Instant::now();
+            let out = pool.install(|| uq::solve(&problem, &method, &Unattended));
+            best = best.min(began.elapsed().as_secs_f64());
+            if let Err(e) = out {
+                eprintln!("mc-{} backlash: {e}", args.samples);
+                return std::process::ExitCode::from(1);
+            }
+        }
+        let linear = rows.iter().find(|r| r.threads == threads && r.method.starts_with("mc-")).map(|r| r.seconds);
+        if let Some(linear) = linear {
+            ratios.push((threads, best / linear));
+        }
+        let ss = args.samples as f64 * steps;
+        rows.push(Row {
+            method: format!("mc-{} backlash", args.samples),
+            size: format!("{} runs x {} steps", args.samples, steps),
+            seconds: best,
+            sample_steps: ss,
+            flops: ss * FLOPS_PER_SAMPLE_STEP,
+            threads,
+        });
+    }
     // The QoI row: pc-8 with 20,000 draws of its expansion's rms(dte) over the default window (the solve
     // included: the draws are what it adds).
     for &threads in &thread_counts {
@@ -142,12 +177,12 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
     println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
     println!("batch kernel: {} (GEARUQ_SIMD={})", active_isa().describe(), Isa::CHOICES.replace(", ", "|"));
     println!(
-        "{:<16} {:<32} {:>10} {:>16} {:>10} {:>8}",
+        "{:<22} {:<32} {:>10} {:>16} {:>10} {:>8}",
         "method", "size", "wall s", "sample-steps/s", "GFLOP/s", "threads"
     );
     for r in rows {
         println!(
-            "{:<16} {:<32} {:>10.4} {:>16.3e} {:>10.2} {:>8}",
+            "{:<22} {:<32} {:>10.4} {:>16.3e} {:>10.2} {:>8}",
             r.method,
             r.size,
             r.seconds,
@@ -155,6 +190,9 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             r.flops / r.seconds / 1e9,
             r.threads
         );
+    }
+    for (threads, ratio) in ratios {
+        println!("backlash / linear Monte Carlo wall time, {threads} threads: {ratio:.2} (aim: at most 1.5)");
     }
     std::process::ExitCode::SUCCESS
 }

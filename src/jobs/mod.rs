@@ -11,7 +11,8 @@ mod validate;
 pub use result::{IndicesResult, JobResult, QuantityResult, SensitivityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{
-    DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec, WindowSpec,
+    DistributionSpec, JobSpec, Limits, MeshContactSpec, ModelSpec, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec,
+    UncertainSpec, WindowSpec, DEFAULT_BACKLASH,
 };
 /// The JSON kind of a value for messages ("a string", "null"), as the validator words it.
 pub(crate) use validate::kind as json_kind;

@@ -125,7 +125,7 @@ impl Prepared {
 /// Builds the model, distributions, schedule and outputs of a validated spec.
 pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     let mut base = ParameterSet::guerine2015();
-    for (name, &value) in &spec.model {
+    for (name, &value) in &spec.model.parameters {
         let p = Parameter::from_name(name).ok_or_else(|| RunError::Invalid(format!("unknown parameter {name}")))?;
         base.set(p, value);
     }
@@ -149,7 +149,7 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
         .collect::<Result<_, _>>()?;
-    let model = GearModel { base, uncertain };
+    let model = GearModel { base, uncertain, contact: spec.model.contact() };
     let copula = match &spec.correlation {
         Some(r) => Some(
             Copula::new(model.clone(), inputs.clone(), r).map_err(|e| RunError::Invalid(format!("correlation {e}")))?,

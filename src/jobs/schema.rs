@@ -45,7 +45,18 @@ pub fn model() -> impl Into<RefOr<Schema>> {
         let description = format!("{} ({})", p.description(), p.unit());
         object = object.property(p.name(), in_domain(p.domain()).description(Some(description)));
     }
-    object
+    let contact = ObjectBuilder::new().schema_type(Type::String).enum_values(Some(["linear", "backlash"])).description(
+        Some("The mesh's contact model: `linear` (the paper's, when left out) or `backlash` (teeth that separate)."),
+    );
+    let backlash = ObjectBuilder::new()
+        .schema_type(Type::Number)
+        .exclusive_minimum(Some(0.0))
+        .maximum(Some(super::spec::MAX_BACKLASH))
+        .description(Some(
+            "The backlash mesh's total clearance along the line of action (m; 1e-4 when left out with \
+             `mesh_contact` = `backlash`); only with `mesh_contact` = `backlash`.",
+        ));
+    object.property("mesh_contact", contact).property("backlash", backlash)
 }
 
 /// `outputs`: output names (coordinates, `dte`, `mesh_force`), at least one, each once.

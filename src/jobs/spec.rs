@@ -22,9 +22,9 @@ pub struct JobSpec {
     #[schema(schema_with = schema::preset, required = false)]
     pub preset: String,
     /// Overrides of preset values, by the API names of docs/MODEL.md, each in its parameter's domain (none when
-    /// left out).
+    /// left out), and the mesh's contact model (`mesh_contact`, `backlash`).
     #[schema(schema_with = schema::model, required = false)]
-    pub model: BTreeMap<String, f64>,
+    pub model: ModelSpec,
     /// The time grid (the preset's 100 mesh periods of 100 steps when left out).
     #[schema(required = false)]
     pub time: TimeSpec,
@@ -63,6 +63,63 @@ pub struct JobSpec {
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     #[schema(required = false)]
     pub sensitivity: bool,
+}
+
+/// The `model` of a spec: overrides of preset values by parameter name, and the mesh's contact model.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ModelSpec {
+    /// `linear` (the paper's, also when left out; the normalised spec then leaves it out) or `backlash`.
+    #[serde(default, skip_serializing_if = "MeshContactSpec::is_linear")]
+    pub mesh_contact: MeshContactSpec,
+    /// The backlash mesh's total clearance along the line of action (m, > 0; 1e-4 when left out with
+    /// `mesh_contact = "backlash"`, refused with the linear mesh).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backlash: Option<f64>,
+    /// Overrides of preset values, by the API names of docs/MODEL.md.
+    #[serde(flatten)]
+    pub parameters: BTreeMap<String, f64>,
+}
+
+impl ModelSpec {
+    /// The numerics' contact model.
+    pub fn contact(&self) -> crate::model::MeshContact {
+        match self.mesh_contact {
+            MeshContactSpec::Linear => crate::model::MeshContact::Linear,
+            MeshContactSpec::Backlash => crate::model::MeshContact::Backlash(self.backlash.unwrap_or(DEFAULT_BACKLASH)),
+        }
+    }
+}
+
+/// The backlash of a backlash mesh when `model.backlash` is left out (m).
+pub const DEFAULT_BACKLASH: f64 = 1e-4;
+
+/// The largest backlash accepted (m): a centimetre, far past any gear's clearance.
+pub const MAX_BACKLASH: f64 = 1e-2;
+
+/// How the teeth carry the mesh force (docs/MODEL.md, *Contact loss*).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MeshContactSpec {
+    /// The paper's linear mesh, whose force may turn negative where teeth would separate.
+    #[default]
+    Linear,
+    /// The backlash mesh: the teeth separate, and touch on the back flanks past the backlash.
+    Backlash,
+}
+
+impl MeshContactSpec {
+    /// Whether this is the linear mesh (the default, left out of a normalised spec).
+    pub fn is_linear(&self) -> bool {
+        *self == MeshContactSpec::Linear
+    }
+
+    /// The API name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MeshContactSpec::Linear => "linear",
+            MeshContactSpec::Backlash => "backlash",
+        }
+    }
 }
 
 /// One quantity of interest: a statistic of an output over a window of mesh periods, or `dynamic_factor` or

@@ -9,6 +9,7 @@ mod layers;
 mod numerics;
 mod openapi_snapshot;
 mod service_auth;
+mod service_backlash;
 mod service_bad_input;
 mod service_connections;
 mod service_crash;

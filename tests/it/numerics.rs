@@ -236,7 +236,7 @@ fn monte_carlo_blocks_folded_in_order_equal_one_run_bit_for_bit() {
 fn gear_problem_parts(periods: u32, std: f64) -> (GearModel, Vec<Distribution>, Schedule) {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: periods, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
     (model, vec![Distribution::Normal { mean: 1.0, std }], sched)
 }
 
@@ -285,7 +285,7 @@ fn pc_with_uncertain_stiffness_matches_collocation() {
     // The static deflection is rational in kc: its projection needs a converged rule (docs/MODEL.md).
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: 5, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::MeshStiffnessMean] };
+    let model = GearModel::linear(base, vec![Parameter::MeshStiffnessMean]);
     let inputs = [Distribution::Uniform { low: 1.9e8, high: 2.1e8 }];
     let outputs = [0, 4, 7];
     let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
@@ -301,7 +301,7 @@ fn undamped_gear_divergence_is_reported_with_sample_counts_and_values() {
     base.set(Parameter::RayleighAlpha, 0.0);
     base.set(Parameter::RayleighBeta, 0.0);
     let sched = schedule(&base, TimeGrid { mesh_periods: 100, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
     let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
     let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[0] };
     let err = solve(&problem, &Method::MonteCarlo { samples: 400, seed: 1 }, &Unattended).unwrap_err();

@@ -132,10 +132,20 @@ fn document_bounds_are_the_validators() {
     assert!(uncertain >= 10);
     let preset = gearuq::model::ParameterSet::guerine2015();
     let model = schemas["JobSpec"]["properties"]["model"]["properties"].as_object().unwrap();
-    assert_eq!(model.len(), gearuq::model::Parameter::ALL.len());
+    // Every parameter, and the mesh's contact model.
+    assert_eq!(model.len(), gearuq::model::Parameter::ALL.len() + 2);
     for (p, value) in preset.iter() {
         let mut spec = base();
         spec["model"] = json!({ p.name(): value });
         assert!(model.contains_key(p.name()) && accepts(&spec), "{}", p.name());
+    }
+    assert_eq!(model["mesh_contact"]["enum"], json!(["linear", "backlash"]));
+    assert_eq!(model["backlash"]["exclusiveMinimum"], 0.0);
+    let most = model["backlash"]["maximum"].as_f64().unwrap();
+    for (backlash, ok) in [(most, true), (most * 1.01, false), (0.0, false)] {
+        let mut spec = base();
+        spec["model"] = json!({ "mesh_contact": "backlash", "backlash": backlash });
+        spec["solvers"] = json!([{ "method": "mc", "samples": 2 }]);
+        assert_eq!(accepts(&spec), ok, "backlash {backlash}");
     }
 }

@@ -55,6 +55,14 @@ fn cases() -> Vec<Case> {
     let valid = serde_json::to_string(&small_spec(1)).unwrap();
     let mut cases = vec![
         spec_case("order of the wrong type", |s| s["solvers"][0]["order"] = json!("two"), "solvers[0].order"),
+        spec_case(
+            "negative backlash",
+            |s| s["model"] = json!({ "mesh_contact": "backlash", "backlash": -1e-4 }),
+            "model.backlash",
+        ),
+        spec_case("backlash with the linear mesh", |s| s["model"] = json!({ "backlash": 1e-4 }), "model.backlash"),
+        spec_case("unknown mesh contact", |s| s["model"] = json!({ "mesh_contact": "soft" }), "model.mesh_contact"),
+        spec_case("pc with backlash", |s| s["model"] = json!({ "mesh_contact": "backlash" }), "solvers[0].method"),
         spec_case("negative order", |s| s["solvers"][0]["order"] = json!(-1), "solvers[0].order"),
         spec_case("absurd order", |s| s["solvers"][0]["order"] = json!(1000), "solvers[0].order"),
         spec_case("fractional order", |s| s["solvers"][0]["order"] = json!(2.5), "solvers[0].order"),

@@ -176,7 +176,7 @@ fn stability(damped: bool) -> Vec<[f64; 2]> {
         base.set(Parameter::RayleighBeta, 0.0);
     }
     let sched = schedule(&base, TimeGrid { mesh_periods: 1, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
     let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
     let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[] };
     let out =

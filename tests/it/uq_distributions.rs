@@ -116,7 +116,7 @@ fn every_kind_gives_the_closed_form_moments_of_a_cubic_through_every_solver() {
 fn gear_with_a_lognormal_stiffness_and_a_beta_radius_agrees_across_solvers() {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: 5, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius, Parameter::MeshStiffnessMean] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius, Parameter::MeshStiffnessMean]);
     let inputs = [
         Distribution::Beta { alpha: 2.0, beta: 3.0, low: 0.97, high: 1.03 },
         Distribution::LogNormal { mean: 2e8, std: 6e6 },

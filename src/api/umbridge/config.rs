@@ -70,8 +70,8 @@ pub struct GearConfig {
     pub parameters: Vec<Parameter>,
     /// The outputs, in the order asked for.
     pub outputs: Vec<Output>,
-    /// Overrides of preset values (never one of `parameters`).
-    pub model: BTreeMap<String, f64>,
+    /// Overrides of preset values (never one of `parameters`), and the mesh contact.
+    pub model: crate::jobs::ModelSpec,
     /// The time grid.
     pub time: TimeSpec,
 }
@@ -96,7 +96,7 @@ impl GearConfig {
             let problems: Vec<String> = errors.iter().map(|e| format!("config.{}: {}", e.path, e.message)).collect();
             invalid(problems.join("; "))
         })?;
-        let parameters = parameters(root.get("parameters"), &model, limits)?;
+        let parameters = parameters(root.get("parameters"), &model.parameters, limits)?;
         let outputs = outputs(root.get("outputs"))?;
         Ok(GearConfig { parameters, outputs, model, time })
     }

@@ -5,7 +5,7 @@ use std::sync::atomic::AtomicBool;
 
 use super::config::{GearConfig, Output};
 use super::UmbridgeError;
-use crate::dynamics::{integrate, Schedule};
+use crate::dynamics::Schedule;
 use crate::jobs::{self, runner, JobControl, JobResult, JobSpec, RunError};
 use crate::model::COORDINATES;
 use crate::uq::{qoi, ParametricSystem};
@@ -68,9 +68,8 @@ impl Trajectory {
             UmbridgeError::InvalidInput(format!("the model cannot be built at input {values:?}: {why}"))
         })?;
         let mesh = prepared.model.mesh(values, &linear);
-        let path = integrate(&linear, &prepared.schedule)
+        let flat = qoi::integrate_meshed(&linear, mesh.as_ref(), &prepared.schedule)
             .map_err(|e| UmbridgeError::InvalidInput(format!("the model failed at input {values:?}: {e}")))?;
-        let flat = path.iter().flat_map(|q| q.iter().copied()).collect();
         Ok(Trajectory { schedule: prepared.schedule, mesh, flat })
     }
 }

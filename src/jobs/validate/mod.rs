@@ -13,7 +13,9 @@ use serde::Serialize;
 use serde_json::{Map, Value};
 use std::collections::BTreeMap;
 
-use super::spec::{DistributionSpec, JobSpec, Limits, TimeSpec};
+use super::spec::{
+    DistributionSpec, JobSpec, Limits, MeshContactSpec, ModelSpec, TimeSpec, DEFAULT_BACKLASH, MAX_BACKLASH,
+};
 use crate::model::{Parameter, TimeGrid, OUTPUTS};
 use crate::uq::Distribution;
 pub(crate) use checker::kind;
@@ -88,6 +90,9 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
         germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
     }
     let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    if model.mesh_contact == MeshContactSpec::Backlash {
+        refuse_linear_only_solvers(&mut c, root);
+    }
     let (correlation, sensitivity) =
         coupling::validate_coupling(&mut c, root, uncertain.len(), &mut solvers, steps, limits);
     let q = quantities::validate_quantities(&mut c, root, time.mesh_periods);
@@ -115,10 +120,7 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
 
 /// Validates the gear of a document as a job spec's: its `model` overrides and its `time` grid (under
 /// `max_steps`), any other field left to the caller. What the UM-Bridge model's `config` shares with a job.
-pub fn validate_gear(
-    root: &Map<String, Value>,
-    limits: &Limits,
-) -> Result<(BTreeMap<String, f64>, TimeSpec), Vec<FieldError>> {
+pub fn validate_gear(root: &Map<String, Value>, limits: &Limits) -> Result<(ModelSpec, TimeSpec), Vec<FieldError>> {
     let mut c = Checker { errors: Vec::new() };
     let (model, time, _) = validate_gear_fields(&mut c, root, limits);
     if c.errors.is_empty() {
@@ -129,11 +131,7 @@ pub fn validate_gear(
 }
 
 /// `model` and `time`, and the grid's steps (checked against `max_steps`).
-fn validate_gear_fields(
-    c: &mut Checker,
-    root: &Map<String, Value>,
-    limits: &Limits,
-) -> (BTreeMap<String, f64>, TimeSpec, u64) {
+fn validate_gear_fields(c: &mut Checker, root: &Map<String, Value>, limits: &Limits) -> (ModelSpec, TimeSpec, u64) {
     let model = validate_model(c, root);
     let time = validate_time(c, root);
     let steps = time.mesh_periods as u64 * time.steps_per_period as u64;
@@ -153,15 +151,76 @@ fn standard_germ(d: &DistributionSpec) -> Distribution {
     }
 }
 
-/// The `model` overrides that name a parameter and keep it in its domain.
-fn validate_model(c: &mut Checker, root: &Map<String, Value>) -> BTreeMap<String, f64> {
-    let mut model = BTreeMap::new();
-    let Some(m) = root.get("model") else { return model };
+/// The `model`: overrides that name a parameter and keep it in its domain, and the mesh contact.
+fn validate_model(c: &mut Checker, root: &Map<String, Value>) -> ModelSpec {
+    let mut spec = ModelSpec::default();
+    let Some(m) = root.get("model") else { return spec };
     let Some(map) = m.as_object() else {
         c.error("model", format!("must be an object, not {}", kind(m)));
-        return model;
+        return spec;
     };
+    spec.parameters = validate_parameters(c, map);
+    validate_contact(c, map, &mut spec);
+    spec
+}
+
+/// `model.mesh_contact` and `model.backlash`: a backlash mesh gets its default clearance; a clearance with the
+/// linear mesh is refused (it would be ignored, which hides a forgotten `mesh_contact`).
+fn validate_contact(c: &mut Checker, map: &Map<String, Value>, spec: &mut ModelSpec) {
+    if let Some(v) = map.get("mesh_contact") {
+        match v.as_str() {
+            Some("linear") => spec.mesh_contact = MeshContactSpec::Linear,
+            Some("backlash") => spec.mesh_contact = MeshContactSpec::Backlash,
+            Some(other) => {
+                c.error("model.mesh_contact", format!("unknown mesh contact {other:?}; expected linear or backlash"))
+            }
+            None => c.error("model.mesh_contact", format!("must be \"linear\" or \"backlash\", not {}", kind(v))),
+        }
+    }
+    match map.get("backlash") {
+        None => {}
+        Some(v) => match v.as_f64() {
+            Some(b) if b.is_finite() && b > 0.0 && b <= MAX_BACKLASH => spec.backlash = Some(b),
+            Some(b) => {
+                c.error("model.backlash", format!("must be greater than 0 and at most {MAX_BACKLASH} (m), got {b}"))
+            }
+            None => c.error("model.backlash", format!("must be a number (m), not {}", kind(v))),
+        },
+    }
+    if spec.backlash.is_some() && map.get("mesh_contact").and_then(Value::as_str) != Some("backlash") {
+        c.error("model.backlash", "applies only with model.mesh_contact = \"backlash\"");
+    }
+    if spec.mesh_contact == MeshContactSpec::Backlash && spec.backlash.is_none() {
+        spec.backlash = Some(DEFAULT_BACKLASH);
+    }
+}
+
+/// `pc` and `stability` analyse the linear mesh; a backlash model refuses them, at each one's `method`.
+fn refuse_linear_only_solvers(c: &mut Checker, root: &Map<String, Value>) {
+    let Some(items) = root.get("solvers").and_then(Value::as_array) else { return };
+    for (i, item) in items.iter().enumerate() {
+        let method = item.get("method").and_then(Value::as_str);
+        let why = match method {
+            Some("pc") => {
+                "intrusive pc needs the linear mesh: the backlash mesh's force has no exact Galerkin projection"
+            }
+            Some("stability") => "the stability scan is a Floquet analysis of the linear mesh",
+            _ => continue,
+        };
+        c.error(
+            format!("solvers[{i}].method"),
+            format!("{why}; with model.mesh_contact = \"backlash\" use mc, collocation or adaptive"),
+        );
+    }
+}
+
+/// The parameter overrides of `model`, each known and in its domain.
+fn validate_parameters(c: &mut Checker, map: &Map<String, Value>) -> BTreeMap<String, f64> {
+    let mut model = BTreeMap::new();
     for (key, v) in map {
+        if key == "mesh_contact" || key == "backlash" {
+            continue;
+        }
         let path = format!("model.{key}");
         let Some(p) = Parameter::from_name(key) else {
             c.error(path, "unknown model parameter; see GET /v1/presets/guerine2015 for the names");
@@ -250,6 +309,7 @@ mod tests {
             "adaptive-sigma10",
             "stability-undamped",
             "sensitivity",
+            "backlash",
         ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();
@@ -377,6 +437,54 @@ mod tests {
             "draws",
         ] {
             assert!(paths.contains(&expected), "{expected} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn the_backlash_mesh_gets_its_default_and_bad_contact_fields_are_refused_with_their_paths() {
+        let one =
+            json!([{ "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } }]);
+        let spec = validate_value(
+            &json!({ "model": { "mesh_contact": "backlash" }, "uncertain": one, "solvers": [{ "method": "mc", "samples": 10 }] }),
+            &Limits::default(),
+        )
+        .unwrap();
+        assert_eq!(spec.model.mesh_contact, MeshContactSpec::Backlash);
+        assert_eq!(spec.model.backlash, Some(DEFAULT_BACKLASH));
+        assert_eq!(spec.model.contact(), crate::model::MeshContact::Backlash(1e-4));
+        // The normalised spec round-trips, and a linear one leaves the contact out (as before it existed).
+        let text = serde_json::to_value(&spec).unwrap();
+        assert_eq!(text["model"], json!({ "mesh_contact": "backlash", "backlash": 1e-4 }));
+        assert_eq!(serde_json::from_value::<JobSpec>(text).unwrap(), spec);
+        let linear = validate_value(
+            &json!({ "model": { "density": 7800 }, "uncertain": one, "solvers": [{ "method": "pc", "order": 2 }] }),
+            &Limits::default(),
+        )
+        .unwrap();
+        assert_eq!(serde_json::to_value(&linear).unwrap()["model"], json!({ "density": 7800.0 }));
+        let cases = [
+            (json!({ "mesh_contact": "backlash", "backlash": -1e-4 }), "model.backlash"),
+            (json!({ "mesh_contact": "backlash", "backlash": 0 }), "model.backlash"),
+            (json!({ "mesh_contact": "backlash", "backlash": "wide" }), "model.backlash"),
+            (json!({ "backlash": 1e-4 }), "model.backlash"),
+            (json!({ "mesh_contact": "linear", "backlash": 1e-4 }), "model.backlash"),
+            (json!({ "mesh_contact": "hertz" }), "model.mesh_contact"),
+            (json!({ "mesh_contact": 1 }), "model.mesh_contact"),
+        ];
+        for (model, path) in cases {
+            let e = errors(json!({ "model": model, "uncertain": one, "solvers": [{ "method": "mc", "samples": 10 }] }));
+            assert_eq!(e.len(), 1, "{model}: {e:?}");
+            assert_eq!(e[0].path, path, "{model}: {e:?}");
+        }
+        let e = errors(json!({
+            "model": { "mesh_contact": "backlash" }, "uncertain": one,
+            "solvers": [{ "method": "mc", "samples": 10 }, { "method": "pc", "order": 2 }, { "method": "stability" },
+                        { "method": "collocation", "nodes": 3 }, { "method": "adaptive" }]
+        }));
+        let paths: Vec<&str> = e.iter().map(|f| f.path.as_str()).collect();
+        assert_eq!(paths, ["solvers[1].method", "solvers[2].method"], "{e:?}");
+        for f in &e {
+            assert!(f.message.contains("mc, collocation or adaptive"), "{}", f.message);
         }
     }
 

@@ -65,8 +65,12 @@ PresetName = Literal["guerine2015"]
 
 
 class ModelSpec(TypedDict, total=False):
-    """Overrides of a preset's values by API name (docs/MODEL.md has units and domains); any subset."""
+    """Overrides of a preset's values by API name (docs/MODEL.md has units and domains); any subset. Also the
+    mesh's contact model: ``mesh_contact`` ``linear`` (the paper's, when left out) or ``backlash``, with the
+    clearance ``backlash`` in m (1e-4 when left out; only with ``backlash``)."""
 
+    mesh_contact: Literal["linear", "backlash"]
+    backlash: float
     bearing_stiffness_x1: float
     bearing_stiffness_x2: float
     bearing_stiffness_y1: float

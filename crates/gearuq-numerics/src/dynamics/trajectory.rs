@@ -101,3 +101,19 @@ fn run_fixed<const N: usize>(integrator: &Integrator, plan: &StepPlan, outputs: 
     }
     peak
 }
+
+/// [`trajectory`] for a system with a backlash mesh: the reference backlash integrator, recorded.
+pub(crate) fn backlash_trajectory(
+    system: &super::BacklashSystem,
+    schedule: &Schedule,
+    outputs: &[usize],
+    out: &mut [f64],
+) -> Result<(), DynamicsError> {
+    let o = outputs.len();
+    super::BacklashIntegrator::new(system, schedule)?.run(schedule, |j, q, _| {
+        for (k, &i) in outputs.iter().enumerate() {
+            out[j * o + k] = q[i];
+        }
+        true
+    })
+}

@@ -131,7 +131,13 @@ pub fn gear_mesh(p: &ParameterSet, system: &LinearSystem) -> Mesh {
     let g = geometry(p);
     let (kc, eps) = (p.get(MeshStiffnessMean), p.get(ContactRatio));
     let line: Vec<f64> = g.line_of_action.iter().copied().collect();
-    let mut mesh = Mesh { line, stiffness: vec![2.0 * kc / eps, kc / eps], static_deflection: 0.0, static_force: 0.0 };
+    let mut mesh = Mesh {
+        line,
+        stiffness: vec![2.0 * kc / eps, kc / eps],
+        static_deflection: 0.0,
+        static_force: 0.0,
+        backlash: None,
+    };
     mesh.static_deflection = mesh.dte(system.reference.as_slice());
     mesh.static_force = p.get(MotorTorque) / g.rb12;
     mesh
@@ -166,6 +172,16 @@ pub fn schedule(p: &ParameterSet, grid: TimeGrid) -> Schedule {
     }
 }
 
+/// How the teeth carry the mesh force (docs/MODEL.md, *Contact loss*).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum MeshContact {
+    /// The paper's linear mesh: `k_j L L^T Q`, which pulls the teeth together even where they would separate.
+    #[default]
+    Linear,
+    /// The backlash mesh `k_j L h(L^T Q)`, with this total clearance along the line of action (m, > 0).
+    Backlash(f64),
+}
+
 /// The gear with some parameters uncertain: a [`ParametricSystem`] over those parameters' values.
 #[derive(Debug, Clone)]
 pub struct GearModel {
@@ -173,9 +189,16 @@ pub struct GearModel {
     pub base: ParameterSet,
     /// The uncertain parameters, in the order of the inputs.
     pub uncertain: Vec<Parameter>,
+    /// The mesh's contact model; the solvers read it through the [`Mesh`] it gives.
+    pub contact: MeshContact,
 }
 
 impl GearModel {
+    /// The gear with the paper's linear mesh.
+    pub fn linear(base: ParameterSet, uncertain: Vec<Parameter>) -> Self {
+        GearModel { base, uncertain, contact: MeshContact::Linear }
+    }
+
     /// The parameter set with the uncertain parameters set to `values`.
     pub fn parameters_at(&self, values: &[f64]) -> ParameterSet {
         let mut p = self.base.clone();
@@ -213,7 +236,11 @@ impl ParametricSystem for GearModel {
     }
 
     fn mesh(&self, values: &[f64], system: &LinearSystem) -> Option<Mesh> {
-        Some(gear_mesh(&self.parameters_at(values), system))
+        let mut mesh = gear_mesh(&self.parameters_at(values), system);
+        if let MeshContact::Backlash(b) = self.contact {
+            mesh.backlash = Some(b);
+        }
+        Some(mesh)
     }
 }
 

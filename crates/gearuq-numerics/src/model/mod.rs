@@ -4,7 +4,8 @@ mod gear;
 mod params;
 
 pub use gear::{
-    gear_mesh, gear_system, output_by_name, schedule, Coordinate, GearModel, TimeGrid, COORDINATES, OUTPUTS,
+    gear_mesh, gear_system, output_by_name, schedule, Coordinate, GearModel, MeshContact, TimeGrid, COORDINATES,
+    OUTPUTS,
 };
 pub use params::{Domain, Parameter, ParameterSet, Variability};
 

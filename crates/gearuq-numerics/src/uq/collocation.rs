@@ -9,7 +9,9 @@ use super::qoi::{
     draw_germs, rule_moments, rule_probability, surrogate_summaries, Request, TensorInterpolant, Tracker, Tracking,
 };
 use super::quadrature::{gauss, TensorRule};
-use super::sampling::{checked_request, describe_failures, nominal_derived, nominal_reference, Failure, Runner};
+use super::sampling::{
+    checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Runner,
+};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 
@@ -74,7 +76,7 @@ pub fn rule_statistics_with(
                     return Err(SolveError::Cancelled);
                 }
                 let values = problem.values_at(&rule.nodes[q]);
-                match system_at(problem, &values) {
+                match model_at(problem, &values) {
                     Ok(sys) => {
                         systems.push(sys);
                         weights.push(rule.weights[q]);
@@ -84,7 +86,8 @@ pub fn rule_statistics_with(
                 }
             }
             let mut tracker = (!tracking.is_empty()).then(|| {
-                let meshes = kept.iter().zip(&systems).map(|((_, v), sys)| problem.system.mesh(v, sys)).collect();
+                let meshes =
+                    kept.iter().zip(&systems).map(|((_, v), sys)| problem.system.mesh(v, sys.linear())).collect();
                 Tracker::new(tracking, problem.schedule, meshes, &weights)
             });
             let outcomes = runner.accumulate_batch_tracked(&systems, &weights, &reference, &mut sums, tracker.as_mut());

@@ -23,6 +23,9 @@ pub mod stability;
 pub mod statistics;
 mod with_indices;
 
+#[cfg(test)]
+mod contact_tests;
+
 pub use with_indices::solve_with_indices;
 
 pub use distributions::Distribution;
@@ -196,7 +199,7 @@ impl SolverOutput {
     pub fn warn_contact_loss(&mut self) {
         if let Some(p) = self.contact_probability.filter(|&p| p > qoi::CONTACT_WARNING) {
             self.warnings.push(format!(
-                "contact loss: P(contact_loss > 0) = {p:.4} over the steady-state window; the linear mesh lets the \
+                "{CONTACT_LOSS_WARNING} P(contact_loss > 0) = {p:.4} over the steady-state window; the linear mesh lets the \
                  mesh force go negative where real teeth would separate, so these numbers are outside the model's \
                  validity (model.mesh_contact = \"backlash\" represents it)"
             ));
@@ -261,7 +264,8 @@ pub fn solve_with(
     if let Some(&bad) = problem.outputs.iter().find(|&&o| o >= problem.system.dof()) {
         return Err(SolveError::Invalid(format!("output {bad} does not exist")));
     }
-    match *method {
+    refuse_linear_only(problem, method)?;
+    let mut out = match *method {
         Method::Pc { order } => galerkin::solve_with(problem, request, order, control),
         Method::MonteCarlo { samples, seed } => monte_carlo::solve_with(problem, request, samples, seed, control),
         Method::Collocation { nodes } => collocation::solve_with(problem, request, nodes, control),
@@ -270,6 +274,48 @@ pub fn solve_with(
         }
         Method::Stability { points, sigmas, newmark } => {
             stability::solve(problem, stability::Settings { points, sigmas, newmark }, control)
+        }
+    }?;
+    // The warning says the linear mesh is outside its validity where teeth separate; a backlash mesh models
+    // the separation (its contact_probability stays in the output).
+    if has_backlash(problem) {
+        out.warnings.retain(|w| !w.starts_with(CONTACT_LOSS_WARNING));
+    }
+    Ok(out)
+}
+
+/// How the contact-loss warning of [`SolverOutput::warn_contact_loss`] begins.
+const CONTACT_LOSS_WARNING: &str = "contact loss:";
+
+/// Whether the problem's mesh has backlash (its nominal system's [`qoi::Mesh`] says so).
+pub fn has_backlash(problem: &Problem) -> bool {
+    let values = problem.values_at(&problem.nominal_germ());
+    let Ok(system) = problem.system.system_at(&values) else { return false };
+    problem.system.mesh(&values, &system).is_some_and(|m| m.backlash.is_some())
+}
+
+/// Refuses `pc` and `stability`, which analyse the linear mesh, for a backlash mesh.
+pub(crate) fn refuse_linear_only(problem: &Problem, method: &Method) -> Result<(), SolveError> {
+    if matches!(method, Method::Pc { .. } | Method::Stability { .. }) && has_backlash(problem) {
+        return Err(SolveError::Invalid(LinearOnly(method).to_string()));
+    }
+    Ok(())
+}
+
+/// The refusal of a linear-model method (`pc`, `stability`) for a backlash mesh, naming the ones that apply.
+struct LinearOnly<'a>(&'a Method);
+
+impl std::fmt::Display for LinearOnly<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Method::Pc { .. } => f.write_str(
+                "intrusive pc needs the linear mesh: the backlash mesh's force has no exact Galerkin projection; \
+                 mc, collocation and adaptive apply to it",
+            ),
+            _ => f.write_str(
+                "the stability scan is a Floquet analysis of the linear mesh, which a backlash mesh is not; \
+                 mc, collocation and adaptive apply to it",
+            ),
         }
     }
 }

@@ -10,7 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::qoi::{summarize, Qoi, Request, Source, Tracker, Tracking};
-use super::sampling::{checked_request, describe_failures, nominal_derived, nominal_reference, Failure, Runner};
+use super::sampling::{
+    checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Runner,
+};
 use super::statistics::{Moments, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::DynamicsError;
@@ -54,7 +56,7 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
             return Err(SolveError::Cancelled);
         }
         let values = problem.values_at(&sample_germs(problem, *seed, index));
-        match system_at(problem, &values) {
+        match model_at(problem, &values) {
             Ok(system) => {
                 systems.push(system);
                 accepted.push((index, values));
@@ -65,7 +67,7 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
     let weights = vec![1.0; systems.len()];
     let tracking = sampler.tracking();
     let mut tracker = (!tracking.is_empty()).then(|| {
-        let meshes = accepted.iter().zip(&systems).map(|((_, v), s)| problem.system.mesh(v, s)).collect();
+        let meshes = accepted.iter().zip(&systems).map(|((_, v), s)| problem.system.mesh(v, s.linear())).collect();
         Tracker::new(tracking, problem.schedule, meshes, &weights)
     });
     let outcomes = runner.accumulate_batch_tracked(&systems, &weights, reference, &mut sums, tracker.as_mut());

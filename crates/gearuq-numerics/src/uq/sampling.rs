@@ -7,7 +7,67 @@ use super::statistics::PowerSums;
 use super::Problem;
 use super::SolveError;
 use crate::dynamics::batch::{accumulate_batch, accumulate_batch_observed, Observed, StepPlan, Stepper};
-use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
+use crate::dynamics::{BacklashIntegrator, BacklashSystem, DynamicsError, LinearSystem, Schedule};
+
+/// One sample's or node's deterministic system, as the runner integrates it: linear, or with the backlash
+/// mesh its [`Mesh`](super::qoi::Mesh) asks for.
+#[derive(Debug, Clone)]
+pub(crate) enum Model {
+    /// The paper's linear mesh.
+    Linear(LinearSystem),
+    /// The backlash mesh (`model.mesh_contact = "backlash"`).
+    Backlash(BacklashSystem),
+}
+
+impl Model {
+    /// The linear system (for a backlash mesh: in drive contact, the matrices it shares).
+    pub(crate) fn linear(&self) -> &LinearSystem {
+        match self {
+            Model::Linear(s) => s,
+            Model::Backlash(b) => &b.linear,
+        }
+    }
+}
+
+/// The system at `values` with the mesh contact of the problem: a backlash system where the mesh has backlash.
+pub(crate) fn model_at(problem: &Problem, values: &[f64]) -> Result<Model, SolveError> {
+    let system = super::system_at(problem, values)?;
+    with_contact(problem, values, system)
+}
+
+/// `system` (built at `values`) with the mesh contact of the problem.
+pub(crate) fn with_contact(problem: &Problem, values: &[f64], system: LinearSystem) -> Result<Model, SolveError> {
+    let Some(mesh) = problem.system.mesh(values, &system) else { return Ok(Model::Linear(system)) };
+    let Some(backlash) = mesh.backlash else { return Ok(Model::Linear(system)) };
+    let line = nalgebra::DVector::from_vec(mesh.line);
+    BacklashSystem::from_linear(system, line, mesh.stiffness, backlash)
+        .map(Model::Backlash)
+        .map_err(|e| SolveError::Model { at: problem.describe(values), reason: e.to_string() })
+}
+
+/// Runs `model` and writes the chosen outputs at every grid point into `out` (`points * outputs`,
+/// point-major): the fixed-size step loop for a linear mesh, the reference backlash integrator otherwise.
+pub(crate) fn record(
+    model: &Model,
+    schedule: &Schedule,
+    plan: &StepPlan,
+    outputs: &[usize],
+    out: &mut [f64],
+) -> Result<(), DynamicsError> {
+    match model {
+        Model::Linear(s) => crate::dynamics::trajectory::trajectory(s, schedule, plan, outputs, out),
+        Model::Backlash(b) => crate::dynamics::trajectory::backlash_trajectory(b, schedule, outputs, out),
+    }
+}
+
+/// The whole path of `model` over `schedule`, point-major (`points * dof`).
+pub(crate) fn integrate_model(model: &Model, schedule: &Schedule) -> Result<Vec<f64>, DynamicsError> {
+    let path = match model {
+        Model::Linear(s) => crate::dynamics::integrate(s, schedule)?,
+        Model::Backlash(b) => crate::dynamics::integrate_backlash(b, schedule)?.displacement,
+    };
+    Ok(path.iter().flat_map(|q| q.iter().copied()).collect())
+}
 
 /// A trajectory accumulator for systems of the problem's size: the fast fixed-size stepper for the sizes that
 /// have one, the reference integrator otherwise.
@@ -29,7 +89,7 @@ impl<'a> Runner<'a> {
     /// plus derived outputs and QoIs.
     pub(crate) fn accumulate_batch_tracked(
         &self,
-        systems: &[LinearSystem],
+        systems: &[Model],
         weights: &[f64],
         reference: &[f64],
         sums: &mut PowerSums,
@@ -37,14 +97,19 @@ impl<'a> Runner<'a> {
     ) -> Vec<Result<(), DynamicsError>> {
         fn fixed<const N: usize>(
             runner: &Runner,
-            systems: &[LinearSystem],
+            systems: &[Model],
             weights: &[f64],
             reference: &[f64],
             sums: &mut PowerSums,
             mut tracker: Option<&mut Tracker>,
         ) -> Vec<Result<(), DynamicsError>> {
-            let built: Vec<Result<Stepper<N>, DynamicsError>> =
-                systems.iter().map(|s| Stepper::<N>::new(s, runner.schedule)).collect();
+            let built: Vec<Result<Stepper<N>, DynamicsError>> = systems
+                .iter()
+                .map(|s| match s {
+                    Model::Linear(s) => Stepper::<N>::new(s, runner.schedule),
+                    Model::Backlash(b) => Stepper::<N>::with_backlash(b, runner.schedule),
+                })
+                .collect();
             let (mut steppers, mut kept, mut runs) = (Vec::new(), Vec::new(), Vec::new());
             for (run, (b, &w)) in built.iter().zip(weights).enumerate() {
                 if let Ok(s) = b {
@@ -84,7 +149,19 @@ impl<'a> Runner<'a> {
                 })
                 .collect()
         }
+        // The batch kernel runs a backlash mesh in the split form only, which the gear (8 DOF) has.
+        let backlash = systems.iter().any(|s| matches!(s, Model::Backlash(_)));
         match self.dof {
+            8 if backlash => fixed::<8>(self, systems, weights, reference, sums, tracker),
+            _ if backlash => {
+                let mut tracker = tracker;
+                systems
+                    .iter()
+                    .zip(weights)
+                    .enumerate()
+                    .map(|(run, (s, &w))| self.accumulate_general(s, reference, w, sums, tracker.as_deref_mut(), run))
+                    .collect()
+            }
             8 => fixed::<8>(self, systems, weights, reference, sums, tracker),
             1 => fixed::<1>(self, systems, weights, reference, sums, tracker),
             2 => fixed::<2>(self, systems, weights, reference, sums, tracker),
@@ -103,7 +180,7 @@ impl<'a> Runner<'a> {
     /// The reference integrator's path for systems without a fixed-size stepper, tracked as run `run`.
     fn accumulate_general(
         &self,
-        system: &LinearSystem,
+        system: &Model,
         reference: &[f64],
         weight: f64,
         sums: &mut PowerSums,
@@ -111,14 +188,19 @@ impl<'a> Runner<'a> {
         run: usize,
     ) -> Result<(), DynamicsError> {
         let n = self.dof;
-        let integrator = crate::dynamics::Integrator::new(system, self.schedule)?;
-        integrator.run(self.schedule, |j, q| {
+        let mut observe = |j: usize, q: &nalgebra::DVector<f64>| {
             sums.add_point(j, q.as_slice(), &reference[j * n..(j + 1) * n], weight);
             if let Some(t) = tracker.as_deref_mut() {
                 t.observe(run, j, q.as_slice());
             }
             true
-        })?;
+        };
+        match system {
+            Model::Linear(s) => crate::dynamics::Integrator::new(s, self.schedule)?.run(self.schedule, observe)?,
+            Model::Backlash(b) => {
+                BacklashIntegrator::new(b, self.schedule)?.run(self.schedule, |j, q, _| observe(j, q))?
+            }
+        }
         sums.finish_trajectory(weight);
         if let Some(t) = tracker {
             t.finish(weight);
@@ -127,17 +209,14 @@ impl<'a> Runner<'a> {
     }
 }
 
-/// The trajectory at the inputs' means, flattened point-major: the shift that keeps power sums from cancelling.
-/// Zero where the nominal system itself cannot be integrated.
+/// The trajectory at the inputs' means (with the problem's mesh contact), flattened point-major: the shift that
+/// keeps power sums from cancelling. Zero where the nominal system itself cannot be integrated.
 pub(crate) fn nominal_reference(problem: &Problem) -> Vec<f64> {
     let n = problem.system.dof();
     let zero = vec![0.0; problem.schedule.points() * n];
     let values = problem.values_at(&problem.nominal_germ());
-    let Ok(system) = problem.system.system_at(&values) else { return zero };
-    match crate::dynamics::integrate(&system, problem.schedule) {
-        Ok(path) => path.iter().flat_map(|q| q.iter().copied()).collect(),
-        Err(_) => zero,
-    }
+    let Ok(model) = model_at(problem, &values) else { return zero };
+    integrate_model(&model, problem.schedule).unwrap_or(zero)
 }
 
 /// The derived outputs' series along the nominal trajectory `coordinates` (point-major, as

@@ -7,11 +7,10 @@
 
 use super::qoi::Request;
 use super::quadrature::{gauss, Rule};
-use super::sampling::nominal_reference;
+use super::sampling::{model_at, nominal_reference, record};
 use super::SolverOutput;
 use super::{galerkin, monte_carlo, sensitivity, system_at, Control, Method, Problem, Series, SolveError};
 use crate::dynamics::batch::StepPlan;
-use crate::dynamics::trajectory::trajectory;
 
 /// Runs `method` on `problem` with `request` as [`super::solve_with`] does, with Sobol indices of the
 /// coordinate series where the method gives them.
@@ -21,6 +20,7 @@ pub fn solve_with_indices(
     request: &Request,
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
+    super::refuse_linear_only(problem, method)?;
     match *method {
         Method::Pc { order } => galerkin::solve_indexed(problem, request, order, true, control),
         Method::Collocation { nodes } => {
@@ -71,9 +71,9 @@ impl<'a> Paths<'a> {
             return Err(SolveError::Cancelled);
         }
         let values = self.problem.values_at(xi);
-        let system = system_at(self.problem, &values)?;
+        let system = model_at(self.problem, &values)?;
         let mut out = vec![0.0; self.reference.len()];
-        trajectory(&system, self.problem.schedule, &self.plan, self.problem.outputs, &mut out).map_err(|e| {
+        record(&system, self.problem.schedule, &self.plan, self.problem.outputs, &mut out).map_err(|e| {
             SolveError::Diverged(format!(
                 "the run at {} failed ({e}); Sobol indices need every run of their design",
                 self.problem.describe(&values)

@@ -14,7 +14,7 @@ use nalgebra::{DMatrix, DVector};
 use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 /// The most linear solves one step may take to find its contact state before the run fails.
 pub const MAX_CONTACT_SOLVES: usize = 20;
@@ -137,7 +137,7 @@ impl BacklashSystem {
     }
 
     /// The stiffness and dynamic load of level `level` in state `contact`: `(K_s, F - K_s Qs - c k_l o L)`.
-    fn state(&self, level: usize, contact: Contact) -> (DMatrix<f64>, DVector<f64>) {
+    pub(crate) fn state(&self, level: usize, contact: Contact) -> (DMatrix<f64>, DVector<f64>) {
         let linear = &self.linear;
         match contact {
             // Exactly the linear model's matrices and loads, so drive contact reproduces its bits.

@@ -27,9 +27,15 @@ fn oscillator(structural: f64, mesh: f64, backlash: f64, q0: f64, v0: f64) -> Ba
 /// least-squares slope of crossing time against crossing number, so that the phase-dependent error of single
 /// crossings averages out instead of resting on the first and last.
 fn period(run: &BacklashTrajectory, dt: f64) -> f64 {
+    let deflections: Vec<f64> = run.mesh.iter().map(|m| m.deflection).collect();
+    period_of(&deflections, dt)
+}
+
+/// [`period`] of a series of deflections, one per grid point.
+pub(crate) fn period_of(deflections: &[f64], dt: f64) -> f64 {
     let mut crossings = Vec::new();
-    for (j, w) in run.mesh.windows(2).enumerate() {
-        let (a, b) = (w[0].deflection, w[1].deflection);
+    for (j, w) in deflections.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
         if a >= 0.0 && b < 0.0 {
             crossings.push((j as f64 + a / (a - b)) * dt);
         }

@@ -27,7 +27,7 @@ fn half(row: &Lanes, h: usize) -> &[f64; 4] {
 
 /// Lanes `4 h .. 4 h + 4` of a row, to write.
 #[inline(always)]
-fn half_mut(row: &mut Lanes, h: usize) -> &mut [f64; 4] {
+pub(super) fn half_mut(row: &mut Lanes, h: usize) -> &mut [f64; 4] {
     &mut row.as_chunks_mut::<4>().0[h]
 }
 
@@ -43,7 +43,7 @@ fn load4(x: &[f64; 4]) -> __m256d {
 /// A register into four lanes.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn store4(x: &mut [f64; 4], value: __m256d) {
+pub(super) fn store4(x: &mut [f64; 4], value: __m256d) {
     // SAFETY: `x` is an exclusive reference to four f64s, exactly the 32 bytes the store writes, and an
     // unaligned store asks for no alignment beyond what the reference has.
     unsafe { _mm256_storeu_pd(x.as_mut_ptr(), value) }
@@ -52,7 +52,7 @@ fn store4(x: &mut [f64; 4], value: __m256d) {
 /// Half `h` of a row into a register.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn load(row: &Lanes, h: usize) -> __m256d {
+pub(super) fn load(row: &Lanes, h: usize) -> __m256d {
     load4(half(row, h))
 }
 
@@ -76,10 +76,12 @@ macro_rules! add_powers {
     }};
 }
 
+pub(super) use add_powers;
+
 /// Half `h` of the state of a group into registers: displacements, velocities.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn load_state(state: &State<8>, h: usize) -> ([__m256d; 8], [__m256d; 8]) {
+pub(super) fn load_state(state: &State<8>, h: usize) -> ([__m256d; 8], [__m256d; 8]) {
     let mut u = [_mm256_setzero_pd(); 8];
     let mut v = [_mm256_setzero_pd(); 8];
     for i in 0..8 {
@@ -93,7 +95,7 @@ fn load_state(state: &State<8>, h: usize) -> ([__m256d; 8], [__m256d; 8]) {
 /// peak where |u| is NaN, like the portable path (|u| clears the sign bit, exactly like `f64::abs`).
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn finish(state: &mut State<8>, u: &[__m256d; 8], v: &[__m256d; 8], h: usize) {
+pub(super) fn finish(state: &mut State<8>, u: &[__m256d; 8], v: &[__m256d; 8], h: usize) {
     let sign = _mm256_set1_pd(-0.0);
     for i in 0..8 {
         store4(half_mut(&mut state.u[i], h), u[i]);
@@ -162,7 +164,7 @@ pub(super) fn dense(
 /// `L . x` as the portable `dot`: four partial products, added in a tree.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m256d; 8], h: usize) -> __m256d {
+pub(super) fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m256d; 8], h: usize) -> __m256d {
     let mut part = [_mm256_setzero_pd(); 4];
     for m in 0..4 {
         let low = _mm256_mul_pd(load(&line[2 * m], h), x[2 * m]);

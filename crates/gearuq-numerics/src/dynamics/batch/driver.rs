@@ -4,6 +4,7 @@
 use super::isa::{active_isa, Kernel};
 use super::lanes::{Aligned, Coords, Group, Lanes, LANES};
 use super::{portable, Stepper};
+use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use crate::dynamics::{DynamicsError, Schedule};
 use std::ops::{Range, RangeInclusive};
 
@@ -172,10 +173,14 @@ fn run_batch<const N: usize>(
     let half_a2 = steppers[0].half_a2;
     // One form for the whole batch: the sums of a batch must not depend on which other systems it holds.
     let split = form == Form::Best && steppers.iter().all(|s| s.split.is_some());
+    // A backlash batch runs in the split form whatever the form asked (its steppers all have one).
+    let contact = steppers[0].contact.is_some();
+    assert!(steppers.iter().all(|s| s.contact.is_some() == contact), "a batch mixes linear and backlash meshes");
+    let split = split || contact;
     let (reference, _) = reference.as_chunks::<N>();
     let (rows, _) = sums.as_chunks_mut::<N>();
     let mut groups: Vec<Group<N>> =
-        steppers.chunks(LANES).zip(weights.chunks(LANES)).map(|(s, w)| Group::new(s, w, split)).collect();
+        steppers.chunks(LANES).zip(weights.chunks(LANES)).map(|(s, w)| Group::new(s, w, split, contact)).collect();
     for (s, &w) in steppers.iter().zip(weights) {
         let block: &mut [[f64; N]] = &mut rows[..4];
         for i in 0..N {
@@ -244,7 +249,9 @@ fn run_batch<const N: usize>(
             if (0..N).any(|i| !state.u[i][l].is_finite() || !state.v[i][l].is_finite()) {
                 worst = f64::NAN;
             }
-            outcomes.push(if worst.is_finite() && worst <= bound {
+            outcomes.push(if state.unsettled[l] != 0 {
+                Err(DynamicsError::ContactUnsettled { step: state.unsettled[l], solves: MAX_CONTACT_SOLVES })
+            } else if worst.is_finite() && worst <= bound {
                 Ok(())
             } else {
                 Err(DynamicsError::Diverged { step: steps, magnitude: worst, bound })
@@ -289,8 +296,17 @@ fn tile_eight(
     #[cfg(target_arch = "x86_64")]
     {
         use super::{avx2, avx512, lanes::Ops};
+        // A backlash group has an AVX2 kernel only; AVX-512 runs it too, on a CPU that has AVX2 and FMA.
+        if let (Kernel::Avx512 | Kernel::Avx2, Ops::Contact(s, c)) = (kernel, &g.ops) {
+            if Kernel::Avx2.supported() {
+                // SAFETY: `avx2_contact::tile` needs nothing but AVX2 and FMA, which `supported` has just found.
+                unsafe { super::avx2_contact::tile(s, c, &mut g.state, tile, lane_sums, trace) };
+                return;
+            }
+        }
         // Checked here, not only when the kernel was chosen: it is what makes the calls below sound.
-        if matches!(kernel, Kernel::Avx512 | Kernel::Avx2) && kernel.supported() {
+        let vector = !matches!(g.ops, Ops::Contact(..));
+        if vector && matches!(kernel, Kernel::Avx512 | Kernel::Avx2) && kernel.supported() {
             let Group { ops, state, .. } = g;
             match (kernel, ops) {
                 // SAFETY: `avx512::dense` needs nothing but AVX-512F, which `supported` has found on this CPU.
@@ -301,7 +317,7 @@ fn tile_eight(
                 (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
                 (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums, trace) },
-                (Kernel::PortableFma | Kernel::Portable, _) => unreachable!("a vector kernel"),
+                (Kernel::PortableFma | Kernel::Portable, _) | (_, Ops::Contact(..)) => unreachable!("a vector kernel"),
             }
             return;
         }

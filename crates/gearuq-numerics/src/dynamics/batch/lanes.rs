@@ -55,12 +55,26 @@ pub(super) struct SplitLanes<const N: usize> {
     pub(super) correction: Vec<Coords<N>>,
 }
 
+/// A group's backlash meshes, lane-interleaved: what classifies each lane's deflection.
+pub(super) struct ContactLanes<const N: usize> {
+    /// The line of action L.
+    pub(super) line: Coords<N>,
+    /// `L^T Qs`.
+    pub(super) static_deflection: Aligned<Lanes>,
+    /// b.
+    pub(super) backlash: Aligned<Lanes>,
+    /// The linear system's stiffness levels; the split operators are over the levels `3 l + s`.
+    pub(super) levels: usize,
+}
+
 /// The operators of a group, in the form the whole batch uses.
 pub(super) enum Ops<const N: usize> {
     /// `u' = P u + R v + f`.
     Dense(Dense<N>),
     /// The folded split step.
     Split(SplitLanes<N>),
+    /// The folded split step of a backlash mesh, over the levels `3 l + s`, each lane in its contact state.
+    Contact(SplitLanes<N>, ContactLanes<N>),
 }
 
 /// The running state of a group.
@@ -69,6 +83,10 @@ pub(super) struct State<const N: usize> {
     pub(super) u: Coords<N>,
     pub(super) v: Coords<N>,
     pub(super) peak: Coords<N>,
+    /// Each lane's contact state ([`Contact::index`](crate::dynamics::Contact::index)); drive without backlash.
+    pub(super) contact: [u8; LANES],
+    /// The first step whose contact state did not settle, per lane; 0 while every step settled.
+    pub(super) unsettled: [usize; LANES],
 }
 
 /// Up to [`LANES`] systems in structure-of-arrays form: a step for all of them is vertical fused
@@ -82,8 +100,8 @@ pub(super) struct Group<const N: usize> {
 
 impl<const N: usize> Group<N> {
     /// The group of `steppers` (at most [`LANES`]) with their `weights`, in the split form if `split` (then
-    /// every stepper has one) and the dense form otherwise.
-    pub(super) fn new(steppers: &[Stepper<N>], weights: &[f64], split: bool) -> Self {
+    /// every stepper has one; with `contact`, every stepper has a backlash mesh too) and the dense form otherwise.
+    pub(super) fn new(steppers: &[Stepper<N>], weights: &[f64], split: bool, contact: bool) -> Self {
         let lane = |l: usize| if l < steppers.len() { l } else { 0 };
         let matrices = |pick: &dyn Fn(&Stepper<N>) -> &Vec<[[f64; N]; N]>| -> Vec<Aligned<[[Lanes; N]; N]>> {
             (0..pick(&steppers[0]).len())
@@ -119,7 +137,7 @@ impl<const N: usize> Group<N> {
             let offset = (0..sp(&steppers[0]).offset.len())
                 .map(|m| Aligned(std::array::from_fn(|l| sp(&steppers[lane(l)]).offset[m])))
                 .collect();
-            Ops::Split(SplitLanes {
+            let lanes = SplitLanes {
                 position_diag: vectors(&|s| sp(s).position_diag),
                 position_pair: vectors(&|s| sp(s).position_pair),
                 velocity_diag: vectors(&|s| sp(s).velocity_diag),
@@ -131,7 +149,26 @@ impl<const N: usize> Group<N> {
                 position_dot: lists(&|s| &s.position_dot),
                 offset,
                 correction: lists(&|s| &s.correction),
-            })
+            };
+            if contact {
+                fn cm<const N: usize>(s: &Stepper<N>) -> &super::ContactMesh<N> {
+                    s.contact.as_ref().expect("every stepper of a contact batch has a backlash mesh")
+                }
+                let scalar = |f: &dyn Fn(&super::ContactMesh<N>) -> f64| {
+                    Aligned(std::array::from_fn(|l| f(cm(&steppers[lane(l)]))))
+                };
+                Ops::Contact(
+                    lanes,
+                    ContactLanes {
+                        line: vectors(&|s| cm(s).line),
+                        static_deflection: scalar(&|c| c.static_deflection),
+                        backlash: scalar(&|c| c.backlash),
+                        levels: cm(&steppers[0]).levels,
+                    },
+                )
+            } else {
+                Ops::Split(lanes)
+            }
         } else {
             Ops::Dense(Dense {
                 transition: matrices(&|s| &s.transition),
@@ -141,13 +178,20 @@ impl<const N: usize> Group<N> {
         };
         let mut weight = [0.0; LANES];
         weight[..weights.len()].copy_from_slice(weights);
+        let u = vectors(&|s| s.initial_displacement);
+        let state_contact = match &ops {
+            Ops::Contact(_, c) => super::contact::classify_lanes(c, &u),
+            _ => [0; LANES],
+        };
         Group {
             ops,
             state: State {
                 weight: Aligned(weight),
-                u: vectors(&|s| s.initial_displacement),
+                u,
                 v: vectors(&|s| s.initial_velocity),
                 peak: Aligned([[0.0; LANES]; N]),
+                contact: state_contact,
+                unsettled: [0; LANES],
             },
             used: steppers.len(),
         }

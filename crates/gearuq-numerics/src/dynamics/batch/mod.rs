@@ -36,7 +36,12 @@
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 #[cfg(target_arch = "x86_64")]
+mod avx2_contact;
+#[cfg(target_arch = "x86_64")]
 mod avx512;
+mod contact;
+#[cfg(test)]
+mod contact_tests;
 mod driver;
 mod isa;
 mod lanes;
@@ -49,8 +54,21 @@ pub use driver::{accumulate_batch, accumulate_batch_observed, Observed, Observer
 pub use isa::{active_isa, set_isa, Isa, IsaError};
 pub use lanes::LANES;
 
-use super::{DynamicsError, Integrator, LinearSystem, Schedule};
+use super::{BacklashSystem, DynamicsError, Integrator, LinearSystem, Schedule};
 use split::Fused;
+
+/// What a backlash stepper needs besides its operators to find each step's contact state.
+#[derive(Clone)]
+pub(super) struct ContactMesh<const N: usize> {
+    /// The line of action L (not the split form's scaled direction): `delta = L^T q + L^T Qs`.
+    line: [f64; N],
+    /// `L^T Qs`.
+    static_deflection: f64,
+    /// b (m).
+    backlash: f64,
+    /// The linear system's stiffness levels (the split form has three times as many).
+    levels: usize,
+}
 
 /// Step operators of one N-DOF system, column-major fixed-size arrays.
 #[derive(Clone)]
@@ -61,8 +79,10 @@ pub struct Stepper<const N: usize> {
     velocity_gain: Vec<[[f64; N]; N]>,
     /// `forcing[pair]`.
     forcing: Vec<[f64; N]>,
-    /// The split form of the step, when the system has one.
+    /// The split form of the step, when the system has one (with a backlash mesh: of its levels `3 l + s`).
     split: Option<Fused<N>>,
+    /// The backlash mesh, for a stepper built by [`Stepper::with_backlash`].
+    contact: Option<ContactMesh<N>>,
     initial_displacement: [f64; N],
     initial_velocity: [f64; N],
     half_a2: f64,
@@ -100,11 +120,36 @@ impl<const N: usize> Stepper<N> {
             velocity_gain,
             forcing,
             split,
+            contact: None,
             initial_displacement: vector(parts.initial_displacement),
             initial_velocity: vector(parts.initial_velocity),
             half_a2: parts.half_a2,
             bound: parts.bound,
         })
+    }
+
+    /// The stepper of a system with a backlash mesh: the split form over the levels `3 l + s` (stiffness level
+    /// l, contact state s), each lane finding its state step by step as [`super::backlash`] does. Fails with
+    /// [`DynamicsError::Shape`] for a system without a split form (run it with the reference integrator).
+    pub fn with_backlash(system: &BacklashSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
+        system.check()?;
+        let mut stepper = Stepper::<N>::new(&system.linear, schedule)?;
+        let split = split::find_with_contact(
+            system,
+            schedule.dt,
+            &stepper.transition,
+            &stepper.velocity_gain,
+            &stepper.forcing,
+        )
+        .ok_or_else(|| DynamicsError::Shape("the batch kernel runs a backlash mesh only in the split form".into()))?;
+        stepper.split = Some(split);
+        stepper.contact = Some(ContactMesh {
+            line: std::array::from_fn(|i| system.line[i]),
+            static_deflection: system.static_deflection(),
+            backlash: system.backlash,
+            levels: system.linear.stiffness.len(),
+        });
+        Ok(stepper)
     }
 
     /// Integrates this one system and adds its power sums (see [`accumulate_batch`]).

@@ -21,6 +21,9 @@ pub(super) fn tile<const N: usize>(
 ) {
     let traced = !trace.is_empty();
     let Group { ops, state, .. } = g;
+    if let Ops::Contact(s, c) = ops {
+        return super::contact::tile(s, c, state, tile, lane_sums, trace);
+    }
     let (mut u, mut v) = (state.u.0, state.v.0);
     let w = state.weight.0;
     let Tile { start, reference, half_a2, .. } = tile;
@@ -31,6 +34,7 @@ pub(super) fn tile<const N: usize>(
             match ops {
                 Ops::Dense(d) => dense_step(d, seg, &mut u, &mut v, half_a2),
                 Ops::Split(s) => split_step(s, seg, &mut u, &mut v, half_a2),
+                Ops::Contact(..) => unreachable!("run by `contact::tile`"),
             }
             add_powers(&u, &w, rf, block);
             if traced {
@@ -64,7 +68,12 @@ pub(super) fn tile_fma<const N: usize>(
 
 /// Adds one point's weighted powers of `u - reference` into its block of the tile.
 #[inline(always)]
-fn add_powers<const N: usize>(u: &[Lanes; N], w: &Lanes, rf: &[f64; N], block: &mut Aligned<[[Lanes; N]; 4]>) {
+pub(super) fn add_powers<const N: usize>(
+    u: &[Lanes; N],
+    w: &Lanes,
+    rf: &[f64; N],
+    block: &mut Aligned<[[Lanes; N]; 4]>,
+) {
     let [s1, s2, s3, s4] = &mut block.0;
     for i in 0..N {
         for l in 0..LANES {
@@ -120,7 +129,7 @@ fn dense_step<const N: usize>(d: &Dense<N>, seg: &Segment, u: &mut [Lanes; N], v
 
 /// `L . x` per lane: the N/2 partial products `L_2m x_2m + L_2m+1 x_2m+1`, added in [`tree_sum`]'s order.
 #[inline(always)]
-fn dot<const N: usize>(line: &[Lanes; N], x: &[Lanes; N]) -> Lanes {
+pub(super) fn dot<const N: usize>(line: &[Lanes; N], x: &[Lanes; N]) -> Lanes {
     let mut parts = [[0.0; LANES]; N];
     for m in 0..N / 2 {
         for l in 0..LANES {
@@ -176,7 +185,7 @@ fn split_step<const N: usize>(s: &SplitLanes<N>, seg: &Segment, u: &mut [Lanes; 
 /// are written out so that the sum inlines into the kernel: LLVM inlines no recursive function, and a call per
 /// step would also keep the lanes from being vectorised.
 #[inline(always)]
-fn tree_sum(parts: &[Lanes]) -> Lanes {
+pub(super) fn tree_sum(parts: &[Lanes]) -> Lanes {
     match parts {
         [] => [0.0; LANES],
         [p] => *p,

@@ -2,7 +2,7 @@
 //! blocks, the rank-one mesh term, the block solve and the Sherman-Morrison correction), folding it into the
 //! coefficients the kernels run ([`Fused`]), and checking it against the dense operators before it is used.
 
-use crate::dynamics::{LinearSystem, NewmarkConstants};
+use crate::dynamics::{BacklashSystem, Contact, LinearSystem, NewmarkConstants};
 
 /// The split form of `system`'s step of `dt`, folded, if the system has one and it reproduces the dense
 /// operators (`P`, `R` column-major, `f`; see [`Fused::agrees_with`]); `None` means the dense form.
@@ -13,7 +13,7 @@ pub(super) fn find<const N: usize>(
     velocity_gain: &[[[f64; N]; N]],
     forcing: &[[f64; N]],
 ) -> Option<Fused<N>> {
-    Split::new(system, dt).map(|s| s.fuse()).filter(|s| s.agrees_with(transition, velocity_gain, forcing))
+    Split::new(system, dt).and_then(|s| s.fuse()).filter(|s| s.agrees_with(transition, velocity_gain, forcing))
 }
 
 /// The split step of one system (see the [module doc](super)). Coordinates pair up as `(2m, 2m + 1)`: row i of a
@@ -30,12 +30,15 @@ struct Split<const N: usize> {
     momentum: [f64; N],
     /// The rank-one direction L.
     line: [f64; N],
-    /// `mesh[pair] = -(kappa_l + kappa_l') L` for a step from level l to l'.
-    mesh: Vec<[f64; N]>,
-    /// `correction[l'] = c_l'` for a step into level l'.
-    correction: Vec<[f64; N]>,
-    /// `load[pair] = g_l + g_l'` (the dynamic loads of the two levels).
-    load: Vec<[f64; N]>,
+    /// `S^-1 L` and `L^T S^-1 L`, for the Sherman-Morrison corrections.
+    solved_line: [f64; N],
+    reach: f64,
+    /// Per level l: `kappa_l`, the coefficient of `L L^T` in `K_l`.
+    kappa: Vec<f64>,
+    /// Per level l: `mu_l`, the coefficient of `L L^T` in `Khat_l`.
+    mu: Vec<f64>,
+    /// Per level l: the dynamic load `g_l`.
+    loads: Vec<[f64; N]>,
 }
 
 /// The split step with its two stages folded into one, the form the kernels run:
@@ -68,34 +71,100 @@ pub(super) struct Fused<const N: usize> {
 
 impl<const N: usize> Split<N> {
     /// The folded coefficients (see [`Fused`]).
-    fn fuse(&self) -> Fused<N> {
+    fn fuse(&self) -> Option<Fused<N>> {
+        let (mesh, load, correction) = self.pairs()?;
         let (sd, sp) = (&self.solve_diag, &self.solve_pair);
         let (kd, kp, m) = (&self.stiffness_diag, &self.stiffness_pair, &self.momentum);
         let solve = |x: &[f64; N]| -> [f64; N] { std::array::from_fn(|i| sd[i] * x[i] + sp[i] * x[i ^ 1]) };
         // r = S^-T L, so that L . (S^-1 y) = r . y.
         let r: [f64; N] = std::array::from_fn(|k| self.line[k] * sd[k] + self.line[k ^ 1] * sp[k ^ 1]);
         let dot = |a: &[f64; N], b: &[f64; N]| (0..N).map(|i| a[i] * b[i]).sum::<f64>();
-        Fused {
+        Some(Fused {
             position_diag: std::array::from_fn(|i| sd[i] * kd[i] + sp[i] * kp[i ^ 1]),
             position_pair: std::array::from_fn(|i| sd[i] * kp[i] + sp[i] * kd[i ^ 1]),
             velocity_diag: std::array::from_fn(|i| sd[i] * m[i]),
             velocity_pair: std::array::from_fn(|i| sp[i] * m[i ^ 1]),
             line: self.line,
             velocity_dot: std::array::from_fn(|j| r[j] * m[j]),
-            shift: self.load.iter().map(solve).collect(),
-            mesh: self.mesh.iter().map(solve).collect(),
-            position_dot: self
-                .mesh
+            shift: load.iter().map(solve).collect(),
+            mesh: mesh.iter().map(solve).collect(),
+            position_dot: mesh
                 .iter()
                 .map(|rho| {
                     let along = dot(&r, rho);
                     std::array::from_fn(|j| r[j] * kd[j] + r[j ^ 1] * kp[j ^ 1] + along * self.line[j])
                 })
                 .collect(),
-            offset: self.load.iter().map(|g| dot(&r, g)).collect(),
-            correction: self.correction.clone(),
-        }
+            offset: load.iter().map(|g| dot(&r, g)).collect(),
+            correction,
+        })
     }
+
+    /// Per level pair (from l to l'): `-(kappa_l + kappa_l') L` and `g_l + g_l'`; per destination level l': the
+    /// correction `c_l' = mu_l' S^-1 L / (1 + mu_l' L^T S^-1 L)`. None if a Sherman-Morrison denominator vanishes.
+    #[allow(clippy::type_complexity)]
+    fn pairs(&self) -> Option<(Vec<[f64; N]>, Vec<[f64; N]>, Vec<[f64; N]>)> {
+        let levels = self.kappa.len();
+        let mut correction = Vec::with_capacity(levels);
+        for &mu in &self.mu {
+            let denominator = 1.0 + mu * self.reach;
+            if !(denominator.is_finite() && denominator != 0.0) {
+                return None;
+            }
+            correction.push(std::array::from_fn(|i| mu / denominator * self.solved_line[i]));
+        }
+        let mut mesh = Vec::with_capacity(levels * levels);
+        let mut load = Vec::with_capacity(levels * levels);
+        for (from, g) in self.kappa.iter().zip(&self.loads) {
+            for (to, h) in self.kappa.iter().zip(&self.loads) {
+                let kappa = from + to;
+                mesh.push(std::array::from_fn(|i| -kappa * self.line[i]));
+                load.push(std::array::from_fn(|i| g[i] + h[i]));
+            }
+        }
+        Some((mesh, load, correction))
+    }
+
+    /// The split of the same system with a backlash mesh: each level l becomes three, `3 l + s` for the
+    /// contact states s of [`Contact::ALL`], with the stiffness and load of [`BacklashSystem::state`]. Drive
+    /// contact keeps level l's own coefficients and load, so its operators are the linear split's bit for bit;
+    /// apart, the mesh leaves K (`kappa = 0`) and keeps only its damping in Khat (`mu_l - kappa_l`).
+    fn with_contact(&self, system: &BacklashSystem) -> Split<N> {
+        let mut out = self.clone();
+        let states = self.kappa.len() * 3;
+        (out.kappa, out.mu, out.loads) = (Vec::with_capacity(states), Vec::with_capacity(states), Vec::new());
+        for (level, (&kappa, &mu)) in self.kappa.iter().zip(&self.mu).enumerate() {
+            for contact in Contact::ALL {
+                let (kappa_s, mu_s) = match contact {
+                    Contact::Drive | Contact::Back => (kappa, mu),
+                    Contact::Apart => (0.0, mu - kappa),
+                };
+                let load = system.state(level, contact).1;
+                out.kappa.push(kappa_s);
+                out.mu.push(mu_s);
+                out.loads.push(std::array::from_fn(|i| load[i]));
+            }
+        }
+        out
+    }
+}
+
+/// The folded split form of `system`'s backlash step of `dt` (levels `3 l + s`, see [`Split::with_contact`]),
+/// if its linear system has a split form that reproduces the dense operators (as [`find`] checks it).
+pub(super) fn find_with_contact<const N: usize>(
+    system: &BacklashSystem,
+    dt: f64,
+    transition: &[[[f64; N]; N]],
+    velocity_gain: &[[[f64; N]; N]],
+    forcing: &[[f64; N]],
+) -> Option<Fused<N>> {
+    let split = Split::new(&system.linear, dt)?;
+    // Without a switching rank-one term the split has no mesh direction to take away when the teeth part.
+    if split.line.iter().all(|&x| x == 0.0) {
+        return None;
+    }
+    split.fuse().filter(|s| s.agrees_with(transition, velocity_gain, forcing))?;
+    split.with_contact(system).fuse()
 }
 
 /// How far a matrix may be from the split form, relative to its largest entry: a few roundings of the
@@ -168,9 +237,16 @@ impl<const N: usize> Split<N> {
             solve_pair: [0.0; N],
             momentum: [0.0; N],
             line: [0.0; N],
-            mesh: Vec::with_capacity(levels * levels),
-            correction: Vec::with_capacity(levels),
-            load: Vec::with_capacity(levels * levels),
+            solved_line: [0.0; N],
+            reach: 0.0,
+            kappa: delta.iter().map(|d| kappa0 + d).collect(),
+            mu: delta.iter().map(|d| mu0 + d).collect(),
+            loads: (0..levels)
+                .map(|l| {
+                    let g = system.dynamic_load(l);
+                    std::array::from_fn(|i| g[i])
+                })
+                .collect(),
         };
         for b in (0..N).step_by(2) {
             let (a, ab, ba, d) = (s[(b, b)], s[(b, b + 1)], s[(b + 1, b)], s[(b + 1, b + 1)]);
@@ -186,29 +262,9 @@ impl<const N: usize> Split<N> {
             out.momentum[i] = c.a2 * mass[(i, i)];
             out.line[i] = line[i];
         }
-        let solved_line: [f64; N] =
+        out.solved_line =
             std::array::from_fn(|i| out.solve_diag[i] * out.line[i] + out.solve_pair[i] * out.line[i ^ 1]);
-        let reach: f64 = (0..N).map(|i| out.line[i] * solved_line[i]).sum();
-        for &d in &delta {
-            let mu = mu0 + d;
-            let denominator = 1.0 + mu * reach;
-            if !(denominator.is_finite() && denominator != 0.0) {
-                return None;
-            }
-            out.correction.push(std::array::from_fn(|i| mu / denominator * solved_line[i]));
-        }
-        for &from in &delta {
-            for &to in &delta {
-                let kappa = (kappa0 + from) + (kappa0 + to);
-                out.mesh.push(std::array::from_fn(|i| -kappa * out.line[i]));
-            }
-        }
-        let loads: Vec<DVector<f64>> = (0..levels).map(|l| system.dynamic_load(l)).collect();
-        for from in &loads {
-            for to in &loads {
-                out.load.push(std::array::from_fn(|i| from[i] + to[i]));
-            }
-        }
+        out.reach = (0..N).map(|i| out.line[i] * out.solved_line[i]).sum();
         Some(out)
     }
 }

@@ -128,7 +128,7 @@ fn monte_carlo_gives_the_same_bits_under_every_instruction_set() {
     use crate::uq::{solve, Distribution, Method, Problem, Unattended};
     let _guard = ISA_CHOICE.lock().unwrap_or_else(|e| e.into_inner());
     let (_, sched) = gear(1.0);
-    let model = GearModel { base: ParameterSet::guerine2015(), uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(ParameterSet::guerine2015(), vec![Parameter::WheelRadius]);
     let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
     let outputs = [0, 1, 5];
     let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };

@@ -4,13 +4,12 @@
 use rayon::prelude::*;
 
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
-use crate::dynamics::trajectory::trajectory;
-use crate::dynamics::{DynamicsError, LinearSystem};
+use crate::dynamics::DynamicsError;
 use crate::uq::basis::Family;
 use crate::uq::qoi::evaluate;
 use crate::uq::quadrature::kronrod_interval;
-use crate::uq::sampling::Failure;
-use crate::uq::{system_at, Control, SolveError};
+use crate::uq::sampling::{model_at, record, Failure, Model};
+use crate::uq::{Control, SolveError};
 
 /// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
 pub(super) type IntervalRule = Vec<(f64, f64, f64)>;
@@ -105,9 +104,9 @@ impl Context<'_> {
         });
         let values = self.problem.values_at(&xi);
         acc.runs += 1;
-        let outcome = system_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
+        let outcome = model_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
             if self.request.is_empty() {
-                return trajectory(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
+                return record(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
                     .map_err(node_failure);
             }
             self.run_tracked(&sys, &values, index, acc)
@@ -123,12 +122,13 @@ impl Context<'_> {
 impl Context<'_> {
     /// A node's run when derived outputs or QoIs are asked: the whole state is recorded, the assessed columns
     /// (the chosen coordinates, then the derived outputs) are copied out of it, and the node's QoIs are kept.
-    fn run_tracked(&self, sys: &LinearSystem, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
+    fn run_tracked(&self, model: &Model, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
         let schedule = self.problem.schedule;
+        let sys = model.linear();
         let n = sys.dof();
         let all: Vec<usize> = (0..n).collect();
         acc.full.resize(schedule.points() * n, 0.0);
-        trajectory(sys, schedule, &self.plan, &all, &mut acc.full).map_err(node_failure)?;
+        record(model, schedule, &self.plan, &all, &mut acc.full).map_err(node_failure)?;
         let mesh = self.problem.system.mesh(values, sys);
         let columns = self.columns;
         for j in 0..schedule.points() {

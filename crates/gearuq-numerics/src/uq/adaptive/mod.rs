@@ -317,7 +317,7 @@ mod tests {
         use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
         let base = ParameterSet::guerine2015();
         let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+        let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
         let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
         let outputs = [0, 1, 5];
         let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };

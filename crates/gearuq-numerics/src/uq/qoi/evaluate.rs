@@ -1,7 +1,7 @@
 //! A QoI's value from one run's steps, streamed: [`Accumulator`] keeps a handful of numbers, never the path.
 
 use super::{Mesh, Output, Qoi, QoiError, Quantity, Statistic};
-use crate::dynamics::{integrate, Schedule};
+use crate::dynamics::{integrate, integrate_backlash, BacklashSystem, DynamicsError, LinearSystem, Schedule};
 use crate::uq::{ParametricSystem, SolveError};
 
 /// The running state of one QoI over one run: feed it every step with [`Accumulator::observe`] (steps outside
@@ -152,9 +152,26 @@ pub fn evaluate_at(
 ) -> Result<Vec<f64>, SolveError> {
     let linear = system.system_at(values).map_err(|reason| SolveError::Model { at: format!("{values:?}"), reason })?;
     let mesh = system.mesh(values, &linear);
-    let path = integrate(&linear, schedule).map_err(SolveError::Dynamics)?;
-    let flat: Vec<f64> = path.iter().flat_map(|q| q.iter().copied()).collect();
+    let flat = integrate_meshed(&linear, mesh.as_ref(), schedule).map_err(SolveError::Dynamics)?;
     qois.iter()
         .map(|qoi| evaluate(qoi, mesh.as_ref(), schedule, &flat).map_err(|e| SolveError::Invalid(e.to_string())))
         .collect()
+}
+
+/// The whole path of `system` (the dynamic component, point-major) with its mesh's contact model: the
+/// reference integrator for the linear mesh, the backlash one where `mesh` has backlash.
+pub fn integrate_meshed(
+    system: &LinearSystem,
+    mesh: Option<&Mesh>,
+    schedule: &Schedule,
+) -> Result<Vec<f64>, DynamicsError> {
+    let path = match mesh.and_then(|m| m.backlash.map(|b| (m, b))) {
+        None => integrate(system, schedule)?,
+        Some((m, b)) => {
+            let line = nalgebra::DVector::from_vec(m.line.clone());
+            let backlash = BacklashSystem::from_linear(system.clone(), line, m.stiffness.clone(), b)?;
+            integrate_backlash(&backlash, schedule)?.displacement
+        }
+    };
+    Ok(path.iter().flat_map(|q| q.iter().copied()).collect())
 }

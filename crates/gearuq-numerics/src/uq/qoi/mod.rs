@@ -23,7 +23,7 @@ mod tests;
 mod track;
 
 pub use definition::{Output, Qoi, Quantity, Statistic, Window};
-pub use evaluate::{evaluate, evaluate_at, series, Accumulator};
+pub use evaluate::{evaluate, evaluate_at, integrate_meshed, series, Accumulator};
 pub use request::{
     Exceedance, Histogram, Quantile, Request, Source, Summary, Wanted, CONTACT_WARNING, DEFAULT_DRAWS,
     DEFAULT_PROBABILITIES,
@@ -44,6 +44,9 @@ pub struct Mesh {
     pub static_deflection: f64,
     /// The static mesh force `Cm / rb12` (N), the dynamic factor's denominator.
     pub static_force: f64,
+    /// The backlash b (m) of a backlash mesh (`model.mesh_contact = "backlash"`), whose force is
+    /// `k_j h(delta)`; None for the paper's linear mesh, whose force is `k_j delta`.
+    pub backlash: Option<f64>,
 }
 
 impl Mesh {
@@ -65,10 +68,21 @@ impl Mesh {
         self.dte(q) + self.static_deflection
     }
 
-    /// The total mesh force `k_level L^T Q` (N) at stiffness level `level`.
+    /// The total mesh force (N) at stiffness level `level`: `k_level L^T Q` for the linear mesh, `k_level
+    /// h(L^T Q)` for a backlash mesh.
     #[inline]
     pub fn force(&self, level: usize, q: &[f64]) -> f64 {
-        self.stiffness[level] * self.deflection(q)
+        force_of(self.stiffness[level], self.deflection(q), self.backlash)
+    }
+}
+
+/// The mesh force of stiffness `k` at deflection `delta`: `k delta` for the linear mesh (`backlash` None),
+/// `k h(delta)` for a backlash mesh, in the contact state `delta` belongs to.
+#[inline]
+pub fn force_of(k: f64, delta: f64, backlash: Option<f64>) -> f64 {
+    match backlash {
+        None => k * delta,
+        Some(b) => crate::dynamics::Contact::classify(delta, b).force(k, delta, b),
     }
 }
 

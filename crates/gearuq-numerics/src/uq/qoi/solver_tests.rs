@@ -39,7 +39,7 @@ impl ParametricSystem for Plucked {
         "amplitude".into()
     }
     fn mesh(&self, _: &[f64], _: &LinearSystem) -> Option<Mesh> {
-        Some(Mesh { line: vec![2.0], stiffness: vec![1.0], static_deflection: 1.0, static_force: 1.0 })
+        Some(Mesh { line: vec![2.0], stiffness: vec![1.0], static_deflection: 1.0, static_force: 1.0, backlash: None })
     }
 }
 
@@ -136,11 +136,7 @@ fn quantiles_interpolate_linearly_between_order_statistics_as_numpy_does() {
 fn gear_problem_parts(periods: u32) -> (GearModel, Schedule, [Distribution; 1]) {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: periods, steps_per_period: 100 });
-    (
-        GearModel { base, uncertain: vec![Parameter::WheelRadius] },
-        sched,
-        [Distribution::Normal { mean: 1.0, std: 0.02 }],
-    )
+    (GearModel::linear(base, vec![Parameter::WheelRadius]), sched, [Distribution::Normal { mean: 1.0, std: 0.02 }])
 }
 
 #[test]

@@ -102,7 +102,13 @@ fn statistics_of_a_steady_sine_on_the_one_degree_oscillator() {
     // A mesh with static deflection a / 2 on the oscillator: the force k (x + a/2) peaks at three times its
     // static value and is negative where cos < -1/2, a third of the time.
     let k = 1e8;
-    let mesh = Mesh { line: vec![1.0], stiffness: vec![k], static_deflection: a / 2.0, static_force: k * a / 2.0 };
+    let mesh = Mesh {
+        line: vec![1.0],
+        stiffness: vec![k],
+        static_deflection: a / 2.0,
+        static_force: k * a / 2.0,
+        backlash: None,
+    };
     let df = evaluate(&Qoi { quantity: Quantity::DynamicFactor, window }, Some(&mesh), &sched, &flat).unwrap();
     assert!((df - 3.0).abs() < 1e-3, "{df}");
     let loss = evaluate(&Qoi { quantity: Quantity::ContactLoss, window }, Some(&mesh), &sched, &flat).unwrap();
@@ -126,7 +132,7 @@ fn windows_outside_the_run_or_empty_are_refused() {
 #[test]
 fn qois_of_one_deterministic_run_of_the_gear_model() {
     use crate::model::GearModel;
-    let model = GearModel { base: ParameterSet::guerine2015(), uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(ParameterSet::guerine2015(), vec![Parameter::WheelRadius]);
     let sched = schedule(&model.base, TimeGrid::GUERINE2015);
     let window = Window::default_for(100, 100);
     let qois = [

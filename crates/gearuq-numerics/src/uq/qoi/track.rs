@@ -3,7 +3,7 @@
 
 use std::ops::RangeInclusive;
 
-use super::{Accumulator, Mesh, Output, Qoi, Quantity};
+use super::{force_of, Accumulator, Mesh, Output, Qoi, Quantity};
 use crate::dynamics::batch::{Observed, LANES};
 use crate::dynamics::Schedule;
 use crate::uq::statistics::PowerSums;
@@ -58,6 +58,8 @@ struct LaneMesh {
     stiffness: Vec<[f64; LANES]>,
     static_deflection: [f64; LANES],
     static_force: [f64; LANES],
+    /// The group's backlash (every run of a problem has the same mesh contact).
+    backlash: Option<f64>,
 }
 
 impl<'a> Tracker<'a> {
@@ -129,7 +131,7 @@ impl<'a> Tracker<'a> {
         let value = |output: Output, l: usize| match output {
             Output::Coordinate(i) => seen.lanes[i][l],
             Output::Dte => dte[l],
-            Output::MeshForce => stiffness[l] * (dte[l] + mesh.static_deflection[l]),
+            Output::MeshForce => force_of(stiffness[l], dte[l] + mesh.static_deflection[l], mesh.backlash),
         };
         let o = self.what.outputs.len();
         if o > 0 {
@@ -183,7 +185,8 @@ fn lane_mesh<'l, const N: usize>(
         let meshes: Option<Vec<&Mesh>> = group.iter().map(|&r| meshes[r].as_ref()).collect();
         let meshes = meshes?;
         let levels = meshes[0].stiffness.len();
-        if meshes.iter().any(|m| m.line.len() != N || m.stiffness.len() != levels) {
+        let backlash = meshes[0].backlash;
+        if meshes.iter().any(|m| m.line.len() != N || m.stiffness.len() != levels || m.backlash != backlash) {
             return None;
         }
         let lane =
@@ -193,6 +196,7 @@ fn lane_mesh<'l, const N: usize>(
             stiffness: (0..levels).map(|v| lane(&|m| m.stiffness[v])).collect(),
             static_deflection: lane(&|m| m.static_deflection),
             static_force: lane(&|m| m.static_force),
+            backlash,
         });
     }
     lanes[g].as_ref()

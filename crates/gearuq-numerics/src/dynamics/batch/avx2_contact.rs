@@ -1,0 +1,192 @@
+//! The backlash tiles in AVX2 with FMA: [`super::contact`]'s scheme, four lanes per 256-bit vector, a group
+//! as two halves one after the other (as [`super::avx2`] runs the linear split step). Each half finds its
+//! lanes' contact states on its own: lanes never meet, so re-solving a half for the lanes that changed class
+//! gives the others their first solve's bits again, and every lane sees the portable kernel's operations in
+//! its order (the same bits).
+//!
+//! A step's operator rows are each lane's own level pair's: the first lane's rows, blended with the rows of
+//! every other pair the half's lanes take (a select, no arithmetic). Like [`super::avx2`], every function is
+//! a safe `#[target_feature(enable = "avx2,fma")]` function, entered only where the CPU has been checked
+//! (`tile_eight` in [`super::driver`]); the raw pointers are in `avx2`'s load and store helpers.
+
+use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
+use super::driver::Tile;
+use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
+use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
+use std::arch::x86_64::*;
+
+/// The operator rows of one step of a half, each lane's from its own level pair.
+struct StepOps {
+    shift: [__m256d; 8],
+    mesh: [__m256d; 8],
+    position_dot: [__m256d; 8],
+    offset: __m256d,
+    correction: [__m256d; 8],
+}
+
+/// All ones in the lanes `select` picks, zero elsewhere: a blend mask.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn lane_mask(select: [bool; 4]) -> __m256d {
+    let m = |b: bool| if b { -1_i64 } else { 0 };
+    _mm256_castsi256_pd(_mm256_set_epi64x(m(select[3]), m(select[2]), m(select[1]), m(select[0])))
+}
+
+/// Row i of `rows[index[l]]`, lane l of half h, for every row i.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn gather_rows(rows: &[Coords<8>], index: &[usize; 4], h: usize, out: &mut [__m256d; 8]) {
+    for (i, x) in out.iter_mut().enumerate() {
+        *x = load(&rows[index[0]][i], h);
+    }
+    for l in 1..4 {
+        if index[..l].contains(&index[l]) {
+            continue;
+        }
+        let mask = lane_mask(std::array::from_fn(|k| index[k] == index[l]));
+        for (i, x) in out.iter_mut().enumerate() {
+            *x = _mm256_blendv_pd(*x, load(&rows[index[l]][i], h), mask);
+        }
+    }
+}
+
+/// `rows[index[l]]`, lane l of half h.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn gather_row(rows: &[Aligned<Lanes>], index: &[usize; 4], h: usize) -> __m256d {
+    let mut x = load(&rows[index[0]], h);
+    for l in 1..4 {
+        if !index[..l].contains(&index[l]) {
+            let mask = lane_mask(std::array::from_fn(|k| index[k] == index[l]));
+            x = _mm256_blendv_pd(x, load(&rows[index[l]], h), mask);
+        }
+    }
+    x
+}
+
+/// The split step of the portable `split_step` (and `avx2::split`) from the rows of `o`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn step(
+    ops: &SplitLanes<8>,
+    o: &StepOps,
+    u: &[__m256d; 8],
+    v: &[__m256d; 8],
+    h: usize,
+    h2: __m256d,
+) -> ([__m256d; 8], [__m256d; 8]) {
+    let s = dot(&ops.line, u, h);
+    let mut part = [_mm256_setzero_pd(); 4];
+    for (m, x) in part.iter_mut().enumerate() {
+        let (a, b) = (2 * m, 2 * m + 1);
+        *x = _mm256_mul_pd(o.position_dot[a], u[a]);
+        *x = _mm256_fmadd_pd(o.position_dot[b], u[b], *x);
+        *x = _mm256_fmadd_pd(load(&ops.velocity_dot[a], h), v[a], *x);
+        *x = _mm256_fmadd_pd(load(&ops.velocity_dot[b], h), v[b], *x);
+    }
+    let t = _mm256_add_pd(_mm256_add_pd(part[0], part[1]), _mm256_add_pd(part[2], part[3]));
+    let t = _mm256_add_pd(t, o.offset);
+    let (mut next_u, mut next_v) = (*u, *v);
+    for i in 0..8 {
+        let mut du = _mm256_fmadd_pd(load(&ops.position_diag[i], h), u[i], o.shift[i]);
+        du = _mm256_fmadd_pd(load(&ops.position_pair[i], h), u[i ^ 1], du);
+        du = _mm256_fmadd_pd(load(&ops.velocity_diag[i], h), v[i], du);
+        du = _mm256_fmadd_pd(load(&ops.velocity_pair[i], h), v[i ^ 1], du);
+        du = _mm256_fmadd_pd(o.mesh[i], s, du);
+        let increment = _mm256_fnmadd_pd(o.correction[i], t, du);
+        next_v[i] = _mm256_fmsub_pd(h2, increment, v[i]);
+        next_u[i] = _mm256_add_pd(u[i], increment);
+    }
+    (next_u, next_v)
+}
+
+/// The contact state of each lane of half h at `u`, as `contact::classify_lanes` finds it: the deflection
+/// summed with plain multiplies and adds in coordinate order, `>= 0` drive, `<= -b` back, else apart (NaN
+/// included, as there).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn classify(c: &ContactLanes<8>, u: &[__m256d; 8], h: usize) -> [u8; 4] {
+    let mut sum = _mm256_setzero_pd();
+    for (i, x) in u.iter().enumerate() {
+        sum = _mm256_add_pd(sum, _mm256_mul_pd(load(&c.line[i], h), *x));
+    }
+    let delta = _mm256_add_pd(sum, load(&c.static_deflection, h));
+    let minus_b = _mm256_xor_pd(load(&c.backlash, h), _mm256_set1_pd(-0.0));
+    let drive = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(delta, _mm256_setzero_pd()));
+    let back = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(delta, minus_b));
+    std::array::from_fn(|l| {
+        if drive >> l & 1 == 1 {
+            0
+        } else if back >> l & 1 == 1 {
+            2
+        } else {
+            1
+        }
+    })
+}
+
+/// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
+/// goes there.
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn tile(
+    ops: &SplitLanes<8>,
+    c: &ContactLanes<8>,
+    state: &mut State<8>,
+    tile: Tile<'_, 8>,
+    lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
+) {
+    let traced = !trace.is_empty();
+    let states = c.levels * 3;
+    let zero = [_mm256_setzero_pd(); 8];
+    for h in 0..2 {
+        let (mut u, mut v) = load_state(state, h);
+        let w = load(&state.weight, h);
+        let Tile { start, reference, half_a2, .. } = tile;
+        let h2 = _mm256_set1_pd(half_a2);
+        let mut contact: [u8; 4] = std::array::from_fn(|l| state.contact[4 * h + l]);
+        let mut o = StepOps { shift: zero, mesh: zero, position_dot: zero, offset: zero[0], correction: zero };
+        for (seg, steps) in tile.runs() {
+            let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
+            for j in steps {
+                let from: [usize; 4] = std::array::from_fn(|l| (from_level * 3 + contact[l] as usize) * states);
+                let mut assumed = contact;
+                let mut solves = 0;
+                let (next_u, next_v) = loop {
+                    solves += 1;
+                    let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed[l] as usize);
+                    let pair: [usize; 4] = std::array::from_fn(|l| from[l] + to[l]);
+                    gather_rows(&ops.shift, &pair, h, &mut o.shift);
+                    gather_rows(&ops.mesh, &pair, h, &mut o.mesh);
+                    gather_rows(&ops.position_dot, &pair, h, &mut o.position_dot);
+                    o.offset = gather_row(&ops.offset, &pair, h);
+                    gather_rows(&ops.correction, &to, h, &mut o.correction);
+                    let (nu, nv) = step(ops, &o, &u, &v, h, h2);
+                    let class = classify(c, &nu, h);
+                    if class == assumed {
+                        break (nu, nv);
+                    }
+                    if solves == MAX_CONTACT_SOLVES {
+                        for l in 0..4 {
+                            if class[l] != assumed[l] && state.unsettled[4 * h + l] == 0 {
+                                state.unsettled[4 * h + l] = j + 1;
+                            }
+                        }
+                        break (nu, nv);
+                    }
+                    assumed = class;
+                };
+                contact = assumed;
+                (u, v) = (next_u, next_v);
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if traced {
+                    for i in 0..8 {
+                        store4(half_mut(&mut trace[j - start][i], h), u[i]);
+                    }
+                }
+            }
+        }
+        state.contact[4 * h..4 * h + 4].copy_from_slice(&contact);
+        finish(state, &u, &v, h);
+    }
+}

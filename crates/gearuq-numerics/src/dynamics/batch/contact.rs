@@ -1,0 +1,134 @@
+//! The backlash mesh in the batch kernel: the split step over the levels `3 l + s` (stiffness level l,
+//! contact state s), each lane in its own contact state, found step by step by the fixed-point iteration of
+//! [`crate::dynamics::backlash`]: assume the previous step's state, solve, classify the new deflection, and
+//! solve again with the class where they differ, until every lane agrees (at most
+//! [`MAX_CONTACT_SOLVES`] solves; a lane that has not settled by then is marked and fails its run).
+//!
+//! Lanes never meet, so re-solving the whole group for the lanes that changed class gives the others the
+//! bits of their first solve again. A lane in drive contact uses the linear split's operators (the levels
+//! `3 l`, built from the same numbers), in the same order of operations as [`super::portable`]'s split step,
+//! so a run that never separates gives the linear kernel's bits. Every multiply-add is an explicit `mul_add`,
+//! compiled with the FMA instruction where [`super::portable::tile_fma`] runs.
+
+use super::driver::Tile;
+use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
+use super::portable::{add_powers, dot, tree_sum};
+use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
+use crate::dynamics::Contact;
+
+/// Each lane's contact state at dynamic component `u`: the class of `delta = L^T u + L^T Qs`, summed in the
+/// order of [`crate::uq::qoi::Mesh::deflection`] (plain multiply-adds), so that the state, `contact_loss`
+/// and `mesh_force` read the same deflection.
+#[inline(always)]
+pub(super) fn classify_lanes<const N: usize>(c: &ContactLanes<N>, u: &[Lanes; N]) -> [u8; LANES] {
+    std::array::from_fn(|l| {
+        let mut sum = 0.0;
+        for i in 0..N {
+            sum += c.line[i][l] * u[i][l];
+        }
+        Contact::classify(sum + c.static_deflection[l], c.backlash[l]).index() as u8
+    })
+}
+
+/// One tile of one backlash group; with a non-empty `trace`, each step's state also goes there.
+#[inline(always)]
+pub(super) fn tile<const N: usize>(
+    s: &SplitLanes<N>,
+    c: &ContactLanes<N>,
+    state: &mut State<N>,
+    tile: Tile<'_, N>,
+    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+    trace: &mut [Coords<N>],
+) {
+    let traced = !trace.is_empty();
+    let (mut u, mut v) = (state.u.0, state.v.0);
+    let w = state.weight.0;
+    let Tile { start, reference, half_a2, .. } = tile;
+    let states = c.levels * 3;
+    for (seg, steps) in tile.runs() {
+        let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
+        for j in steps {
+            let from: [usize; LANES] = std::array::from_fn(|l| (from_level * 3 + state.contact[l] as usize) * states);
+            let mut assumed = state.contact;
+            let mut solves = 0;
+            let (next_u, next_v) = loop {
+                solves += 1;
+                let to: [usize; LANES] = std::array::from_fn(|l| to_level * 3 + assumed[l] as usize);
+                let (nu, nv) = step(s, &from, &to, &u, &v, half_a2);
+                let class = classify_lanes(c, &nu);
+                if class == assumed {
+                    break (nu, nv);
+                }
+                if solves == MAX_CONTACT_SOLVES {
+                    for l in 0..LANES {
+                        if class[l] != assumed[l] && state.unsettled[l] == 0 {
+                            state.unsettled[l] = j + 1;
+                        }
+                    }
+                    break (nu, nv);
+                }
+                assumed = class;
+            };
+            state.contact = assumed;
+            (u, v) = (next_u, next_v);
+            add_powers(&u, &w, &reference[j + 1], &mut lane_sums[j - start]);
+            if traced {
+                trace[j - start].0 = u;
+            }
+        }
+    }
+    // As the portable tile: |u| at the tile's end into the peak, NaN keeping the old peak.
+    for (peak, row) in state.peak.iter_mut().zip(&u) {
+        for (p, x) in peak.iter_mut().zip(row) {
+            let a = x.abs();
+            *p = if a > *p { a } else { *p };
+        }
+    }
+    (state.u.0, state.v.0) = (u, v);
+}
+
+/// One split step of a group whose lanes each take their own level pair: lane l steps from level `from[l] /
+/// states` to level `to[l]` (its pair is `from[l] + to[l]`). The operations of the portable `split_step`, in
+/// its order, lane by lane.
+#[inline(always)]
+fn step<const N: usize>(
+    s: &SplitLanes<N>,
+    from: &[usize; LANES],
+    to: &[usize; LANES],
+    u: &[Lanes; N],
+    v: &[Lanes; N],
+    half_a2: f64,
+) -> ([Lanes; N], [Lanes; N]) {
+    let pair: [usize; LANES] = std::array::from_fn(|l| from[l] + to[l]);
+    let sum = dot(&s.line, u);
+    let mut parts = [[0.0; LANES]; N];
+    for (m, part) in parts.iter_mut().enumerate().take(N / 2) {
+        let (a, b) = (2 * m, 2 * m + 1);
+        for l in 0..LANES {
+            let position_dot = &s.position_dot[pair[l]];
+            let x = position_dot[a][l] * u[a][l];
+            let x = position_dot[b][l].mul_add(u[b][l], x);
+            let x = s.velocity_dot[a][l].mul_add(v[a][l], x);
+            part[l] = s.velocity_dot[b][l].mul_add(v[b][l], x);
+        }
+    }
+    let mut t = tree_sum(&parts[..N / 2]);
+    for l in 0..LANES {
+        t[l] += s.offset[pair[l]][l];
+    }
+    let (mut next_u, mut next_v) = (*u, *v);
+    for i in 0..N {
+        for l in 0..LANES {
+            let (shift, mesh, correction) = (&s.shift[pair[l]], &s.mesh[pair[l]], &s.correction[to[l]]);
+            let du = s.position_diag[i][l].mul_add(u[i][l], shift[i][l]);
+            let du = s.position_pair[i][l].mul_add(u[i ^ 1][l], du);
+            let du = s.velocity_diag[i][l].mul_add(v[i][l], du);
+            let du = s.velocity_pair[i][l].mul_add(v[i ^ 1][l], du);
+            let du = mesh[i][l].mul_add(sum[l], du);
+            let increment = (-correction[i][l]).mul_add(t[l], du);
+            next_v[i][l] = half_a2.mul_add(increment, -v[i][l]);
+            next_u[i][l] += increment;
+        }
+    }
+    (next_u, next_v)
+}
