@@ -8,12 +8,11 @@
 
 use super::qoi::{summarize, Accumulator, Mesh, Qoi, Request, Source};
 use super::quadrature::{gauss, Rule};
-use super::sampling::{checked_request, nominal_reference};
+use super::sampling::{checked_request, nominal_reference, record, with_contact};
 use super::sensitivity::{Indices, Layout};
 use super::{galerkin, monte_carlo, sensitivity, system_at, Control, Method, Problem, Series, SolveError};
 use super::{Sensitivity, SolverOutput};
 use crate::dynamics::batch::StepPlan;
-use crate::dynamics::trajectory::trajectory;
 
 /// Why adaptive collocation gives no indices, as its warning says.
 pub const ADAPTIVE_HAS_NO_INDICES: &str =
@@ -30,6 +29,7 @@ pub fn solve_with_indices(
     request: &Request,
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
+    super::refuse_linear_only(problem, method)?;
     match *method {
         Method::Pc { order } => galerkin::solve_indexed(problem, request, order, true, control),
         Method::Collocation { nodes } => {
@@ -108,8 +108,9 @@ impl<'a> Runs<'a> {
         let values = self.problem.values_at(xi);
         let system = system_at(self.problem, &values)?;
         let mesh = self.problem.system.mesh(&values, &system);
+        let model = with_contact(self.problem, &values, system)?;
         let mut path = vec![0.0; self.problem.schedule.points() * self.problem.system.dof()];
-        trajectory(&system, self.problem.schedule, &self.plan, &self.every_coordinate, &mut path).map_err(|e| {
+        record(&model, self.problem.schedule, &self.plan, &self.every_coordinate, &mut path).map_err(|e| {
             SolveError::Diverged(format!(
                 "the run at {} failed ({e}); Sobol indices need every run of their design",
                 self.problem.describe(&values)

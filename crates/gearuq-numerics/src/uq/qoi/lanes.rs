@@ -16,6 +16,8 @@ pub(super) struct LaneMesh {
     stiffness: Vec<Lanes>,
     static_deflection: Lanes,
     static_force: Lanes,
+    /// The group's backlash, if its mesh is the backlash one (every run of a problem has the same mesh contact).
+    backlash: Option<f64>,
 }
 
 impl LaneMesh {
@@ -24,7 +26,8 @@ impl LaneMesh {
     pub(super) fn new(meshes: &[Option<&Mesh>], dof: usize) -> Option<Self> {
         let meshes: Vec<&Mesh> = meshes.iter().copied().collect::<Option<_>>()?;
         let levels = meshes.first()?.stiffness.len();
-        if meshes.iter().any(|m| m.line.len() != dof || m.stiffness.len() != levels) {
+        let backlash = meshes.first()?.backlash;
+        if meshes.iter().any(|m| m.line.len() != dof || m.stiffness.len() != levels || m.backlash != backlash) {
             return None;
         }
         // Unused lanes get a static force of 1, so that their (unread) dynamic factor is no NaN.
@@ -36,6 +39,7 @@ impl LaneMesh {
             stiffness: (0..levels).map(|v| lane(&|m| m.stiffness[v], 0.0)).collect(),
             static_deflection: lane(&|m| m.static_deflection, 0.0),
             static_force: lane(&|m| m.static_force, 1.0),
+            backlash,
         })
     }
 }
@@ -176,8 +180,17 @@ impl LaneGroup {
         }
         if needs.force {
             let k = &mesh.stiffness[level];
-            for l in 0..LANES {
-                force[l] = k[l] * deflection[l];
+            match mesh.backlash {
+                None => {
+                    for l in 0..LANES {
+                        force[l] = k[l] * deflection[l];
+                    }
+                }
+                Some(_) => {
+                    for l in 0..LANES {
+                        force[l] = super::force_of(k[l], deflection[l], mesh.backlash);
+                    }
+                }
             }
         }
         Derived { dte, deflection, force }
