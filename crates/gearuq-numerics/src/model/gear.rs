@@ -39,17 +39,17 @@ impl TimeGrid {
     pub const GUERINE2015: TimeGrid = TimeGrid { mesh_periods: 100, steps_per_period: 100 };
 }
 
-type M8 = SMatrix<f64, 8, 8>;
+pub(super) type M8 = SMatrix<f64, 8, 8>;
 type V8 = SVector<f64, 8>;
 
-struct Geometry {
-    mass: V8,
-    line_of_action: V8,
+pub(super) struct Geometry {
+    pub(super) mass: V8,
+    pub(super) line_of_action: V8,
     rb12: f64,
     rb21: f64,
 }
 
-fn geometry(p: &ParameterSet) -> Geometry {
+pub(super) fn geometry(p: &ParameterSet) -> Geometry {
     use Parameter::*;
     let alpha = p.get(PressureAngleDeg).to_radians();
     let r12 = p.get(Module) * p.get(TeethPinion) / 2.0;
@@ -70,7 +70,7 @@ fn geometry(p: &ParameterSet) -> Geometry {
     }
 }
 
-fn structural_stiffness(p: &ParameterSet) -> M8 {
+pub(super) fn structural_stiffness(p: &ParameterSet) -> M8 {
     use Parameter::*;
     let mut ks = M8::zeros();
     ks[(0, 0)] = p.get(BearingStiffnessX1);

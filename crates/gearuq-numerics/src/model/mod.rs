@@ -1,11 +1,13 @@
 //! The one-stage spur gear of docs/MODEL.md: named parameters to the matrices of `M Q'' + C Q' + K(t) Q = F`.
 
 mod gear;
+mod modes;
 mod params;
 
 pub use gear::{
     gear_mesh, gear_system, output_by_name, schedule, Coordinate, GearModel, TimeGrid, COORDINATES, OUTPUTS,
 };
+pub use modes::natural_frequencies;
 pub use params::{Domain, Parameter, ParameterSet, Variability};
 
 /// Why a parameter set does not describe a gear the model can integrate.

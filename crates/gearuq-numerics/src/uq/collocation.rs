@@ -173,11 +173,14 @@ pub fn solve_with(
     let families: Vec<_> = problem.inputs.iter().map(|d| d.family()).collect();
     let d = families.len();
     let rule = TensorRule::gauss(&families, &vec![nodes; d]);
-    let fine_share = if nodes > 1 { 0.6 } else { 1.0 };
+    // The coarse rule only estimates the error of the series: with none asked for (a sweep's points keep QoIs
+    // only), it is not run.
+    let estimate = nodes > 1 && !(problem.outputs.is_empty() && request.outputs.is_empty());
+    let fine_share = if estimate { 0.6 } else { 1.0 };
     let fine = rule_statistics_with(problem, request, &rule, control, (0.0, fine_share))?;
     let (series, mut warnings) = (fine.series, fine.warnings);
     let mut runs = rule.len() as u64;
-    let error_estimate = if nodes > 1 {
+    let error_estimate = if estimate {
         let coarse_rule = TensorRule::gauss(&families, &vec![nodes - 1; d]);
         runs += coarse_rule.len() as u64;
         let (coarse, coarse_warnings) =

@@ -21,6 +21,7 @@ pub mod sensitivity;
 pub mod special;
 pub mod stability;
 pub mod statistics;
+pub mod sweep;
 mod with_indices;
 
 pub use with_indices::solve_with_indices;
