@@ -139,6 +139,33 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             threads,
         });
     }
+    // The sweep row: the target is under 2 s on 2 cores.
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let mut best = f64::INFINITY;
+        let mut runs = 0;
+        for _ in 0..args.repeat.max(1) {
+            let began = Instant::now();
+            match pool.install(sweep_case) {
+                Ok(r) => runs = r,
+                Err(e) => {
+                    eprintln!("sweep: {e}");
+                    return std::process::ExitCode::from(1);
+                }
+            }
+            best = best.min(began.elapsed().as_secs_f64());
+        }
+        let steps = (SWEEP_PERIODS * 100) as f64;
+        let sample_steps = runs as f64 * steps;
+        rows.push(Row {
+            method: format!("sweep-{SWEEP_POINTS} col-16"),
+            size: format!("{runs} runs x {steps} steps"),
+            seconds: best,
+            sample_steps,
+            flops: sample_steps * FLOPS_PER_SAMPLE_STEP,
+            threads,
+        });
+    }
     println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
     println!("batch kernel: {} (GEARUQ_SIMD={})", active_isa().describe(), Isa::CHOICES.replace(", ", "|"));
     println!(
@@ -157,4 +184,24 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
         );
     }
     std::process::ExitCode::SUCCESS
+}
+
+/// Points and mesh periods of the sweep row.
+const SWEEP_POINTS: u32 = 100;
+const SWEEP_PERIODS: u32 = 20;
+
+/// The sweep row's job, through the job layer as `gearuq run` runs it: the preset on 20 mesh periods from 500
+/// to 6,000 rpm, wheel radius std 2 %, 16-node collocation, the default QoIs. Returns the runs it made.
+fn sweep_case() -> Result<u64, String> {
+    let spec = serde_json::json!({
+        "time": { "mesh_periods": SWEEP_PERIODS },
+        "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.02 } } ],
+        "solvers": [ { "method": "collocation", "nodes": 16 } ],
+        "sweep": { "parameter": "motor_speed_rpm", "from": 500, "to": 6000, "points": SWEEP_POINTS }
+    });
+    let spec = jobs::validate_value(&spec, &Limits::default()).map_err(|e| format!("{e:?}"))?;
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let result =
+        jobs::run_job(&spec, "bench", &jobs::JobControl::local(&|_| {}, &cancel)).map_err(|e| e.to_string())?;
+    Ok(result.solvers.iter().map(|s| s.runs).sum())
 }

@@ -15,6 +15,7 @@ mod handlers;
 pub mod metrics;
 mod openapi;
 pub mod results;
+mod sweep_csv;
 pub mod umbridge;
 
 use std::future::Future;

@@ -183,9 +183,12 @@ pub fn stride_indices(n: usize, m: usize) -> Vec<usize> {
     (0..m).map(|i| (i * (n - 1) * 2 + (m - 1)) / (2 * (m - 1))).collect()
 }
 
-/// The result as CSV: `t`, then `<label>.<coord>.mean`, `.std` (and `.mean_stderr`, `.std_stderr` for Monte
+/// The result as CSV (a sweep's: one row per point, [`super::sweep_csv::sweep_csv`]): `t`, then `<label>.<coord>.mean`, `.std` (and `.mean_stderr`, `.std_stderr` for Monte
 /// Carlo) for every solver and coordinate.
 pub fn to_csv(result: &JobResult) -> String {
+    if let Some(csv) = super::sweep_csv::sweep_csv(result) {
+        return csv;
+    }
     let mut columns: Vec<(String, &Vec<f64>)> = vec![("t".to_string(), &result.t)];
     for s in &result.solvers {
         for (name, r) in &s.series {

@@ -6,13 +6,18 @@ pub mod result;
 pub mod runner;
 mod schema;
 pub mod spec;
+pub mod sweep;
+pub mod sweep_result;
 mod validate;
 
 pub use result::{IndicesResult, JobResult, QuantityResult, SensitivityResult, SeriesResult, SolverResult};
 pub use runner::{run_block, run_job, BlockError, JobControl, RunError, SampleBlocks};
 pub use spec::{
-    DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, TimeSpec, UncertainSpec, WindowSpec,
+    DistributionSpec, JobSpec, Limits, QuantitySpec, SolverSpec, StabilityScheme, SweepSpacing, SweepSpec, TimeSpec,
+    UncertainSpec, WindowSpec,
 };
+pub use sweep::{assemble as assemble_sweep, run_point};
+pub use sweep_result::{PointResult, SweepQuantity, SweepResult};
 /// The JSON kind of a value for messages ("a string", "null"), as the validator words it.
 pub(crate) use validate::kind as json_kind;
 pub use validate::{parse_spec, validate_gear, validate_value, FieldError, PRESETS};

@@ -8,9 +8,12 @@ use serde::{Deserialize, Serialize};
 pub struct JobResult {
     /// The job's id (a fresh one for `gearuq run`).
     pub job_id: String,
-    /// Time of every grid point, s.
+    /// Time of every grid point, s (absent for a sweep, whose points each have their own grid).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(required = false)]
     pub t: Vec<f64>,
     /// One entry per solver, in the spec's order.
+    #[serde(serialize_with = "super::sweep_result::serialize_solvers")]
     pub solvers: Vec<SolverResult>,
 }
 
@@ -23,8 +26,9 @@ pub struct SolverResult {
     pub method: String,
     /// Wall time of the solver, s.
     pub elapsed_s: f64,
-    /// Mean and std of the dynamic component, per coordinate (m or rad), in the order of Q.
-    #[schema(value_type = Object)]
+    /// Mean and std of the dynamic component, per coordinate (m or rad), in the order of Q (absent in a sweep).
+    #[serde(default)]
+    #[schema(value_type = Object, required = false)]
     pub series: IndexMap<String, SeriesResult>,
     /// Monte Carlo sample count.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -59,6 +63,9 @@ pub struct SolverResult {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub quantities: Option<IndexMap<String, QuantityResult>>,
+    /// A sweep's curve: per point, the QoIs' statistics (a sweep job's entries have this instead of `series`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<super::sweep_result::SweepResult>,
 }
 
 /// First-order and total Sobol indices, one per uncertain parameter, of every output series aggregated over
@@ -246,6 +253,7 @@ impl SolverResult {
             stability_others,
             sensitivity,
             quantities,
+            sweep,
         } = self;
         SolverResult {
             label: label.clone(),
@@ -263,6 +271,7 @@ impl SolverResult {
             stability_others: stability_others.clone(),
             sensitivity: sensitivity.clone(),
             quantities: quantities.clone(),
+            sweep: sweep.clone(),
         }
     }
 }
@@ -276,6 +285,7 @@ impl JobResult {
                     r.mean.iter().chain(&r.std).all(|x| x.is_finite())
                         && r.mean_stderr.iter().chain(&r.std_stderr).flatten().all(|x| x.is_finite())
                 }) && s.quantities.iter().flat_map(|q| q.values()).all(|q| q.numbers().all(f64::is_finite))
+                    && s.sweep.as_ref().is_none_or(|w| w.is_finite())
             })
     }
 }

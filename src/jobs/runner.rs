@@ -10,6 +10,7 @@ use super::result::{
     StabilityCheck, StabilityResult,
 };
 use super::spec::{JobSpec, SolverSpec};
+use super::sweep_result::PointResult;
 use crate::model::{output_by_name, schedule, GearModel, Parameter, ParameterSet, TimeGrid, COORDINATES};
 use crate::uq::copula::Copula;
 use crate::uq::statistics::Moments;
@@ -34,7 +35,7 @@ pub enum RunError {
 
 impl RunError {
     /// The job's error for a solver's: a cancel stays a cancel, anything else is named after the solver.
-    fn of_solver(label: &str, source: SolveError) -> RunError {
+    pub(super) fn of_solver(label: &str, source: SolveError) -> RunError {
         match source {
             SolveError::Cancelled => RunError::Cancelled,
             source => RunError::Solver { label: label.to_string(), source },
@@ -61,6 +62,9 @@ pub trait SampleBlocks: Sync {
     /// moments folded in block order, as [`crate::uq::monte_carlo::moments`] folds them, so the result is bitwise
     /// that of a one-process run.
     fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError>;
+    /// The `points` points of the job's sweep, each computed by [`super::sweep::run_point`] wherever it was
+    /// claimed, handed back in point order (progress counts finished points).
+    fn points(&self, points: usize, control: &dyn Control) -> Result<Vec<PointResult>, BlockError>;
 }
 
 /// Progress and cancellation for a whole job: solvers report their own fraction, this scales it to the job.
@@ -255,6 +259,9 @@ fn details(d: Option<uq::Details>) -> DetailFields {
 
 /// Runs every solver of a validated spec, in order.
 pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<JobResult, RunError> {
+    if spec.sweep.is_some() {
+        return super::sweep::run_sweep(spec, job_id, control);
+    }
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
     let costs: Vec<f64> = spec.solvers.iter().map(|s| cost(s, prepared.inputs.len())).collect();
@@ -343,6 +350,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
                     .collect(),
             }),
             quantities,
+            sweep: None,
         });
     }
     (control.on_progress)(1.0);

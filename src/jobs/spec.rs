@@ -35,7 +35,8 @@ pub struct JobSpec {
     #[schema(min_items = 1)]
     pub solvers: Vec<SolverSpec>,
     /// Outputs to report, each once: coordinates, `dte`, `mesh_force`; reported in the order of Q, then `dte`
-    /// and `mesh_force` (the eight coordinates when left out).
+    /// and `mesh_force` (the eight coordinates when left out; none in a sweep, which refuses them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[schema(schema_with = schema::outputs, required = false)]
     pub outputs: Vec<String>,
     /// Quantities of interest, one number per run, whose distributions every solver reports (none when left
@@ -63,6 +64,69 @@ pub struct JobSpec {
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     #[schema(required = false)]
     pub sensitivity: bool,
+    /// A speed sweep: the whole study at each value of one deterministic model parameter. Each solver entry of
+    /// the result then has `sweep` (per point QoI statistics) instead of `series`, and the result has no `t`.
+    /// The quantities default to `rms(dte)` and `dynamic_factor`. None when left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false)]
+    pub sweep: Option<SweepSpec>,
+}
+
+/// The values a sweep runs at: `values`, or `from`, `to`, `points` and `spacing`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    /// The swept model parameter's API name (typically `motor_speed_rpm`); not an uncertain one.
+    pub parameter: String,
+    /// The values, each in the parameter's domain (instead of `from`/`to`/`points`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false, min_items = 2, max_items = 1000)]
+    pub values: Option<Vec<f64>>,
+    /// The first value (with `to` and `points`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false)]
+    pub from: Option<f64>,
+    /// The last value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false)]
+    pub to: Option<f64>,
+    /// How many values, both ends included.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false, minimum = 2, maximum = 1000)]
+    pub points: Option<u32>,
+    /// `linear` or `log` (`linear` when left out; set only with `from`/`to`/`points`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(required = false)]
+    pub spacing: Option<SweepSpacing>,
+}
+
+/// How a sweep's values are spaced between `from` and `to`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SweepSpacing {
+    /// Equal steps.
+    Linear,
+    /// Equal ratios (both ends positive).
+    Log,
+}
+
+impl SweepSpec {
+    /// The swept values, in order.
+    pub fn swept_values(&self) -> Vec<f64> {
+        use crate::uq::sweep::{values, Spacing};
+        match (&self.values, self.from, self.to, self.points) {
+            (Some(v), ..) => v.clone(),
+            (None, Some(from), Some(to), Some(points)) => {
+                let spacing = match self.spacing.unwrap_or(SweepSpacing::Linear) {
+                    SweepSpacing::Linear => Spacing::Linear,
+                    SweepSpacing::Log => Spacing::Log,
+                };
+                values(from, to, points as usize, spacing)
+            }
+            // The validator refuses any other shape.
+            _ => Vec::new(),
+        }
+    }
 }
 
 /// One quantity of interest: a statistic of an output over a window of mesh periods, or `dynamic_factor` or

@@ -119,8 +119,17 @@ macro_rules! impl_job_store {
                 attempt: u32,
                 moments: &$crate::uq::statistics::Moments,
             ) -> $crate::store::StoreFuture<'_, bool> {
-                let moments = moments.clone();
-                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&moments)).await })
+                let data = $crate::store::codec::encode_moments(moments);
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(data)).await })
+            }
+            fn complete_point(
+                &self,
+                key: $crate::store::BatchKey,
+                attempt: u32,
+                point: &$crate::jobs::PointResult,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let data = $crate::store::codec::encode_point(point);
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(data?)).await })
             }
             fn fail_batch(
                 &self,
@@ -145,7 +154,17 @@ macro_rules! impl_job_store {
                 &self,
                 key: $crate::store::BatchKey,
             ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::statistics::Moments>> {
-                Box::pin(self.load_batch_moments(key))
+                Box::pin(async move {
+                    self.load_batch_data(key).await?.map(|d| $crate::store::codec::decode_moments(&d)).transpose()
+                })
+            }
+            fn batch_point(
+                &self,
+                key: $crate::store::BatchKey,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::PointResult>> {
+                Box::pin(async move {
+                    self.load_batch_data(key).await?.map(|d| $crate::store::codec::decode_point(&d)).transpose()
+                })
             }
             fn create_token(&self, token: $crate::store::NewToken) -> $crate::store::StoreFuture<'_, ()> {
                 Box::pin(self.insert_token(token))

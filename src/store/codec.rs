@@ -6,7 +6,7 @@ use indexmap::IndexMap;
 use serde::{Deserialize, Serialize};
 
 use super::StoreError;
-use crate::jobs::{JobResult, SeriesResult, SolverResult};
+use crate::jobs::{JobResult, PointResult, SeriesResult, SolverResult};
 use crate::uq::statistics::Moments;
 
 #[derive(Serialize, Deserialize)]
@@ -95,6 +95,27 @@ pub fn decode(meta: &str, data: &[u8]) -> Result<JobResult, StoreError> {
     Ok(JobResult { job_id: meta.job_id, t, solvers })
 }
 
+/// The first bytes of an encoded sweep point, with the format's version.
+const POINT_MAGIC: &[u8; 4] = b"GQP1";
+
+/// Encodes one sweep point (a batch's output): the magic, then the point as JSON, deflated (serde_json's
+/// float round-trip keeps every bit of every number).
+pub fn encode_point(point: &PointResult) -> Result<Vec<u8>, StoreError> {
+    let json = serde_json::to_vec(point).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    let mut enc = flate2::write::DeflateEncoder::new(POINT_MAGIC.to_vec(), flate2::Compression::fast());
+    enc.write_all(&json).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    enc.finish().map_err(|e| StoreError::Corrupt(e.to_string()))
+}
+
+/// Decodes what [`encode_point`] wrote.
+pub fn decode_point(data: &[u8]) -> Result<PointResult, StoreError> {
+    let corrupt = |what: &dyn std::fmt::Display| StoreError::Corrupt(format!("stored sweep point: {what}"));
+    let body = data.strip_prefix(&POINT_MAGIC[..]).ok_or_else(|| corrupt(&"no header"))?;
+    let mut json = Vec::new();
+    flate2::read::DeflateDecoder::new(body).read_to_end(&mut json).map_err(|e| corrupt(&e))?;
+    serde_json::from_slice(&json).map_err(|e| corrupt(&e))
+}
+
 /// The first bytes of an encoded block of moments, with the format's version.
 const MOMENTS_MAGIC: &[u8; 4] = b"GQM1";
 
@@ -176,6 +197,7 @@ mod tests {
                 stability_others: None,
                 sensitivity: None,
                 quantities: None,
+                sweep: None,
             }],
         }
     }

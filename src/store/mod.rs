@@ -18,7 +18,7 @@ use futures::stream::BoxStream;
 use serde::Serialize;
 use uuid::Uuid;
 
-use crate::jobs::{JobResult, JobSpec};
+use crate::jobs::{JobResult, JobSpec, PointResult};
 use crate::uq::statistics::Moments;
 
 pub use postgres::PostgresStore;
@@ -199,6 +199,10 @@ pub struct Counts {
     pub by_status: Vec<(JobStatus, u64)>,
 }
 
+/// The `solver` of the block rows that hold a sweep's points (block k is point k): past any solver index (a job
+/// has at most `max_solvers` solvers) and inside every engine's INTEGER.
+pub const SWEEP_POINTS: u32 = 1 << 20;
+
 /// One sample block of a split Monte Carlo solver: solver `solver` (its index in the spec) of job `job`,
 /// samples `[block * BLOCK_SAMPLES, (block + 1) * BLOCK_SAMPLES)` of its run (`uq::monte_carlo::block_range`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -362,6 +366,11 @@ pub trait JobStore: Send + Sync + 'static {
     fn heartbeat_batch(&self, key: BatchKey, attempt: u32, lease: std::time::Duration) -> StoreFuture<'_, Lease>;
     /// Stores a block's moments and marks it done; false when fenced out or the job no longer runs.
     fn complete_batch(&self, key: BatchKey, attempt: u32, moments: &Moments) -> StoreFuture<'_, bool>;
+    /// Stores a sweep point's result (block k of the [`SWEEP_POINTS`] row) and marks it done; false when fenced
+    /// out or the job no longer runs.
+    fn complete_point(&self, key: BatchKey, attempt: u32, point: &PointResult) -> StoreFuture<'_, bool>;
+    /// The stored result of a done sweep point.
+    fn batch_point(&self, key: BatchKey) -> StoreFuture<'_, Option<PointResult>>;
     /// Marks a block failed (its samples diverged); the job's worker fails the job with `error`.
     fn fail_batch(&self, key: BatchKey, attempt: u32, error: &str) -> StoreFuture<'_, bool>;
     /// Gives a block back without counting the attempt (its worker is stopping).

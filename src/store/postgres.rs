@@ -19,7 +19,6 @@ use super::{
     NewJob, Reclaim, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
-use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -415,10 +414,10 @@ impl PostgresStore {
         &self,
         key: BatchKey,
         attempt: u32,
-        outcome: Result<&Moments, &str>,
+        outcome: Result<Vec<u8>, &str>,
     ) -> Result<bool, StoreError> {
         let (status, data, error) = match outcome {
-            Ok(moments) => ("done", Some(codec::encode_moments(moments)), None),
+            Ok(data) => ("done", Some(data), None),
             Err(error) => ("failed", None, Some(error)),
         };
         // Moments only while the job runs (nobody would fold them); a failure is kept, as it says why.
@@ -465,7 +464,7 @@ impl PostgresStore {
         Ok(super::summarize(&common::batch_rows::<Postgres>(&rows)?, now_ms()))
     }
 
-    async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
+    async fn load_batch_data(&self, key: BatchKey) -> Result<Option<Vec<u8>>, StoreError> {
         let data: Option<Option<Vec<u8>>> = sqlx::query_scalar(
             "SELECT moments FROM mc_batches WHERE job_id = $1 AND solver = $2 AND block = $3 AND status = 'done'",
         )
@@ -474,7 +473,7 @@ impl PostgresStore {
         .bind(key.block as i32)
         .fetch_optional(&self.pool)
         .await?;
-        data.flatten().map(|d| codec::decode_moments(&d)).transpose()
+        Ok(data.flatten())
     }
 
     /// A stream that yields whenever a job enters the queue, from any process. On a lost connection it yields

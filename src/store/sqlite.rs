@@ -17,7 +17,6 @@ use super::{
     NewJob, Reclaim, StoreError, Submitted,
 };
 use crate::jobs::JobResult;
-use crate::uq::statistics::Moments;
 
 /// Columns of a [`Job`], in the order [`job_from_row`] reads them.
 const JOB_COLUMNS: &str =
@@ -432,10 +431,10 @@ impl SqliteStore {
         &self,
         key: BatchKey,
         attempt: u32,
-        outcome: Result<&Moments, &str>,
+        outcome: Result<Vec<u8>, &str>,
     ) -> Result<bool, StoreError> {
         let (status, data, error) = match outcome {
-            Ok(moments) => ("done", Some(codec::encode_moments(moments)), None),
+            Ok(data) => ("done", Some(data), None),
             Err(error) => ("failed", None, Some(error)),
         };
         // Moments only while the job runs (nobody would fold them); a failure is kept, as it says why.
@@ -482,7 +481,7 @@ impl SqliteStore {
         Ok(super::summarize(&common::batch_rows::<Sqlite>(&rows)?, now_ms()))
     }
 
-    async fn load_batch_moments(&self, key: BatchKey) -> Result<Option<Moments>, StoreError> {
+    async fn load_batch_data(&self, key: BatchKey) -> Result<Option<Vec<u8>>, StoreError> {
         let data: Option<Option<Vec<u8>>> = sqlx::query_scalar(
             "SELECT moments FROM mc_batches WHERE job_id = ?1 AND solver = ?2 AND block = ?3 AND status = 'done'",
         )
@@ -491,7 +490,7 @@ impl SqliteStore {
         .bind(key.block as i64)
         .fetch_optional(&self.reader)
         .await?;
-        data.flatten().map(|d| codec::decode_moments(&d)).transpose()
+        Ok(data.flatten())
     }
 
     async fn load_result(&self, id: Uuid) -> Result<Option<JobResult>, StoreError> {

@@ -1,6 +1,7 @@
-//! The sample blocks of a split Monte Carlo solver. The job's worker plans its blocks in the store
-//! ([`StoreBlocks`]), runs blocks itself while any is unclaimed, and folds all of them in block order once the
-//! last lands; meanwhile every idle worker of every process claims blocks before new jobs ([`run_batch`]).
+//! The sample blocks of a split Monte Carlo solver, and the points of a sweep. The job's worker plans its
+//! blocks (or points) in the store ([`StoreBlocks`]), runs them itself while any is unclaimed, and folds all of
+//! them in order once the last lands; meanwhile every idle worker of every process claims them before new
+//! jobs ([`run_batch`]).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -10,8 +11,8 @@ use uuid::Uuid;
 
 use super::lease::{supervise, Supervised};
 use super::Pool;
-use crate::jobs::{run_block, BlockError, JobSpec, RunError, SampleBlocks};
-use crate::store::{BatchClaim, BatchKey, StoreError};
+use crate::jobs::{run_block, run_point, BlockError, JobSpec, PointResult, RunError, SampleBlocks};
+use crate::store::{BatchClaim, BatchKey, StoreError, SWEEP_POINTS};
 use crate::uq::statistics::Moments;
 use crate::uq::{monte_carlo, Control};
 
@@ -19,6 +20,12 @@ use crate::uq::{monte_carlo, Control};
 const BLOCK_BEAT: Duration = Duration::from_secs(1);
 /// How often a split solver's worker looks at its blocks while other workers run the last ones.
 const BLOCKS_POLL: Duration = Duration::from_millis(100);
+
+/// What a claimed unit gives: a sample block's moments or a sweep point.
+enum Unit {
+    Moments(Moments),
+    Point(PointResult),
+}
 
 /// Runs one claimed sample block and stores its moments (or why it failed), fenced on the block's attempt.
 /// `job_cancel` is the flag of the job's own worker when it runs the block itself, so a cancel stops it at
@@ -35,7 +42,11 @@ pub(super) async fn run_batch(pool: &Arc<Pool>, batch: BatchClaim, job_cancel: O
         let cancel = cancel.clone();
         move || {
             let control = BlockControl { own: &cancel, job: job_cancel.as_deref() };
-            run_block(&spec, key.solver as usize, key.block, &control)
+            if key.solver == SWEEP_POINTS {
+                run_point(&spec, key.block as usize, &control).map(Unit::Point)
+            } else {
+                run_block(&spec, key.solver as usize, key.block, &control).map(Unit::Moments)
+            }
         }
     };
     let lease = pool.settings.lease;
@@ -53,7 +64,8 @@ pub(super) async fn run_batch(pool: &Arc<Pool>, batch: BatchClaim, job_cancel: O
     };
     let store = &pool.store;
     let written = match outcome {
-        Ok(Ok(moments)) => store.complete_batch(key, attempt, &moments).await,
+        Ok(Ok(Unit::Moments(moments))) => store.complete_batch(key, attempt, &moments).await,
+        Ok(Ok(Unit::Point(point))) => store.complete_point(key, attempt, &point).await,
         Ok(Err(RunError::Cancelled)) => store.release_batch(key, attempt).await,
         Ok(Err(e)) => store.fail_batch(key, attempt, &e.to_string()).await,
         Err(join) => {
@@ -102,15 +114,13 @@ impl StoreBlocks {
     }
 }
 
-impl SampleBlocks for StoreBlocks {
-    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError> {
+impl StoreBlocks {
+    /// Plans units `0..units` of solver row `solver`, runs them while any is unclaimed and waits for those other
+    /// workers hold, until every one is done. `what` names them in errors ("solver mc-100000: sample block").
+    fn complete_all(&self, solver: u32, units: u64, what: &str, control: &dyn Control) -> Result<(), BlockError> {
         let (store, job) = (&self.pool.store, self.job);
-        let label = self.spec.solvers.get(solver).map_or("mc", |s| s.label());
-        let unavailable =
-            |e: StoreError| BlockError::Failed(format!("solver {label}: the sample blocks could not be kept: {e}"));
-        let blocks = monte_carlo::blocks(samples);
-        let solver = solver as u32;
-        if !self.handle.block_on(store.plan_batches(job, self.attempt, solver, blocks)).map_err(unavailable)? {
+        let unavailable = |e: StoreError| BlockError::Failed(format!("{what}s could not be kept: {e}"));
+        if !self.handle.block_on(store.plan_batches(job, self.attempt, solver, units)).map_err(unavailable)? {
             // The attempt was overtaken: run_claim drops whatever this returns.
             return Err(BlockError::Cancelled);
         }
@@ -126,12 +136,11 @@ impl SampleBlocks for StoreBlocks {
             }
             if let Some((block, attempts)) = summary.exhausted {
                 return Err(BlockError::Failed(format!(
-                    "solver {label}: sample block {block} was lost {attempts} times: its workers stopped before \
-                     finishing"
+                    "{what} {block} was lost {attempts} times: its workers stopped before finishing"
                 )));
             }
-            if summary.total == blocks && summary.done == blocks {
-                break;
+            if summary.total == units && summary.done == units {
+                return Ok(());
             }
             // Run what nobody has taken; wait for what others hold.
             match self.handle.block_on(store.claim_batch(&self.pool.owner, self.pool.settings.lease, Some(job))) {
@@ -143,6 +152,18 @@ impl SampleBlocks for StoreBlocks {
                 }
             }
         }
+    }
+}
+
+impl SampleBlocks for StoreBlocks {
+    fn fold(&self, solver: usize, samples: u64, control: &dyn Control) -> Result<Moments, BlockError> {
+        let (store, job) = (&self.pool.store, self.job);
+        let label = self.spec.solvers.get(solver).map_or("mc", |s| s.label());
+        let blocks = monte_carlo::blocks(samples);
+        let solver = solver as u32;
+        self.complete_all(solver, blocks, &format!("solver {label}: sample block"), control)?;
+        let unavailable =
+            |e: StoreError| BlockError::Failed(format!("solver {label}: the sample blocks could not be kept: {e}"));
         // As `monte_carlo::fold_blocks`, one block in memory at a time: merging into an empty total takes the
         // first block as it is, so the start needs no size.
         let mut total = Moments::empty(0);
@@ -154,5 +175,20 @@ impl SampleBlocks for StoreBlocks {
             total.merge(&moments);
         }
         Ok(total)
+    }
+
+    fn points(&self, points: usize, control: &dyn Control) -> Result<Vec<PointResult>, BlockError> {
+        let (store, job) = (&self.pool.store, self.job);
+        self.complete_all(SWEEP_POINTS, points as u64, "sweep point", control)?;
+        let unavailable = |e: StoreError| BlockError::Failed(format!("the sweep points could not be kept: {e}"));
+        (0..points as u64)
+            .map(|block| {
+                let key = BatchKey { job, solver: SWEEP_POINTS, block };
+                self.handle
+                    .block_on(store.batch_point(key))
+                    .map_err(unavailable)?
+                    .ok_or_else(|| BlockError::Failed(format!("sweep point {block} lost its stored result")))
+            })
+            .collect()
     }
 }

@@ -275,6 +275,37 @@ test('a bad spec shows the service\'s errors next to the editor', async () => {
   await page.screenshot({ path: join(artifacts, 'dashboard.png'), fullPage: true });
 });
 
+test('a sweep job draws its curve against the speed with bands and resonance marks', async () => {
+  const sweep = {
+    name: 'small speed sweep',
+    time: { mesh_periods: 10, steps_per_period: 40 },
+    uncertain: [{ parameter: 'wheel_radius', distribution: { kind: 'normal', mean: 1.0, std: 0.02 } }],
+    solvers: [{ method: 'collocation', nodes: 4 }, { method: 'mc', samples: 100, seed: 3 }],
+    sweep: { parameter: 'motor_speed_rpm', from: 300, to: 6000, points: 8, spacing: 'log' },
+  };
+  await page.fill('[data-testid=spec-editor]', JSON.stringify(sweep, null, 2));
+  await page.click('[data-testid=submit]');
+  await page.waitForSelector('[data-testid=job-head][data-status=succeeded]', { timeout: JOB_TIMEOUT });
+  await page.waitForFunction(() => window.__gearuq.inspect()?.sweep && window.__gearuq.inspect().points > 0);
+  const v = await inspect();
+  assert.equal(v.quantity, 'rms(dte)');
+  assert.equal(v.points, 8);
+  // Per solver: two quantile edges, two std edges and the mean.
+  assert.equal(v.series, 10);
+  // 300 to 6,000 rpm spans 20x: a log speed axis by default; the mesh mode's harmonics fall inside.
+  assert.equal(v.logX, true);
+  assert.ok(v.resonances >= 3, `${v.resonances} resonances`);
+  await page.waitForFunction(() => true, null, { polling: 'raf' });
+  const px = await colouredPixels('plot-sweep');
+  assert.ok(px > 1000, `sweep plot canvas has ${px} coloured pixels`);
+  // Another quantity, and a hover readout naming the speed.
+  await page.click('[data-quantity="dynamic_factor"]');
+  await page.waitForFunction(() => window.__gearuq.inspect().quantity === 'dynamic_factor');
+  const box = await page.locator('[data-testid=plot-sweep] .u-over').boundingBox();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  await page.waitForFunction(() => /motor_speed_rpm = /.test(document.querySelector('[data-testid=sweep-readout]').textContent));
+});
+
 test('no script errors and no request left the service', () => {
   assert.deepEqual(pageErrors, []);
   assert.deepEqual(failedRequests, []);

@@ -19,6 +19,7 @@ mod service_lease;
 mod service_load;
 mod service_multiprocess;
 mod service_storage_faults;
+mod service_sweep;
 mod spec_fuzz;
 mod store_contract;
 mod store_sqlite_locks;

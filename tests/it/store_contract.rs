@@ -416,3 +416,53 @@ async fn tokens_are_stored_by_hash_found_listed_and_revoked_by_name() {
     assert!(h1.revoked_at.is_some() && !h1.is_live(chrono::Utc::now()));
     assert!(store.find_token("h3").await.unwrap().unwrap().is_live(chrono::Utc::now()));
 }
+
+#[tokio::test]
+async fn sweep_points_are_stored_bit_for_bit_fenced_and_freed_with_the_job() {
+    use gearuq::jobs::sweep_result::{PointQuantity, PointSolver};
+    use gearuq::jobs::PointResult;
+    use gearuq::store::{BatchKey, SWEEP_POINTS};
+    let (_dir, store, id) = store_with_job(2).await;
+    let job = store.claim("coordinator", LONG).await.unwrap().unwrap();
+    assert!(store.plan_batches(id, job.attempt, SWEEP_POINTS, 2).await.unwrap());
+    let p0 = store.claim_batch("a", LONG, Some(id)).await.unwrap().unwrap();
+    assert_eq!(p0.key, BatchKey { job: id, solver: SWEEP_POINTS, block: 0 });
+    // Numbers whose shortest decimal forms are long: the stored point must give back the same bits.
+    let point = PointResult {
+        mesh_frequency_hz: 1000.0 / 3.0,
+        natural_frequencies_hz: vec![0.0, 166.8 + 1e-13, f64::MIN_POSITIVE],
+        solvers: vec![
+            PointSolver {
+                elapsed_s: 0.1,
+                runs: 5,
+                system_size: 8,
+                warnings: vec!["far tail".into()],
+                quantities: Some(vec![PointQuantity {
+                    mean: 0.1 + 0.2,
+                    std: 1e-300,
+                    quantiles: vec![-0.0, 2.0f64.sqrt()],
+                }]),
+                diverged: None,
+            },
+            PointSolver {
+                elapsed_s: 0.0,
+                runs: 0,
+                system_size: 0,
+                warnings: vec![],
+                quantities: None,
+                diverged: Some("3 of 5 runs diverged".into()),
+            },
+        ],
+    };
+    assert!(!store.complete_point(p0.key, p0.attempt + 1, &point).await.unwrap(), "a stale attempt is fenced out");
+    assert!(store.complete_point(p0.key, p0.attempt, &point).await.unwrap());
+    let back = store.batch_point(p0.key).await.unwrap().unwrap();
+    assert_eq!(serde_json::to_string(&back).unwrap(), serde_json::to_string(&point).unwrap());
+    assert_eq!(back.solvers[0].quantities.as_ref().unwrap()[0].quantiles[0].to_bits(), (-0.0f64).to_bits());
+    let s = store.batch_summary(id, SWEEP_POINTS).await.unwrap();
+    assert_eq!((s.total, s.done), (2, 1));
+    // The sample blocks of solver 0 are another row: they see none of the points.
+    assert_eq!(store.batch_summary(id, 0).await.unwrap().total, 0);
+    assert!(store.complete(id, job.attempt, &tiny_result(id)).await.unwrap());
+    assert!(store.batch_point(p0.key).await.unwrap().is_none());
+}

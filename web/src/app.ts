@@ -6,6 +6,7 @@ import { api, eventsUrl, FieldError, HttpError, Job, Spec, Status } from './api'
 import { AuthEventSource, getToken, onAuthProblem, setToken, StreamEvent } from './auth';
 import { find, lineOf, locate, parseErrorAt } from './jsonpath';
 import { ResultView } from './result';
+import { SweepView } from './sweep';
 import { COORDS, duration, el, fmtSeconds, fmtTime } from './units';
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -18,7 +19,7 @@ const state = {
   order: [] as string[],
   next: null as string | null,
   selected: null as string | null,
-  view: null as ResultView | null,
+  view: null as ResultView | SweepView | null,
   viewFor: null as { id: string; status: Status } | null,
   events: null as AuthEventSource | null,
   eventsFor: null as string | null,
@@ -463,7 +464,7 @@ function renderSelected() {
   state.viewFor = { id: j.id, status: j.status };
   const body =
     j.status === 'succeeded'
-      ? (state.view = new ResultView(j)).root
+      ? (state.view = j.spec?.sweep ? new SweepView(j) : new ResultView(j)).root
       : el(
           'div',
           { class: 'card empty' },

@@ -158,6 +158,7 @@ impl GearConfig {
             draws: None,
             correlation: None,
             sensitivity: false,
+            sweep: None,
         }
     }
 }

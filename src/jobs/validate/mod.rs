@@ -7,6 +7,7 @@ mod coupling;
 mod distributions;
 mod quantities;
 mod solvers;
+mod sweep;
 mod uncertain;
 
 use serde::Serialize;
@@ -45,6 +46,7 @@ const FIELDS: &[&str] = &[
     "draws",
     "correlation",
     "sensitivity",
+    "sweep",
 ];
 /// Longest job name, in characters.
 const MAX_NAME_CHARS: usize = 200;
@@ -87,11 +89,22 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
         // The solver limits are still checked, as for one normal parameter.
         germs.push(standard_germ(&DistributionSpec::Normal { mean: 0.0, std: 1.0 }));
     }
-    let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps);
+    let sweep = sweep::validate_sweep(&mut c, root, &uncertain);
+    // Every point of a sweep is a whole study: the sample-step budget counts them all.
+    let points = sweep.as_ref().map_or(1, |s| s.swept_values().len() as u64);
+    let mut solvers = solvers::validate_solvers(&mut c, root, limits, &germs, steps.saturating_mul(points));
     let (correlation, sensitivity) =
         coupling::validate_coupling(&mut c, root, uncertain.len(), &mut solvers, steps, limits);
-    let q = quantities::validate_quantities(&mut c, root, time.mesh_periods);
+    let q = match &sweep {
+        Some(_) => {
+            sweep::check_compatible(&mut c, root, &solvers);
+            quantities::validate_quantities(&mut c, &with_default_quantities(root), time.mesh_periods)
+        }
+        None => quantities::validate_quantities(&mut c, root, time.mesh_periods),
+    };
 
+    // A sweep keeps QoIs only: no series (it refused explicit outputs above).
+    let outputs = if sweep.is_some() { Vec::new() } else { outputs };
     if c.errors.is_empty() {
         let (quantities, probabilities, draws) = (q.quantities, q.probabilities, q.draws);
         Ok(JobSpec {
@@ -107,10 +120,23 @@ pub fn validate_value(value: &Value, limits: &Limits) -> Result<JobSpec, Vec<Fie
             draws,
             correlation,
             sensitivity,
+            sweep,
         })
     } else {
         Err(c.errors)
     }
+}
+
+/// The document with a sweep's default quantities, `rms(dte)` and `dynamic_factor`, when it names none.
+fn with_default_quantities(root: &Map<String, Value>) -> Map<String, Value> {
+    let mut root = root.clone();
+    if root.get("quantities").is_none_or(|q| q.as_array().is_some_and(Vec::is_empty)) {
+        root.insert(
+            "quantities".into(),
+            serde_json::json!([{ "output": "dte", "statistic": "rms" }, { "output": "dynamic_factor" }]),
+        );
+    }
+    root
 }
 
 /// Validates the gear of a document as a job spec's: its `model` overrides and its `time` grid (under
@@ -250,6 +276,7 @@ mod tests {
             "adaptive-sigma10",
             "stability-undamped",
             "sensitivity",
+            "speed-sweep",
         ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();

@@ -32,7 +32,7 @@ from .errors import (
     Unauthorized,
 )
 from .job import Job
-from .result import Result, Series, SolverOutput
+from .result import Result, Series, SolverOutput, Sweep, SweepStatistics
 
 __all__ = [
     "BadRequest",
@@ -49,6 +49,8 @@ __all__ = [
     "Series",
     "ServiceUnavailable",
     "SolverOutput",
+    "Sweep",
+    "SweepStatistics",
     "TooManyRequests",
     "Unauthorized",
     "__version__",

@@ -7,6 +7,14 @@ with every series as a float64 array and the solvers keyed by label::
     res.t                          # shape (n,)
     res["pc-4"]["x1"].mean         # shape (n,), the same points as t
     res["mc-2000"]["x1"].mean_stderr
+
+A sweep's result has no ``t`` (each point has its own grid) and no series; each solver's ``sweep`` is a
+:class:`Sweep` of arrays over the swept values, NaN where the point diverged::
+
+    sw = res["collocation-16"].sweep
+    sw.values                      # shape (points,), e.g. motor_speed_rpm
+    sw["rms(dte)"].mean            # shape (points,); sw["rms(dte)"].quantiles["0.95"] likewise
+    sw.diverged                    # bool array
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ from .types import (
     SeriesResult,
     SolverResult,
     StabilityResult,
+    SweepResult,
 )
 
 # The statistics a series may hold, in the order of the service's CSV columns.
@@ -67,6 +76,62 @@ class Series:
         )
 
 
+def _nan_array(values: List[Optional[float]]) -> np.ndarray:
+    """A float64 array with NaN where the JSON has null (a diverged sweep point)."""
+    return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+
+
+@dataclass
+class SweepStatistics:
+    """One quantity along a sweep: ``mean``, ``std`` and each quantile, arrays over the points (NaN: diverged)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    quantiles: Dict[str, np.ndarray]
+
+
+@dataclass
+class Sweep:
+    """A solver's sweep curve (the JSON ``SweepResult``): ``sweep["rms(dte)"]`` is a :class:`SweepStatistics`."""
+
+    parameter: str
+    values: np.ndarray
+    diverged: np.ndarray
+    quantities: Dict[str, SweepStatistics]
+    mesh_frequency_hz: np.ndarray
+    natural_frequencies_hz: np.ndarray
+    """Shape (points, modes): the nominal gear's natural frequencies at each point, Hz."""
+    resonances: List[Dict[str, Any]]
+    """Where a mesh harmonic meets a natural frequency: ``value``, ``harmonic``, ``frequency_hz``, ``mode``."""
+
+    @classmethod
+    def from_json(cls, data: SweepResult) -> "Sweep":
+        """The sweep of a JSON ``SweepResult``, its lists as arrays."""
+        quantities = {
+            name: SweepStatistics(
+                mean=_nan_array(q["mean"]),
+                std=_nan_array(q["std"]),
+                quantiles={p: _nan_array(v) for p, v in q["quantiles"].items()},
+            )
+            for name, q in data["quantities"].items()
+        }
+        return cls(
+            parameter=data["parameter"],
+            values=_array(data["values"]),
+            diverged=np.asarray(data["diverged"], dtype=bool),
+            quantities=quantities,
+            mesh_frequency_hz=_array(data["mesh_frequency_hz"]),
+            natural_frequencies_hz=np.asarray(data["natural_frequencies_hz"], dtype=np.float64),
+            resonances=[dict(r) for r in data["resonances"]],
+        )
+
+    def __getitem__(self, quantity: str) -> SweepStatistics:
+        try:
+            return self.quantities[quantity]
+        except KeyError:
+            raise KeyError(f"the sweep has no quantity {quantity!r}; it has {', '.join(self.quantities)}") from None
+
+
 @dataclass
 class SolverOutput:
     """One solver's output (the JSON ``SolverResult``); ``out["x1"]`` is the :class:`Series` of x1."""
@@ -86,12 +151,16 @@ class SolverOutput:
     stability_others: Optional[List[StabilityResult]] = None
     sensitivity: Optional[SensitivityResult] = None
     quantities: Optional[Dict[str, Any]] = None
+    sweep: Optional[Sweep] = None
+    """A sweep job's curve (its series are then empty)."""
 
     @classmethod
     def from_json(cls, data: SolverResult) -> "SolverOutput":
-        """The output of a JSON ``SolverResult``, its series as arrays."""
+        """The output of a JSON ``SolverResult``, its series (or sweep) as arrays."""
         values = _known(cls, dict(data))
-        values["series"] = {name: Series.from_json(s) for name, s in data["series"].items()}
+        values["series"] = {name: Series.from_json(s) for name, s in data.get("series", {}).items()}
+        sweep = data.get("sweep")
+        values["sweep"] = None if sweep is None else Sweep.from_json(sweep)
         return cls(**values)
 
     def __getitem__(self, output: str) -> Series:
@@ -125,7 +194,7 @@ class Result:
     def from_json(cls, data: JobResult) -> "Result":
         """The result of a JSON ``JobResult`` document."""
         solvers = [SolverOutput.from_json(s) for s in data["solvers"]]
-        return cls(job_id=data["job_id"], t=_array(data["t"]), solvers={s.label: s for s in solvers})
+        return cls(job_id=data["job_id"], t=_array(data.get("t", [])), solvers={s.label: s for s in solvers})
 
     def __getitem__(self, label: str) -> SolverOutput:
         try:

@@ -20,6 +20,9 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 StabilityScheme = Literal["exact", "newmark"]
 """Which period map a stability scan uses."""
 
+SweepSpacing = Literal["linear", "log"]
+"""How a sweep's values are spaced between ``from`` and ``to``."""
+
 TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
 """Statuses a job never leaves."""
 
@@ -261,6 +264,23 @@ class QuantitySpec(_QuantityRequired, total=False):
     label: str
 
 
+class _SweepSpecRequired(TypedDict):
+    parameter: str
+
+
+_SweepValues = TypedDict(
+    "_SweepValues",
+    {"values": List[float], "from": float, "to": float, "points": int, "spacing": SweepSpacing},
+    total=False,
+)
+# The values a sweep runs at: ``values``, or ``from``, ``to``, ``points`` and ``spacing`` (``from`` is a Python
+# keyword, hence the functional form).
+
+
+class SweepSpec(_SweepSpecRequired, _SweepValues):  # type: ignore[misc]
+    """A sweep: the deterministic model parameter swept, and ``values`` or ``from``/``to``/``points``/``spacing``."""
+
+
 class JobSpec(TypedDict, total=False):
     """A job spec: the gear (a preset and overrides), the uncertain parameters, the solvers, the outputs."""
 
@@ -276,6 +296,7 @@ class JobSpec(TypedDict, total=False):
     draws: int
     correlation: List[List[float]]
     sensitivity: bool
+    sweep: SweepSpec
 
 
 # --- jobs and events -------------------------------------------------------------------------------------
@@ -399,11 +420,39 @@ class SensitivityResult(TypedDict):
     outputs: Dict[str, IndicesResult]
 
 
+class SweepQuantity(TypedDict):
+    """One quantity along a sweep: mean, std and quantiles at each point (None where the point diverged)."""
+
+    mean: List[Optional[float]]
+    std: List[Optional[float]]
+    quantiles: Dict[str, List[Optional[float]]]
+
+
+class Resonance(TypedDict):
+    """Where harmonic ``harmonic`` of the mesh frequency meets natural frequency ``mode`` in a sweep."""
+
+    value: float
+    harmonic: int
+    frequency_hz: float
+    mode: int
+
+
+class SweepResult(TypedDict):
+    """One solver's sweep curve: per point QoI statistics, the nominal gear's frequencies, its resonances."""
+
+    parameter: str
+    values: List[float]
+    diverged: List[bool]
+    quantities: Dict[str, SweepQuantity]
+    mesh_frequency_hz: List[float]
+    natural_frequencies_hz: List[List[float]]
+    resonances: List[Resonance]
+
+
 class _SolverResultRequired(TypedDict):
     label: str
     method: str
     elapsed_s: float
-    series: Dict[str, SeriesResult]
     runs: int
     system_size: int
 
@@ -420,14 +469,19 @@ class SolverResult(_SolverResultRequired, total=False):
     stability_others: Optional[List[StabilityResult]]
     sensitivity: Optional[SensitivityResult]
     quantities: Optional[Dict[str, Any]]
+    series: Dict[str, SeriesResult]
+    sweep: Optional[SweepResult]
 
 
-class JobResult(TypedDict):
-    """A job's result as JSON: the time grid and each solver's series."""
-
+class _JobResultRequired(TypedDict):
     job_id: str
-    t: List[float]
     solvers: List[SolverResult]
+
+
+class JobResult(_JobResultRequired, total=False):
+    """A job's result as JSON: the time grid and each solver's series (a sweep's: no ``t``, and ``sweep``)."""
+
+    t: List[float]
 
 
 # --- errors and service routes ---------------------------------------------------------------------------
