@@ -44,15 +44,24 @@ RESPONSES = {
     T.Health: "Health",
     T.Preset: "Preset",
     T.PresetParameter: "PresetParameter",
+    T.SweepResult: "SweepResult",
+    T.SweepQuantity: "SweepQuantity",
+    T.Resonance: "Resonance",
 }
 # What a client submits: the service fills in defaults, so the client may require fewer keys.
-SPECS = {T.JobSpec: "JobSpec", T.TimeSpec: "TimeSpec", T.QuantitySpec: "QuantitySpec", T.WindowSpec: "WindowSpec"}
+SPECS = {
+    T.JobSpec: "JobSpec",
+    T.TimeSpec: "TimeSpec",
+    T.QuantitySpec: "QuantitySpec",
+    T.WindowSpec: "WindowSpec",
+    T.SweepSpec: "SweepSpec",
+}
 # Tagged unions (serde's internally tagged enums, oneOf in the document): the tag, and a TypedDict per variant.
 TAGGED = {
     "SolverSpec": ("method", [T.PcSolver, T.McSolver, T.CollocationSolver, T.AdaptiveSolver, T.StabilitySolver]),
 }
 # String enums, as Literal types.
-ENUMS = {"JobStatus": T.JobStatus, "StabilityScheme": T.StabilityScheme}
+ENUMS = {"JobStatus": T.JobStatus, "StabilityScheme": T.StabilityScheme, "SweepSpacing": T.SweepSpacing}
 NAME_OF = {**RESPONSES, **SPECS}
 
 # Schemas inlined in others, named by their place: `[]` is an array's items. JobSpec.uncertain's items are a
