@@ -45,7 +45,6 @@ RESPONSES = {
     T.Preset: "Preset",
     T.PresetParameter: "PresetParameter",
     T.SweepResult: "SweepResult",
-    T.SweepQuantity: "SweepQuantity",
     T.Resonance: "Resonance",
 }
 # What a client submits: the service fills in defaults, so the client may require fewer keys.

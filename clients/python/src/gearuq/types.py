@@ -270,7 +270,13 @@ class _SweepSpecRequired(TypedDict):
 
 _SweepValues = TypedDict(
     "_SweepValues",
-    {"values": List[float], "from": float, "to": float, "points": int, "spacing": SweepSpacing},
+    {
+        "values": Optional[List[float]],
+        "from": Optional[float],
+        "to": Optional[float],
+        "points": Optional[int],
+        "spacing": Optional[SweepSpacing],
+    },
     total=False,
 )
 # The values a sweep runs at: ``values``, or ``from``, ``to``, ``points`` and ``spacing`` (``from`` is a Python
@@ -296,7 +302,7 @@ class JobSpec(TypedDict, total=False):
     draws: int
     correlation: List[List[float]]
     sensitivity: bool
-    sweep: SweepSpec
+    sweep: Optional[SweepSpec]
 
 
 # --- jobs and events -------------------------------------------------------------------------------------
