@@ -119,8 +119,17 @@ macro_rules! impl_job_store {
                 attempt: u32,
                 block: &$crate::uq::monte_carlo::Block,
             ) -> $crate::store::StoreFuture<'_, bool> {
-                let block = block.clone();
-                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(&block)).await })
+                let data = $crate::store::codec::encode_block(block);
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(data)).await })
+            }
+            fn complete_point(
+                &self,
+                key: $crate::store::BatchKey,
+                attempt: u32,
+                point: &$crate::jobs::PointResult,
+            ) -> $crate::store::StoreFuture<'_, bool> {
+                let data = $crate::store::codec::encode_point(point);
+                Box::pin(async move { self.finish_job_batch(key, attempt, Ok(data?)).await })
             }
             fn fail_batch(
                 &self,
@@ -145,7 +154,17 @@ macro_rules! impl_job_store {
                 &self,
                 key: $crate::store::BatchKey,
             ) -> $crate::store::StoreFuture<'_, Option<$crate::uq::monte_carlo::Block>> {
-                Box::pin(self.load_batch_block(key))
+                Box::pin(async move {
+                    self.load_batch_data(key).await?.map(|d| $crate::store::codec::decode_block(&d)).transpose()
+                })
+            }
+            fn batch_point(
+                &self,
+                key: $crate::store::BatchKey,
+            ) -> $crate::store::StoreFuture<'_, Option<$crate::jobs::PointResult>> {
+                Box::pin(async move {
+                    self.load_batch_data(key).await?.map(|d| $crate::store::codec::decode_point(&d)).transpose()
+                })
             }
             fn create_token(&self, token: $crate::store::NewToken) -> $crate::store::StoreFuture<'_, ()> {
                 Box::pin(self.insert_token(token))
