@@ -30,6 +30,7 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("paper-sigma10", include_str!("../../examples/paper-sigma10.json")),
     ("two-parameters", include_str!("../../examples/two-parameters.json")),
     ("speed-sweep", include_str!("../../examples/speed-sweep.json")),
+    ("backlash-sweep", include_str!("../../examples/backlash-sweep.json")),
 ];
 
 /// One embedded asset.

@@ -337,6 +337,7 @@ mod tests {
             "sensitivity",
             "backlash",
             "speed-sweep",
+            "backlash-sweep",
         ] {
             let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
             let body = std::fs::read(&path).unwrap();
