@@ -241,7 +241,7 @@ fn monte_carlo_blocks_with_quantities_fold_to_one_run_bit_for_bit() {
     use gearuq::uq::qoi::{Output, Qoi, Quantity, Request, Statistic, Wanted, Window};
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: 5, steps_per_period: 20 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
     let inputs = [Distribution::Normal { mean: 1.0, std: 0.05 }];
     let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[0, 6] };
     let window = Window::default_for(5, 20);

@@ -23,8 +23,8 @@ use crate::dynamics::Contact;
 pub(super) fn classify_lanes<const N: usize>(c: &ContactLanes<N>, u: &[Lanes; N]) -> [u8; LANES] {
     std::array::from_fn(|l| {
         let mut sum = 0.0;
-        for i in 0..N {
-            sum += c.line[i][l] * u[i][l];
+        for (line, x) in c.line.iter().zip(u) {
+            sum += line[l] * x[l];
         }
         Contact::classify(sum + c.static_deflection[l], c.backlash[l]).index() as u8
     })

@@ -397,7 +397,7 @@ mod tests {
         use crate::uq::qoi::{Quantity, Statistic, Wanted, Window};
         let base = ParameterSet::guerine2015();
         let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+        let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
         let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
         // No coordinate series: their bound alone is met by the initial partition, which leaves the QoI's
         // moments off by about 1e-4.

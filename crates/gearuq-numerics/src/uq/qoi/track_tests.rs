@@ -31,7 +31,7 @@ fn every_qoi(steps: usize) -> Vec<Qoi> {
 fn lane_form_qois_and_derived_sums_equal_the_definition_on_the_kernels_own_states_bit_for_bit() {
     let base = ParameterSet::guerine2015();
     let sched = schedule(&base, TimeGrid { mesh_periods: 6, steps_per_period: 50 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius] };
+    let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
     // Eleven runs: one full group of eight and a group of three.
     let values: Vec<Vec<f64>> = (0..11).map(|i| vec![0.9 + 0.02 * i as f64]).collect();
     let systems: Vec<_> = values.iter().map(|v| model.system_at(v).unwrap()).collect();
