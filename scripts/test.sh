@@ -17,7 +17,8 @@ if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
   # above). Each TestServer gets a fresh database on the server the URL names.
   echo "== the store and service suites on PostgreSQL"
   GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- store_contract:: service_jobs:: \
-    service_bad_input:: service_load:: service_storage_faults:: spec_fuzz:: service_delete:: service_auth::
+    service_bad_input:: service_load:: service_storage_faults:: spec_fuzz:: service_delete:: service_auth:: \
+    service_sweep:: service_backlash:: service_sensitivity::
   GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- --test-threads=1 service_crash:: service_lease::
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"

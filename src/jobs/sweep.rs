@@ -196,6 +196,9 @@ fn list(values: &[f64]) -> String {
 /// Where harmonics 1 to 3 of the mesh frequency meet a non-zero natural frequency inside the swept range: for
 /// a speed sweep exactly (`rpm = 60 f / (h Z12)`, the frequencies not depending on the speed); for another
 /// parameter, by linear interpolation of `h f_mesh - f_n` between the points where it changes sign.
+// `mode` indexes each point's frequencies (`frequencies[j][mode]` over the points j), not one slice, so
+// clippy's range-loop rewrite does not apply.
+#[allow(clippy::needless_range_loop)]
 fn resonances(
     parameter: &str,
     values: &[f64],

@@ -250,7 +250,7 @@ async fn a_running_sweep_is_cancelled_between_points() {
     assert_eq!(job["status"], "cancelled", "{job}");
     let rows = point_rows(&crate::common::database_url(&db), &id).await;
     let done = rows.iter().filter(|r| r.1 == "done").count();
-    assert!(done >= 1 && done < 400, "{done} points done");
+    assert!((1..400).contains(&done), "{done} points done");
     server.stop().await;
 }
 

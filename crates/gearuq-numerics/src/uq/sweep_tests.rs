@@ -180,7 +180,7 @@ fn values_include_both_ends_with_even_or_geometric_steps() {
     assert!(lin.windows(2).all(|w| (w[1] - w[0] - 100.0).abs() < 1e-9), "{lin:?}");
     let log = values(100.0, 10_000.0, 5, Spacing::Log);
     assert_eq!((log[0], log[4]), (100.0, 10_000.0));
-    for (x, want) in log.iter().zip([100.0, 316.227_766_016_837_9, 1000.0, 3162.277_660_168_379, 10_000.0]) {
+    for (x, want) in log.iter().zip([100.0, 316.227_766_016_837_9, 1000.0, 3_162.277_660_168_379, 10_000.0]) {
         assert!((x - want).abs() < 1e-9 * want, "{log:?}");
     }
 }
