@@ -138,14 +138,17 @@ async fn sigterm_ends_the_process_after_the_grace_even_when_a_job_does_not_stop(
     assert!(exited.success(), "{exited}");
     assert!(took < Duration::from_secs(8), "took {took:?} to stop with a 1 s grace");
 
-    // API only: the job is back in the queue, not lost and not run.
+    // API only: the job is not lost and not run again. SQLite takes back every running job at start;
+    // PostgreSQL only those whose lease ran out (other processes may hold theirs), so there it stays `running`
+    // until its lease expires and a worker's reclaim loop requeues it.
     let port = free_port();
     let base = format!("http://127.0.0.1:{port}");
     let addr = format!("127.0.0.1:{port}");
     let mut server = crate::common::gearuq(&["serve", "--addr", &addr, "--no-workers"], &url);
     wait_healthy(&client, &base).await;
     let job: Value = client.get(format!("{base}/v1/jobs/{id}")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(job["status"], "queued", "{job}");
+    let want: &[&str] = if crate::common::postgres() { &["running", "queued"] } else { &["queued"] };
+    assert!(want.contains(&job["status"].as_str().unwrap_or_default()), "{job}");
     assert_eq!(job["attempts"], 1, "{job}");
     server.kill().unwrap();
     server.wait().unwrap();
