@@ -113,7 +113,10 @@ export class SweepView {
       this.status.textContent = '';
       const first = res.solvers.find((s) => s.sweep)?.sweep;
       if (!first) throw new Error('the result has no sweep');
-      this.quantity = Object.keys(first.quantities)[0] ?? '';
+      // The service's JSON objects come back with their keys sorted, so the spec's first quantity is not the
+      // first key: open on rms(dte), the curve designers look at first, when the job has it.
+      const keys = Object.keys(first.quantities);
+      this.quantity = keys.includes('rms(dte)') ? 'rms(dte)' : (keys[0] ?? '');
       this.logX = wantsLog(first.values);
       this.logXBox.checked = this.logX;
       this.logXBox.disabled = !allPositive(first.values);
