@@ -47,6 +47,21 @@ CROSS_FIELD = [
     (r"quantities\[\d+\]\.statistic", r"is required for a series output$|takes no statistic$"),
     (r"quantities\[\d+\]\.window\.to_period", r"must be at most the run's \d+ mesh periods; got \d+$"),
     (r"quantities\[\d+\]\.window", r"is empty: from_period \d+ must be below to_period \d+$"),
+    # The sweep: its parameter against the uncertain ones and the model's table (the schema leaves it a plain
+    # string), its values against that parameter's domain, and what a sweep cannot be combined with.
+    (r"sweep\.parameter", r"^unknown model parameter|is uncertain; a sweep's parameter must be deterministic$"),
+    (r"sweep", r"^give either values or from, to and points, not both$|^give values, or from, to and points$"),
+    (r"sweep", r"^the sweep reaches "),
+    (r"sweep\.points", r"^is required$"),
+    (r"sweep\.to", r"^must differ from from$"),
+    (r"sweep\.(from|to)", r"^must be greater than 0 with log spacing"),
+    (r"sweep\.values\[\d+\]", r"."),
+    (r"solvers\[\d+\]\.method", r"^a sweep keeps QoI statistics"),
+    (r"sensitivity", r"^is not available in a sweep$"),
+    (r"outputs", r"^a sweep reports quantities, not series"),
+    # The backlash mesh: its clearance only with its contact model, and the solvers that need the linear mesh.
+    (r"model\.backlash", r"^applies only with model\.mesh_contact = \"backlash\"$"),
+    (r"solvers\[\d+\]\.method", r"with model\.mesh_contact = \"backlash\" use mc, collocation or adaptive$"),
 ]
 
 # Depends on the job's result, not on the request.
