@@ -52,7 +52,7 @@ CROSS_FIELD = [
     (r"sweep\.parameter", r"^unknown model parameter|is uncertain; a sweep's parameter must be deterministic$"),
     (r"sweep", r"^give either values or from, to and points, not both$|^give values, or from, to and points$"),
     (r"sweep", r"^the sweep reaches "),
-    (r"sweep\.points", r"^is required$"),
+    (r"sweep\.(from|to|points)", r"^is required$"),
     (r"sweep\.to", r"^must differ from from$"),
     (r"sweep\.(from|to)", r"^must be greater than 0 with log spacing"),
     (r"sweep\.values\[\d+\]", r"."),

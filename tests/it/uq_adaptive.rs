@@ -155,18 +155,32 @@ fn floquet_multipliers_exclude_the_rigid_mode_and_match_direct_integration() {
     let (system, sched) = gear(1.0, true);
     let rho = max_multiplier(&system, &sched, false).unwrap();
     assert!(rho < 0.999 && rho > 0.5, "{rho}");
-    assert_eq!(reduced_system(&system).dof(), 7);
+    assert_eq!(reduced_system(&system).unwrap().dof(), 7);
     // Inside the undamped tongues near 0.94 and 1.20, and the damped one near 1.46.
     for (s, damped) in [(0.94, false), (1.206, false), (1.46, true)] {
         let (system, sched) = gear(s, damped);
         let exact = max_multiplier(&system, &sched, false).unwrap();
-        let newmark = spectral_radius(&newmark_monodromy(&reduced_system(&system), &sched).unwrap());
+        let newmark = spectral_radius(&newmark_monodromy(&reduced_system(&system).unwrap(), &sched).unwrap());
         let grown = integrated_growth(&system, &sched, 200).unwrap();
         eprintln!("s = {s}: exact {exact:.6}, Newmark {newmark:.6}, integrated {grown:.6}");
         assert!(exact > 1.05, "s = {s}: {exact}");
         assert!((exact / newmark - 1.0).abs() < 0.01, "s = {s}: exact {exact} vs Newmark {newmark}");
         assert!((grown / newmark - 1.0).abs() < 2e-3, "s = {s}: integrated {grown} vs Newmark {newmark}");
     }
+}
+
+/// A gear whose stiffnesses all vanish (the fuzzer's stiffnesses of 5e-324 underflow to that) has only rigid
+/// modes: the multipliers are refused with a reason, where nalgebra used to panic on an empty basis.
+#[test]
+fn a_system_with_no_elastic_mode_has_no_multipliers_and_says_why() {
+    let (mut system, sched) = gear(1.0, true);
+    for k in system.stiffness.iter_mut() {
+        k.fill(0.0);
+    }
+    let why = reduced_system(&system).unwrap_err();
+    assert!(why.contains("every mode of the system is rigid"), "{why}");
+    let why = max_multiplier(&system, &sched, true).unwrap_err();
+    assert!(why.contains("every mode of the system is rigid"), "{why}");
 }
 
 fn stability(damped: bool) -> Vec<[f64; 2]> {

@@ -12,14 +12,19 @@ const FIELDS: &[&str] = &["parameter", "values", "from", "to", "points", "spacin
 pub(crate) const MIN_POINTS: u64 = 2;
 pub(crate) const MAX_POINTS: u64 = 1000;
 
-/// Validates `sweep` against the job's uncertain parameters; None when absent or wrong.
+/// Validates `sweep` against the job's uncertain parameters; None when absent (or null, as the OpenAPI
+/// document allows) or wrong.
 pub(super) fn validate_sweep(
     c: &mut Checker,
     root: &Map<String, Value>,
     uncertain: &[UncertainSpec],
 ) -> Option<SweepSpec> {
-    let v = root.get("sweep")?;
+    let v = root.get("sweep").filter(|v| !v.is_null())?;
     let map = c.object(v, "sweep", FIELDS)?;
+    // A null field is an absent one, as the OpenAPI document's nullable fields say.
+    let map: Map<String, Value> =
+        map.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| (k.clone(), v.clone())).collect();
+    let map = &map;
     let errors = c.errors.len();
     let parameter = match map.get("parameter") {
         None => {

@@ -99,8 +99,9 @@ fn rigid_modes(system: &LinearSystem) -> DMatrix<f64> {
 }
 
 /// The system restricted to the M-orthogonal complement of its rigid modes (exact with Rayleigh damping: the
-/// rigid coordinate `r^T M q` decouples), unloaded.
-pub fn reduced_system(system: &LinearSystem) -> LinearSystem {
+/// rigid coordinate `r^T M q` decouples), unloaded. An error when no elastic mode is left (every stiffness
+/// level vanishes, as in a degenerate gear whose stiffnesses underflow): such a system has no multipliers.
+pub fn reduced_system(system: &LinearSystem) -> Result<LinearSystem, String> {
     let n = system.dof();
     let rigid = rigid_modes(system);
     // V: an orthonormal basis of { q : (M r)^T q = 0 }.
@@ -113,11 +114,16 @@ pub fn reduced_system(system: &LinearSystem) -> LinearSystem {
         let eig = projector.symmetric_eigen();
         let cols: Vec<DVector<f64>> =
             (0..n).filter(|&i| eig.eigenvalues[i] > 0.5).map(|i| eig.eigenvectors.column(i).into_owned()).collect();
+        if cols.is_empty() {
+            return Err(
+                "every mode of the system is rigid (its stiffness vanishes): it has no Floquet multipliers".into()
+            );
+        }
         DMatrix::from_columns(&cols)
     };
     let m = basis.ncols();
     let congruence = |a: &DMatrix<f64>| basis.transpose() * a * &basis;
-    LinearSystem {
+    Ok(LinearSystem {
         mass: congruence(&system.mass),
         damping: congruence(&system.damping),
         stiffness: system.stiffness.iter().map(congruence).collect(),
@@ -125,11 +131,11 @@ pub fn reduced_system(system: &LinearSystem) -> LinearSystem {
         reference: DVector::zeros(m),
         initial_displacement: DVector::zeros(m),
         initial_velocity: DVector::zeros(m),
-    }
+    })
 }
 
 fn reduce(system: &LinearSystem) -> Result<Reduced, String> {
-    let reduced = reduced_system(system);
+    let reduced = reduced_system(system)?;
     let m = reduced.dof();
     let inv = reduced.mass.clone().try_inverse().ok_or("the reduced mass matrix is singular")?;
     let damping = &inv * &reduced.damping;
@@ -211,7 +217,7 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
 /// the Newmark scheme's when `newmark`.
 pub fn max_multiplier(system: &LinearSystem, schedule: &Schedule, newmark: bool) -> Result<f64, String> {
     let phi =
-        if newmark { newmark_monodromy(&reduced_system(system), schedule)? } else { monodromy(system, schedule)? };
+        if newmark { newmark_monodromy(&reduced_system(system)?, schedule)? } else { monodromy(system, schedule)? };
     if !phi.iter().all(|x| x.is_finite()) {
         return Err("the period map is not finite (it overflowed over one mesh period): no multipliers".into());
     }
@@ -347,7 +353,8 @@ fn scan(problem: &Problem, input: usize, settings: Settings, control: &dyn Contr
         let system = system_at(problem, &values)?;
         // Enough periods for the growth to dominate, few enough to stay under the divergence bound.
         let periods = ((8.0 / r.ln().max(1e-3)) as usize).clamp(40, 2000);
-        let newmark = newmark_monodromy(&reduced_system(&system), problem.schedule)
+        let newmark = reduced_system(&system)
+            .and_then(|reduced| newmark_monodromy(&reduced, problem.schedule))
             .map(|m| spectral_radius(&m))
             .unwrap_or(f64::NAN);
         if let Ok(g) = integrated_growth(&system, problem.schedule, periods) {
