@@ -6,10 +6,43 @@
 //! `v_{j+1} = (2/dt)(u_{j+1} - u_j) - v_j`: algebraically the textbook scheme, with the acceleration eliminated.
 //! We precompute `P_{l,l'} = Khat_{l'}^-1 (a0 M + a1 C - K_l)`, `R_{l'} = a2 Khat_{l'}^-1 M` and the load
 //! term, so a step costs two matrix-vector products and allocates nothing.
+//!
+//! The products are [`step_products`]: column by column, in fused multiply-adds, in the order of
+//! `trajectory`'s fixed-size 8-DOF loop, so a run gives the same bits on every instruction set and the two
+//! integrators agree bit for bit on the gear.
 
+use multiversion::multiversion;
 use nalgebra::{DMatrix, DVector};
 
 use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
+
+/// `next += P u + R v` for square column-major P and R: for each column k, `next_i = P_ik u_k + next_i`, then
+/// `next_i = R_ik v_k + next_i`, each a fused multiply-add. Written out rather than nalgebra's `gemv` because
+/// the fixed order of fused operations is what makes every instruction set give the same bits, and because the
+/// baseline x86-64 build of `gemv` runs at SSE2 width without FMA: the coupled Galerkin system (72 unknowns at
+/// pc-8) spends most of its run here. Compiled for AVX-512 and AVX2 as well; the portable build's `mul_add` is
+/// the same operation, a call to `fma` where the target has no FMA instruction.
+pub(crate) fn step_products(
+    next: &mut DVector<f64>,
+    p: &DMatrix<f64>,
+    u: &DVector<f64>,
+    r: &DMatrix<f64>,
+    v: &DVector<f64>,
+) {
+    products(next.as_mut_slice(), p.as_slice(), u.as_slice(), r.as_slice(), v.as_slice());
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn products(next: &mut [f64], p: &[f64], u: &[f64], r: &[f64], v: &[f64]) {
+    let n = next.len();
+    for (k, (pk, rk)) in p.chunks_exact(n).zip(r.chunks_exact(n)).enumerate() {
+        let (uk, vk) = (u[k], v[k]);
+        for ((x, &a), &b) in next.iter_mut().zip(pk).zip(rk) {
+            *x = a.mul_add(uk, *x);
+            *x = b.mul_add(vk, *x);
+        }
+    }
+}
 
 /// Precomputed step operators for one system on one schedule.
 pub struct Integrator {
@@ -89,8 +122,7 @@ impl Integrator {
             let (from, to) = (schedule.level(j), schedule.level(j + 1));
             let pair = from * self.levels + to;
             next.copy_from(&self.forcing[pair]);
-            next.gemv(1.0, &self.transition[pair], &u, 1.0);
-            next.gemv(1.0, &self.velocity_gain[to], &v, 1.0);
+            step_products(&mut next, &self.transition[pair], &u, &self.velocity_gain[to], &v);
             // v_{j+1} = (2/dt)(u_{j+1} - u_j) - v_j, computed in place before u is overwritten.
             let mut magnitude = 0.0_f64;
             for i in 0..n {

@@ -117,3 +117,30 @@ pub(crate) fn backlash_trajectory(
         true
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::integrate;
+    use crate::model::{gear_system, schedule, ParameterSet, TimeGrid};
+
+    #[test]
+    fn the_recorded_eight_dof_loop_and_the_reference_integrator_give_the_same_bits() {
+        // Both make the step's products column by column in the same fused multiply-adds
+        // (`newmark::step_products`), so the adaptive nodes and the nominal trajectory agree exactly.
+        let p = ParameterSet::guerine2015();
+        let system = gear_system(&p).unwrap();
+        let grid = schedule(&p, TimeGrid { mesh_periods: 20, steps_per_period: 100 });
+        let reference = integrate(&system, &grid).unwrap();
+        let plan = StepPlan::new(&grid, system.stiffness.len());
+        let outputs: Vec<usize> = (0..8).collect();
+        let mut out = vec![0.0; grid.points() * 8];
+        trajectory(&system, &grid, &plan, &outputs, &mut out).unwrap();
+        for (j, q) in reference.iter().enumerate() {
+            for i in 0..8 {
+                assert_eq!(q[i].to_bits(), out[j * 8 + i].to_bits(), "step {j}, coordinate {i}");
+            }
+        }
+        assert!(reference.last().unwrap().iter().any(|x| *x != 0.0));
+    }
+}

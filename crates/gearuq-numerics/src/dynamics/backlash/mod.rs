@@ -11,6 +11,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::newmark::step_products;
 use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
 
 #[cfg(test)]
@@ -283,8 +284,7 @@ impl BacklashIntegrator {
                 let to = to_level * 3 + assumed.index();
                 let pair = from * self.states + to;
                 next.copy_from(&self.forcing[pair]);
-                next.gemv(1.0, &self.transition[pair], &u, 1.0);
-                next.gemv(1.0, &self.velocity_gain[to], &v, 1.0);
+                step_products(&mut next, &self.transition[pair], &u, &self.velocity_gain[to], &v);
                 self.deflection(&next)
             });
             contact = match settled {
