@@ -15,6 +15,7 @@ use clap::Args;
 
 use crate::dynamics::batch::{active_isa, Isa};
 use crate::jobs::{self, runner::prepare, Limits, SolverSpec};
+use crate::uq::adaptive::Integration;
 use crate::uq::qoi::{Output, Qoi, Quantity, Request, Statistic, Wanted, Window};
 use crate::uq::{self, Problem, Unattended};
 
@@ -114,6 +115,35 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
                 }
             };
             rows.push(Row { method: solver.label().to_string(), size, seconds: best, sample_steps, flops, threads });
+        }
+    }
+    // The adaptive row: `examples/adaptive-sigma10.json`'s solver (tolerance 1e-3) with its nodes through the
+    // batch kernel, and the same solve with each node on the reference step loop (the path before it).
+    for &threads in &thread_counts {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let settings = uq::adaptive::Settings { tolerance: 1e-3, max_runs: 20_000 };
+        for (label, integration) in
+            [("adaptive-1e-3 10 %", Integration::Batch), ("adaptive-1e-3 per node", Integration::PerNode)]
+        {
+            let (best, out) = best_of(args.repeat, &pool, || {
+                uq::adaptive::solve_integrated(&problem, &Request::default(), settings, &Unattended, integration)
+            });
+            let runs = match out {
+                Ok(o) => o.runs as f64,
+                Err(e) => {
+                    eprintln!("{label}: {e}");
+                    return std::process::ExitCode::from(1);
+                }
+            };
+            let ss = runs * steps;
+            rows.push(Row {
+                method: label.into(),
+                size: format!("{runs} runs x {steps} steps"),
+                seconds: best,
+                sample_steps: ss,
+                flops: ss * FLOPS_PER_SAMPLE_STEP,
+                threads,
+            });
         }
     }
     // The Monte Carlo QoI row: mc-N with a job's usual QoIs and its contact check (the QoIs' overhead is this

@@ -57,12 +57,23 @@ fn a_gear_that_never_separates_gives_the_linear_models_bits_in_mc_and_collocatio
         assert_eq!(a.contact_probability, Some(0.0), "{method:?}");
         assert_eq!(bits(&a), bits(&b), "{method:?}");
     }
-    // Adaptive records each node's path with the reference backlash integrator: the linear model to
-    // round-off.
+}
+
+#[test]
+fn a_gear_that_never_separates_gives_the_linear_models_bits_in_adaptive_collocation() {
+    // The same heavy damping: adaptive runs its nodes through the batch kernel's contact path, which in
+    // permanent drive contact is the linear split form step for step.
+    let mut base = ParameterSet::guerine2015();
+    base.set(Parameter::RayleighAlpha, 500.0);
+    base.set(Parameter::RayleighBeta, 5e-5);
+    let (linear, sched) = gear(base.clone(), MeshContact::Linear, 10);
+    let (backlash, _) = gear(base, MeshContact::Backlash(1e-4), 10);
     let method = Method::Adaptive { tolerance: 1e-3, max_runs: 2000 };
     let (a, b) = (run(&linear, &sched, &method).unwrap(), run(&backlash, &sched, &method).unwrap());
-    let l2 = crate::uq::relative_l2(&a.series, &b.series);
-    assert!(l2 < 1e-9, "adaptive: {l2:e}");
+    assert_eq!(a.contact_probability, Some(0.0));
+    assert_eq!(a.runs, b.runs);
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.error_estimate.map(f64::to_bits), b.error_estimate.map(f64::to_bits));
 }
 
 #[test]

@@ -48,7 +48,7 @@ mod lanes;
 mod portable;
 mod split;
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 pub use driver::{accumulate_batch, accumulate_batch_observed, Observed, Observer, StepPlan};
 pub use isa::{active_isa, set_isa, Isa, IsaError};

@@ -120,7 +120,7 @@ fn the_portable_fma_build_and_the_baseline_build_give_the_same_bits() {
 
 /// Serialises the tests that change the process-wide instruction set (the others only read it, and every
 /// choice gives them the same bits).
-static ISA_CHOICE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+pub(crate) static ISA_CHOICE: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 #[test]
 fn monte_carlo_gives_the_same_bits_under_every_instruction_set() {

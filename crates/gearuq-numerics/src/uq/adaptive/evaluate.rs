@@ -1,15 +1,14 @@
-//! Evaluating one box: every node of its tensor Gauss-Kronrod rule is run, and the deviations from the nominal
-//! trajectory are reduced to the box's Kronrod moments and its per-germ Gauss-Kronrod differences.
-
-use rayon::prelude::*;
+//! Evaluating one box: every node of its tensor Gauss-Kronrod rule is run (see `runs`), and the deviations
+//! from the nominal trajectory are reduced, node by node in node order, to the box's Kronrod moments and its
+//! per-germ Gauss-Kronrod differences.
 
 use super::qoi_error::LeafQoi;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::DynamicsError;
 use crate::uq::basis::Family;
-use crate::uq::qoi::evaluate;
+use crate::uq::qoi::Mesh;
 use crate::uq::quadrature::kronrod_interval;
-use crate::uq::sampling::{model_at, record, Failure, Model};
+use crate::uq::sampling::Failure;
 use crate::uq::{Control, SolveError};
 
 /// One germ's rule on a box: nodes, normalised Kronrod weights, normalised Gauss weights.
@@ -53,48 +52,62 @@ pub(super) enum Evaluated {
     Broken(Broken),
 }
 
-/// Per-thread accumulator of a box's weighted sums.
-struct Acc {
+/// The sums of one box, filled node by node in node order (every entry's sum is thus the same whatever
+/// the thread count or the batch kernel's instruction set).
+pub(super) struct Acc {
     k1: Vec<f64>,
     k2: Vec<f64>,
     g1: Vec<Vec<f64>>,
     g2: Vec<Vec<f64>>,
-    buffer: Vec<f64>,
-    /// The whole state of a tracked node's run (`points * dof`).
-    full: Vec<f64>,
+    /// One node's assessed columns at one point (turned into deviations by [`Acc::add_point`]).
+    pub(super) row: Vec<f64>,
     /// Tracked nodes' QoI values, by node index.
-    qoi: Vec<(usize, Vec<f64>)>,
-    failures: Vec<Failure>,
-    runs: u64,
+    pub(super) qoi: Vec<(usize, Vec<f64>)>,
+    pub(super) failures: Vec<Failure>,
     peak: Vec<f64>,
 }
 
+/// One node of a box's tensor rule, as its run and the box's sums need it.
+pub(super) struct Node {
+    /// Its index in the box's rule (the last germ varies fastest).
+    pub(super) index: usize,
+    /// The input values there, in the inputs' own units.
+    pub(super) values: Vec<f64>,
+    /// Its Kronrod weight.
+    wk: f64,
+    /// Per germ k, its weight with Gauss in germ k and Kronrod in the others.
+    gk: Vec<f64>,
+    /// Whether it lies in the outer band (its deviations bound the tail).
+    outer: bool,
+}
+
+/// Nodes of a box integrated together: one batch of the kernel, whose steppers and models are held at once.
+/// The box's sums do not depend on it (each lane's path is its own, and the sums go node by node).
+const WAVE: usize = 64 * crate::dynamics::batch::LANES;
+
 impl Context<'_> {
-    /// Runs every node of `germ`'s rule, in parallel, and reduces them to a leaf (or a broken box if a node
-    /// failed).
+    /// Runs every node of `germ`'s rule and reduces them to a leaf (or a broken box if a node failed). The
+    /// nodes go through the batch kernel ([`Context::run_nodes`]), a wave of [`WAVE`] at a time; boxes are
+    /// evaluated in parallel by the caller.
     pub(super) fn evaluate(&self, germ: &GermBox, control: &dyn Control) -> Result<Evaluated, SolveError> {
         let inputs = self.problem.inputs;
         let dim = inputs.len();
         let rules: Vec<IntervalRule> = germ.iter().zip(inputs).map(|(&(a, b), d)| kronrod_interval(d, a, b)).collect();
         let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
         let count = NODES.pow(dim as u32);
-        let entries = self.entries;
-        let fresh = || Acc::new(entries, dim, self.bounds.len());
-        let acc = (0..count)
-            .into_par_iter()
-            .with_min_len(4)
-            .try_fold(fresh, |mut acc, index| {
-                if control.cancelled() {
-                    return Err(SolveError::Cancelled);
-                }
-                self.run_node(&rules, index, &mut acc);
-                Ok(acc)
-            })
-            .try_reduce_with(|mut a, b| {
-                a.merge(b);
-                Ok(a)
-            })
-            .unwrap_or_else(|| Ok(fresh()))?;
+        let mut acc = Acc::new(self.entries, dim, self.bounds.len(), self.columns);
+        for first in (0..count).step_by(WAVE) {
+            if control.cancelled() {
+                return Err(SolveError::Cancelled);
+            }
+            let nodes: Vec<Node> = (first..count.min(first + WAVE))
+                .map(|index| {
+                    let (xi, wk, gk) = node(&rules, index);
+                    Node { index, values: self.problem.values_at(&xi), wk, gk, outer: self.outer(&xi) }
+                })
+                .collect();
+            self.run_nodes(&nodes, &mut acc);
+        }
         let mut evaluated = acc.finish(germ, probability);
         if let Evaluated::Leaf(leaf) = &mut evaluated {
             *leaf.qoi = self.leaf_qoi(&rules, &leaf.qoi_values);
@@ -102,28 +115,6 @@ impl Context<'_> {
         Ok(evaluated)
     }
 
-    /// Runs node `index` of the box's tensor rule and adds its weighted deviations into `acc` (or its failure).
-    fn run_node(&self, rules: &[IntervalRule], index: usize, acc: &mut Acc) {
-        let (xi, wk, gk) = node(rules, index);
-        let outer = self.outer(&xi);
-        let values = self.problem.values_at(&xi);
-        acc.runs += 1;
-        let outcome = model_at(self.problem, &values).map_err(|e| e.to_string()).and_then(|sys| {
-            if self.request.is_empty() {
-                return record(&sys, self.problem.schedule, &self.plan, self.problem.outputs, &mut acc.buffer)
-                    .map_err(node_failure);
-            }
-            self.run_tracked(&sys, &values, index, acc)
-        });
-        if let Err(reason) = outcome {
-            acc.failures.push(Failure { index: index as u64, values, reason });
-            return;
-        }
-        acc.add_trajectory(self, wk, &gk, outer);
-    }
-}
-
-impl Context<'_> {
     /// Whether the germ point `xi` is in the outer band of a Gaussian (or Laguerre) germ, whose deviations
     /// bound the tail beyond the truncation.
     pub(super) fn outer(&self, xi: &[f64]) -> bool {
@@ -134,35 +125,16 @@ impl Context<'_> {
         })
     }
 
-    /// A node's run when derived outputs or QoIs are asked: the whole state is recorded, the assessed columns
-    /// (the chosen coordinates, then the derived outputs) are copied out of it, and the node's QoIs are kept.
-    fn run_tracked(&self, model: &Model, values: &[f64], index: usize, acc: &mut Acc) -> Result<(), String> {
-        let schedule = self.problem.schedule;
-        let sys = model.linear();
-        let n = sys.dof();
-        let all: Vec<usize> = (0..n).collect();
-        acc.full.resize(schedule.points() * n, 0.0);
-        record(model, schedule, &self.plan, &all, &mut acc.full).map_err(node_failure)?;
-        let mesh = self.problem.system.mesh(values, sys);
-        let columns = self.columns;
-        for j in 0..schedule.points() {
-            let q = &acc.full[j * n..(j + 1) * n];
-            let row = &mut acc.buffer[j * columns..(j + 1) * columns];
-            let picked = self.problem.outputs.len();
-            for (x, &i) in row.iter_mut().zip(self.problem.outputs) {
-                *x = q[i];
-            }
-            for (x, output) in row[picked..].iter_mut().zip(&self.request.outputs) {
-                *x = output.value(mesh.as_ref(), schedule.level(j), q);
-            }
+    /// Writes the assessed columns of the state `q` at a point of level `level` into `row`: the chosen
+    /// coordinates, then the derived outputs (through the node's `mesh`).
+    pub(super) fn fill_row(&self, q: &[f64], mesh: Option<&Mesh>, level: usize, row: &mut [f64]) {
+        let picked = self.problem.outputs.len();
+        for (x, &i) in row.iter_mut().zip(self.problem.outputs) {
+            *x = q[i];
         }
-        let qois = self
-            .qois
-            .iter()
-            .map(|qoi| evaluate(qoi, mesh.as_ref(), schedule, &acc.full).map_err(|e| e.to_string()))
-            .collect::<Result<Vec<f64>, String>>()?;
-        acc.qoi.push((index, qois));
-        Ok(())
+        for (x, output) in row[picked..].iter_mut().zip(&self.request.outputs) {
+            *x = output.value(mesh, level, q);
+        }
     }
 }
 
@@ -187,7 +159,7 @@ pub(super) fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<
 }
 
 /// Why a node's run failed, for messages.
-fn node_failure(e: DynamicsError) -> String {
+pub(super) fn node_failure(e: DynamicsError) -> String {
     match e {
         DynamicsError::Diverged { magnitude, bound, .. } => {
             format!("the response grew past the divergence bound (|q| = {magnitude:.3e}, bound {bound:.3e})")
@@ -197,75 +169,52 @@ fn node_failure(e: DynamicsError) -> String {
 }
 
 impl Acc {
-    /// Empty sums for `entries` values and `dim` germs.
-    fn new(entries: usize, dim: usize, groups: usize) -> Self {
+    /// Empty sums for `entries` values (`columns` a point) and `dim` germs.
+    fn new(entries: usize, dim: usize, groups: usize, columns: usize) -> Self {
         Acc {
             k1: vec![0.0; entries],
             k2: vec![0.0; entries],
             g1: vec![vec![0.0; entries]; dim],
             g2: vec![vec![0.0; entries]; dim],
-            buffer: vec![0.0; entries],
-            full: Vec::new(),
+            row: vec![0.0; columns],
             qoi: Vec::new(),
             failures: Vec::new(),
-            runs: 0,
             peak: vec![0.0; groups],
         }
     }
 
-    /// Turns the trajectory in `buffer` into deviations from `reference` and adds them with the node's Kronrod
-    /// weight `wk` and Gauss-in-one-germ weights `gk`; `outer` nodes also raise the peak deviation.
-    fn add_trajectory(&mut self, ctx: &Context, wk: f64, gk: &[f64], outer: bool) {
-        let reference = &ctx.reference;
-        // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call
-        // a software fma.
-        let Acc { k1, k2, g1, g2, buffer, peak, .. } = self;
-        for ((x, r), (a, b)) in buffer.iter_mut().zip(reference).zip(k1.iter_mut().zip(k2.iter_mut())) {
+    /// Turns `row` (the node's assessed columns at `point`) into deviations from the nominal trajectory and
+    /// adds them with the node's Kronrod weight and Gauss-in-one-germ weights; an outer node also raises the
+    /// peak deviation of each column's group.
+    #[inline]
+    pub(super) fn add_point(&mut self, ctx: &Context, point: usize, node: &Node) {
+        let columns = self.row.len();
+        let at = point * columns..(point + 1) * columns;
+        let reference = &ctx.reference[at.clone()];
+        // Plain multiply-adds: this code is not compiled per instruction set, and `mul_add` would call a
+        // software fma.
+        let Acc { k1, k2, g1, g2, row, peak, .. } = self;
+        let wk = node.wk;
+        for ((x, r), (a, b)) in row.iter_mut().zip(reference).zip(k1[at.clone()].iter_mut().zip(&mut k2[at.clone()])) {
             let d = *x - r;
             *x = d;
             *a += wk * d;
             *b += wk * d * d;
         }
-        if outer {
-            if peak.len() == 1 {
-                peak[0] = buffer.iter().fold(peak[0], |m, d| m.max(d.abs()));
-            } else {
-                // Derived columns are in other units (N for the mesh force): each keeps its own peak.
-                let columns = ctx.columns;
-                for (e, d) in buffer.iter().enumerate() {
-                    let g = ctx.group(e % columns);
-                    peak[g] = peak[g].max(d.abs());
-                }
-            }
-        }
-        for (m, &g) in gk.iter().enumerate() {
+        for (m, &g) in node.gk.iter().enumerate() {
             if g != 0.0 {
-                for ((d, a), b) in buffer.iter().zip(g1[m].iter_mut()).zip(g2[m].iter_mut()) {
+                for ((d, a), b) in row.iter().zip(&mut g1[m][at.clone()]).zip(&mut g2[m][at.clone()]) {
                     *a += g * d;
                     *b += g * d * d;
                 }
             }
         }
-    }
-
-    /// Adds another thread's sums into these.
-    fn merge(&mut self, b: Acc) {
-        let (entries, dim) = (self.k1.len(), self.g1.len());
-        for e in 0..entries {
-            self.k1[e] += b.k1[e];
-            self.k2[e] += b.k2[e];
-        }
-        for m in 0..dim {
-            for e in 0..entries {
-                self.g1[m][e] += b.g1[m][e];
-                self.g2[m][e] += b.g2[m][e];
+        if node.outer {
+            // Derived columns are in other units (N for the mesh force): each keeps its own peak.
+            for (c, d) in row.iter().enumerate() {
+                let g = ctx.group(c);
+                peak[g] = peak[g].max(d.abs());
             }
-        }
-        self.failures.extend(b.failures);
-        self.qoi.extend(b.qoi);
-        self.runs += b.runs;
-        for (p, q) in self.peak.iter_mut().zip(&b.peak) {
-            *p = p.max(*q);
         }
     }
 

@@ -31,16 +31,26 @@
 //!   growth (inside a damped instability tongue over a finite time) is a number like any other and is simply
 //!   resolved by refinement.
 //!
-//! The files follow one pass of the solver: `evaluate` runs a box's nodes into a leaf, `assess` turns the
-//! leaves into statistics, the error bound and each leaf's indicator, `refine` keeps the partition (initial
-//! boxes, marking, bisection) and `report` writes the result or the divergence error.
+//! - **Runs.** Each box's nodes go through the batch kernel, eight to a lane group (boxes in parallel, a box's
+//!   nodes in one batch), and the kernel's observer adds every lane's state at every point to the box's sums,
+//!   node by node in node order: no path is stored, and the sums are the same bits whatever the thread count
+//!   or instruction set. The paths are the kernel's (the split form for the gear), which round differently
+//!   from the reference step loop's dense form: the results agree with it to about 1e-10 relative, not bit
+//!   for bit ([`Integration::PerNode`] keeps that loop, for the systems the kernel has no size for).
+//!
+//! The files follow one pass of the solver: `evaluate` reduces a box's nodes into a leaf, `runs` runs them,
+//! `assess` turns the leaves into statistics, the error bound and each leaf's indicator, `refine` keeps the
+//! partition (initial boxes, marking, bisection) and `report` writes the result or the divergence error.
 
 mod assess;
+#[cfg(test)]
+mod batch_tests;
 mod evaluate;
 mod qoi_error;
 mod quantities;
 mod refine;
 mod report;
+mod runs;
 
 use rayon::prelude::*;
 
@@ -52,6 +62,7 @@ use crate::dynamics::batch::StepPlan;
 use crate::dynamics::DIVERGENCE_FACTOR;
 use assess::{assess, indicators, Global};
 use refine::{initial_boxes, initial_cuts, Partition};
+pub use runs::Integration;
 
 /// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
 pub const TRUNCATION: f64 = 8.0;
@@ -128,7 +139,11 @@ struct Context<'a> {
     problem: &'a Problem<'a>,
     settings: Settings,
     plan: StepPlan,
-    /// Nominal trajectory, outputs only, point-major.
+    /// How the nodes are integrated.
+    integration: Integration,
+    /// Nominal trajectory, every coordinate, point-major: the batch kernel's reference.
+    nominal_path: Vec<f64>,
+    /// Nominal trajectory, the assessed columns only, point-major.
     reference: Vec<f64>,
     entries: usize,
     /// Columns of the assessed series: the coordinate outputs, then the derived ones.
@@ -157,7 +172,12 @@ struct Context<'a> {
 
 impl<'a> Context<'a> {
     /// The nominal system's trajectory, step plan and divergence bound.
-    fn new(problem: &'a Problem<'a>, settings: Settings, request: &Request) -> Result<Self, SolveError> {
+    fn new(
+        problem: &'a Problem<'a>,
+        settings: Settings,
+        request: &Request,
+        integration: Integration,
+    ) -> Result<Self, SolveError> {
         let dim = problem.inputs.len();
         let n = problem.system.dof();
         let points = problem.schedule.points();
@@ -204,6 +224,8 @@ impl<'a> Context<'a> {
             qoi_bounds,
             settings,
             plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
+            integration,
+            nominal_path: full,
             reference,
             entries: points * outputs,
             columns: outputs,
@@ -319,8 +341,20 @@ pub fn solve_with(
     settings: Settings,
     control: &dyn Control,
 ) -> Result<SolverOutput, SolveError> {
+    solve_integrated(problem, request, settings, control, Integration::Batch)
+}
+
+/// [`solve_with`], each node integrated as `integration` says ([`Integration::PerNode`]: the reference step
+/// loop, node after node, as before the batch kernel; the same results to round-off).
+pub fn solve_integrated(
+    problem: &Problem,
+    request: &Request,
+    settings: Settings,
+    control: &dyn Control,
+    integration: Integration,
+) -> Result<SolverOutput, SolveError> {
     check(problem, settings)?;
-    let ctx = Context::new(problem, settings, request)?;
+    let ctx = Context::new(problem, settings, request, integration)?;
     let mut global = Global::new(&ctx);
     let mut partition = Partition::new(initial_boxes(problem.inputs));
     let mut first_estimate: Option<f64> = None;
