@@ -1,7 +1,8 @@
 //! One deterministic system integrated with its whole path recorded: the step loop of the batch stepper for a
 //! single system, unrolled into fixed-size arrays for the sizes that have one (8, 1 and 2 degrees of freedom)
-//! and the reference integrator otherwise. Adaptive collocation runs it at every node (it needs each node's
-//! trajectory, not power sums) and the stability scan for its long direct integrations.
+//! and the reference integrator otherwise. The stability scan runs it for its long direct integrations, and
+//! adaptive collocation at every node where the batch kernel has no size for the system (or asked to, to
+//! compare the two paths).
 
 use multiversion::multiversion;
 

@@ -6,7 +6,8 @@
 //! The kernel reports a point's groups in group order, so each entry of the box's sums still receives its
 //! nodes in node order: the sums are those of the node-by-node loop over the same paths. The paths
 //! themselves are the kernel's (the split form for the gear, which rounds differently from the reference
-//! step loop's dense form), the same bits under every instruction set and in whatever batch a node sits.
+//! step loop's dense form), the same bits under every instruction set; a box's batch depends on the box
+//! alone, so neither does the thread count change them.
 
 use std::cell::RefCell;
 
