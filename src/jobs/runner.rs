@@ -146,7 +146,7 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
     let outputs = spec
         .outputs
         .iter()
-        .filter(|o| !matches!(output_by_name(o), Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce)))
+        .filter(|o| !output_by_name(o).is_some_and(|o| o.needs_mesh()))
         .map(|o| {
             COORDINATES.iter().position(|c| c == o).ok_or_else(|| RunError::Invalid(format!("unknown output {o}")))
         })
@@ -294,15 +294,15 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let elapsed_s = began.elapsed().as_secs_f64();
         start += c / total;
         let (elements, adaptive, stability, stability_others) = details(out.details.take());
-        // The spec's outputs in its order: coordinates from the series, dte and mesh_force from the derived ones
-        // (a solver without series, the stability scan, has neither).
+        // The spec's outputs in its order: coordinates from the series, the gear quantities (dte, mesh_force,
+        // separated) from the derived ones (a solver without series, the stability scan, has neither).
         let (mut coordinates, mut derived) = (out.series.into_iter(), std::mem::take(&mut out.derived).into_iter());
         let series: IndexMap<String, SeriesResult> = spec
             .outputs
             .iter()
             .filter_map(|name| {
                 let s = match output_by_name(name) {
-                    Some(uq::qoi::Output::Dte | uq::qoi::Output::MeshForce) => derived.next(),
+                    Some(o) if o.needs_mesh() => derived.next(),
                     _ => coordinates.next(),
                 }?;
                 let result =

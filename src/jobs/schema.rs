@@ -59,15 +59,16 @@ pub fn model() -> impl Into<RefOr<Schema>> {
     object.property("mesh_contact", contact).property("backlash", backlash)
 }
 
-/// `outputs`: output names (coordinates, `dte`, `mesh_force`), at least one, each once.
+/// `outputs`: output names (coordinates, `dte`, `mesh_force`, `separated`), at least one, each once.
 pub fn outputs() -> impl Into<RefOr<Schema>> {
     ArrayBuilder::new()
         .items(ObjectBuilder::new().schema_type(Type::String).enum_values(Some(OUTPUTS)))
         .min_items(Some(1))
         .unique_items(true)
         .description(Some(
-            "Outputs to report, each once: coordinates, `dte`, `mesh_force`; reported in the order of Q, then `dte` \
-             and `mesh_force` (the eight coordinates when left out).",
+            "Outputs to report, each once: coordinates, `dte`, `mesh_force`, `separated` (1 where the mesh deflection \
+             is negative, so its mean is the probability that the teeth are apart); reported in the order of Q, then \
+             `dte`, `mesh_force` and `separated` (the eight coordinates when left out).",
         ))
 }
 
@@ -91,15 +92,24 @@ pub fn correlation() -> impl Into<RefOr<Schema>> {
     ))
 }
 
-/// The names a quantity's `output` may take: every output, `dynamic_factor` and `contact_loss`.
+/// The quantities' own outputs, which take no statistic: `dynamic_factor` and `contact_loss`.
 pub const QUANTITY_ONLY: [&str; 2] = ["dynamic_factor", "contact_loss"];
+
+/// The outputs no quantity takes a statistic of: the `separated` indicator, whose share of a window's steps is
+/// `contact_loss`.
+pub const NOT_QUANTITIES: [&str; 1] = ["separated"];
+
+/// The names a quantity's `output` may take: the outputs but [`NOT_QUANTITIES`], then [`QUANTITY_ONLY`].
+pub fn quantity_outputs() -> impl Iterator<Item = &'static str> {
+    OUTPUTS.iter().filter(|o| !NOT_QUANTITIES.contains(o)).chain(&QUANTITY_ONLY).copied()
+}
 
 /// `quantities[].output`.
 pub fn quantity_output() -> impl Into<RefOr<Schema>> {
-    ObjectBuilder::new()
-        .schema_type(Type::String)
-        .enum_values(Some(OUTPUTS.iter().chain(&QUANTITY_ONLY).copied()))
-        .description(Some("A coordinate, `dte`, `mesh_force`, `dynamic_factor` or `contact_loss`."))
+    ObjectBuilder::new().schema_type(Type::String).enum_values(Some(quantity_outputs())).description(Some(
+        "A coordinate, `dte`, `mesh_force`, `dynamic_factor` or `contact_loss` (not `separated`: the share of \
+             the window's steps with the teeth apart is `contact_loss`).",
+    ))
 }
 
 /// The statistics a quantity may take of a series.

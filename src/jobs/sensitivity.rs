@@ -7,7 +7,6 @@ use indexmap::IndexMap;
 use super::result::{IndicesResult, SensitivityResult};
 use super::spec::JobSpec;
 use crate::model::output_by_name;
-use crate::uq::qoi::Output;
 use crate::uq::sensitivity::Indices;
 use crate::uq::Sensitivity;
 
@@ -20,7 +19,7 @@ pub fn result(spec: &JobSpec, indices: Sensitivity, warnings: &mut Vec<String>) 
         .iter()
         .filter_map(|name| {
             let i = match output_by_name(name) {
-                Some(Output::Dte | Output::MeshForce) => derived.next(),
+                Some(o) if o.needs_mesh() => derived.next(),
                 _ => coordinates.next(),
             }?;
             Some((name.clone(), i))

@@ -1,6 +1,6 @@
 //! Backlash-mesh jobs over real HTTP: their Monte Carlo (also split into blocks), collocation and adaptive
-//! results equal `gearuq run`'s bit for bit, the spec echoes the contact model, the QoIs see the contact loss,
-//! and the linear-only solvers are refused naming the ones that apply.
+//! results equal `gearuq run`'s bit for bit, the spec echoes the contact model, the QoIs and the `separated`
+//! series see the contact loss, and the linear-only solvers are refused naming the ones that apply.
 
 use std::time::Duration;
 
@@ -24,7 +24,7 @@ async fn backlash_job_over_http_equals_gearuq_run_bit_for_bit() {
             { "method": "collocation", "nodes": 6 },
             { "method": "adaptive", "tolerance": 0.05, "max_runs": 400 }
         ],
-        "outputs": ["x1", "dte", "mesh_force"]
+        "outputs": ["x1", "dte", "mesh_force", "separated"]
     });
     let whole = json!({
         "name": "backlash, quantities", "model": model, "time": time, "uncertain": radius,
@@ -48,6 +48,19 @@ async fn backlash_job_over_http_equals_gearuq_run_bit_for_bit() {
             // serde_json writes the shortest text that reads back as the same f64: equal text is equal bits.
             assert_eq!(a["series"], b["series"], "solver {}", a["label"]);
             assert_eq!(a["quantities"], b["quantities"], "solver {}", a["label"]);
+        }
+        if spec["outputs"].as_array().unwrap().contains(&json!("separated")) {
+            // A probability per step, above 0 somewhere (the teeth part), for every solver and in the CSV.
+            for a in http {
+                let p: Vec<f64> = serde_json::from_value(a["series"]["separated"]["mean"].clone()).unwrap();
+                assert!(p.iter().all(|x| (0.0..=1.0).contains(x)), "solver {}", a["label"]);
+                assert!(p.iter().any(|&x| x > 0.0), "solver {}: the teeth never part", a["label"]);
+            }
+            let r = reqwest::Client::new().get(server.url(&format!("/v1/jobs/{id}/result.csv"))).send().await.unwrap();
+            assert_eq!(r.status(), 200);
+            let csv = r.text().await.unwrap();
+            let header = csv.lines().next().unwrap();
+            assert!(header.contains(".separated.mean") && header.contains(".separated.std"), "{header}");
         }
         if spec["quantities"].is_array() {
             // The teeth part at this operating point; the backlash mesh then carries no force.

@@ -153,6 +153,11 @@ fn cases() -> Vec<Case> {
         spec_case("unknown output", |s| s["outputs"] = json!(["z9"]), "outputs[0]"),
         spec_case("empty outputs", |s| s["outputs"] = json!([]), "outputs"),
         spec_case("output listed twice", |s| s["outputs"] = json!(["x1", "x1"]), "outputs[1]"),
+        spec_case(
+            "a statistic of the separated indicator (contact_loss is that quantity)",
+            |s| s["quantities"] = json!([{ "output": "separated", "statistic": "max" }]),
+            "quantities[0].output",
+        ),
         spec_case("unknown top-level field", |s| s["colour"] = json!("red"), "colour"),
         spec_case("unknown preset", |s| s["preset"] = json!("other"), "preset"),
         spec_case("over-long name", |s| s["name"] = json!("n".repeat(300)), "name"),

@@ -3,9 +3,8 @@
 use serde_json::{Map, Value};
 
 use super::checker::{kind, Checker};
-use crate::jobs::schema::{QUANTITY_ONLY, STATISTICS};
+use crate::jobs::schema::{quantity_outputs, NOT_QUANTITIES, QUANTITY_ONLY, STATISTICS};
 use crate::jobs::spec::{QuantitySpec, WindowSpec};
-use crate::model::OUTPUTS;
 use crate::uq::qoi::{Window, DEFAULT_DRAWS, DEFAULT_PROBABILITIES};
 
 /// The fields of one quantity.
@@ -71,9 +70,19 @@ fn quantity(c: &mut Checker, item: &Value, path: &str, mesh_periods: u32) -> Opt
             None
         }
         Some(v) => match v.as_str() {
-            Some(name) if OUTPUTS.contains(&name) || QUANTITY_ONLY.contains(&name) => Some(name.to_string()),
+            Some(name) if NOT_QUANTITIES.contains(&name) => {
+                c.error(
+                    format!("{path}.output"),
+                    format!(
+                        "{name} is an indicator series, of which no quantity takes a statistic: the share of the \
+                         window's steps with the teeth apart is the quantity contact_loss"
+                    ),
+                );
+                None
+            }
+            Some(name) if quantity_outputs().any(|o| o == name) => Some(name.to_string()),
             _ => {
-                let known: Vec<&str> = OUTPUTS.iter().chain(&QUANTITY_ONLY).copied().collect();
+                let known: Vec<&str> = quantity_outputs().collect();
                 c.error(format!("{path}.output"), format!("unknown output {v}; expected one of {}", known.join(", ")));
                 None
             }

@@ -56,7 +56,9 @@ UncertainParameter = Literal[
 ]
 """The API names of the parameters that may be uncertain (docs/MODEL.md)."""
 
-Output = Literal["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force"]
+Output = Literal[
+    "x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force", "separated"
+]
 QuantityOutput = Literal[
     "x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force", "dynamic_factor", "contact_loss"
 ]

@@ -11,16 +11,17 @@ pub type Coordinate = usize;
 /// The output names of Q's coordinates, in order (m, m, m, m, rad, rad, rad, rad).
 pub const COORDINATES: [&str; 8] = ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22"];
 
-/// Every output name, in report order: the coordinates of Q, then the gear quantities `dte` (m) and
-/// `mesh_force` (N).
-pub const OUTPUTS: [&str; 10] =
-    ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force"];
+/// Every output name, in report order: the coordinates of Q, then the gear quantities `dte` (m), `mesh_force`
+/// (N) and `separated` (1 where the teeth are apart, else 0).
+pub const OUTPUTS: [&str; 11] =
+    ["x1", "y1", "x2", "y2", "theta11", "theta12", "theta21", "theta22", "dte", "mesh_force", "separated"];
 
-/// The output of an API name: a coordinate, `dte` or `mesh_force`.
+/// The output of an API name: a coordinate, `dte`, `mesh_force` or `separated`.
 pub fn output_by_name(name: &str) -> Option<Output> {
     match name {
         "dte" => Some(Output::Dte),
         "mesh_force" => Some(Output::MeshForce),
+        "separated" => Some(Output::Separated),
         _ => COORDINATES.iter().position(|c| *c == name).map(Output::Coordinate),
     }
 }

@@ -290,7 +290,10 @@ impl<'a> PcQuantities<'a> {
                     Quantity::Statistic { output: Output::Dte, .. } => mesh.dte(mode),
                     Quantity::Statistic { output: Output::MeshForce, .. } => k * (mesh.dte(mode) + constant),
                     Quantity::DynamicFactor => k * (mesh.dte(mode) + constant) / mesh.static_force,
-                    Quantity::ContactLoss => mesh.dte(mode) + constant,
+                    // The deflection, whose sign gives the indicator (see `values_linear`).
+                    Quantity::ContactLoss | Quantity::Statistic { output: Output::Separated, .. } => {
+                        mesh.dte(mode) + constant
+                    }
                 });
             }
         }
@@ -358,10 +361,12 @@ impl<'a> PcQuantities<'a> {
                         let mut acc = Accumulator::new(*qoi);
                         for row in table.chunks_exact(nb) {
                             let y: f64 = row.iter().zip(&psi).map(|(c, p)| c * p).sum();
-                            if qoi.quantity == Quantity::ContactLoss {
-                                acc.add_contact(y < 0.0);
-                            } else {
-                                acc.add(y);
+                            match qoi.quantity {
+                                Quantity::ContactLoss => acc.add_contact(y < 0.0),
+                                Quantity::Statistic { output: Output::Separated, .. } => {
+                                    acc.add(super::qoi::separated(y))
+                                }
+                                _ => acc.add(y),
                             }
                         }
                         acc.value()

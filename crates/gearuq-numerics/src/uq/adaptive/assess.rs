@@ -158,9 +158,10 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     };
     let qoi =
         assess_qois(ctx, &global.qoi, leaves.iter().map(|l| (l.probability, &*l.qoi)), (global.tail, global.excluded));
+    let governed = || (0..outputs).filter(|&o| ctx.governs(o));
     let estimate =
-        (0..outputs).map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(qoi.estimate, f64::max);
-    let floor = (0..outputs).map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(qoi.floor, f64::max);
+        governed().map(|o| rel(dmean2[o], mean2[o]).max(rel(dstd2[o], std2[o]))).fold(qoi.estimate, f64::max);
+    let floor = governed().map(|o| rel(fmean2[o], mean2[o]).max(rel(fstd2[o], std2[o]))).fold(qoi.floor, f64::max);
     Assessment {
         mean,
         std,
@@ -194,6 +195,7 @@ fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64
         s[o] += ds * ds;
     }
     (0..outputs)
+        .filter(|&o| ctx.governs(o))
         .map(|o| {
             let rm = if a.mean_norm[o] > 0.0 { m[o].sqrt() / a.mean_norm[o] } else { 0.0 };
             let rs = if a.std_norm[o] > 0.0 { s[o].sqrt() / a.std_norm[o] } else { 0.0 };

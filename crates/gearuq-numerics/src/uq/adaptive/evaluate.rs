@@ -95,7 +95,7 @@ impl Context<'_> {
                 Ok(a)
             })
             .unwrap_or_else(|| Ok(fresh()))?;
-        let mut evaluated = acc.finish(germ, probability);
+        let mut evaluated = acc.finish(self, germ, probability);
         if let Evaluated::Leaf(leaf) = &mut evaluated {
             *leaf.qoi = self.leaf_qoi(&rules, &leaf.qoi_values);
         }
@@ -270,8 +270,9 @@ impl Acc {
     }
 
     /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a
-    /// leaf with its moments in f32 and its Gauss-Kronrod differences.
-    fn finish(self, germ: &GermBox, probability: f64) -> Evaluated {
+    /// leaf with its moments in f32 and its Gauss-Kronrod differences (the split direction's norms over the
+    /// columns that enter the error estimate only, [`Context::governs`]).
+    fn finish(self, ctx: &Context, germ: &GermBox, probability: f64) -> Evaluated {
         if !self.failures.is_empty() {
             let mut failures = self.failures;
             failures.sort_by_key(|f| f.index);
@@ -281,6 +282,7 @@ impl Acc {
         let mut d1 = vec![0.0_f32; entries];
         let mut d2 = vec![0.0_f32; entries];
         let mut per_germ = Vec::with_capacity(dim);
+        let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
         for m in 0..dim {
             let (mut n1, mut n2) = (0.0, 0.0);
             for e in 0..entries {
@@ -288,8 +290,10 @@ impl Acc {
                 let b = (self.k2[e] - self.g2[m][e]).abs();
                 d1[e] += a as f32;
                 d2[e] += b as f32;
-                n1 += a * a;
-                n2 += b * b;
+                if governed[e % ctx.columns] {
+                    n1 += a * a;
+                    n2 += b * b;
+                }
             }
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }

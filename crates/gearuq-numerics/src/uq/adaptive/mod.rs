@@ -186,6 +186,8 @@ impl<'a> Context<'a> {
                 let k = mesh.as_ref().map_or(1.0, |m| m.stiffness.iter().fold(0.0_f64, |a, &b| a.max(b.abs())));
                 match o {
                     Output::MeshForce => bound * line * k,
+                    // An indicator never leaves [0, 1].
+                    Output::Separated => 1.0,
                     _ => bound * line,
                 }
             })
@@ -229,6 +231,15 @@ impl<'a> Context<'a> {
         }
     }
 
+    /// Whether column `c` enters the error estimate. The `separated` indicator does not: a step function of
+    /// the germs at every step, its quadrature error falls only with the width of the boxes its jumps lie
+    /// in, so governing it by the tolerance would spend the run budget on it. It is reported by the same
+    /// Kronrod rules, without an error bound.
+    fn governs(&self, c: usize) -> bool {
+        let coordinates = self.problem.outputs.len();
+        c < coordinates || !self.request.outputs[c - coordinates].is_indicator()
+    }
+
     fn negligible(&self, p: f64) -> bool {
         let b = self.bound / self.nominal_rms;
         p * b < 0.01 * self.settings.tolerance && p.sqrt() * b < 0.01 * self.settings.tolerance
@@ -249,6 +260,7 @@ fn qoi_bound(qoi: &Qoi, bound: f64, mesh: Option<&Mesh>) -> f64 {
                 Output::Coordinate(_) => bound,
                 Output::Dte => bound * line,
                 Output::MeshForce => force,
+                Output::Separated => 1.0,
             };
             if statistic == Statistic::PeakToPeak {
                 2.0 * b

@@ -12,6 +12,10 @@ pub enum Output {
     Dte,
     /// The total mesh force `k_j L^T Q` (N).
     MeshForce,
+    /// 1 where the mesh deflection `L^T Q < 0` (the teeth are not in drive contact), else 0: its mean is the
+    /// probability that the teeth are apart at a step. An indicator, so no statistic of a window is taken of
+    /// it ([`Output::is_indicator`]): the window's share of such steps is the `contact_loss` QoI.
+    Separated,
 }
 
 impl Output {
@@ -24,12 +28,28 @@ impl Output {
             Output::Coordinate(i) => q[i],
             Output::Dte => mesh.expect("dte needs a mesh").dte(q),
             Output::MeshForce => mesh.expect("mesh_force needs a mesh").force(level, q),
+            Output::Separated => separated(mesh.expect("separated needs a mesh").deflection(q)),
         }
+    }
+
+    /// Whether the output is an indicator (0 or 1 per step), of which a QoI takes no statistic.
+    pub fn is_indicator(&self) -> bool {
+        matches!(self, Output::Separated)
     }
 
     /// Whether the output is a gear quantity, which needs the system's [`Mesh`].
     pub fn needs_mesh(&self) -> bool {
         !matches!(self, Output::Coordinate(_))
+    }
+}
+
+/// The `separated` indicator of a mesh deflection: 1 where `delta < 0` (as `contact_loss` counts), else 0.
+#[inline]
+pub fn separated(delta: f64) -> f64 {
+    if delta < 0.0 {
+        1.0
+    } else {
+        0.0
     }
 }
 
@@ -161,6 +181,7 @@ impl Qoi {
                     Output::Coordinate(i) => names.get(i).map_or_else(|| format!("q{i}"), |n| n.to_string()),
                     Output::Dte => "dte".into(),
                     Output::MeshForce => "mesh_force".into(),
+                    Output::Separated => "separated".into(),
                 };
                 format!("{}({output})", statistic.name())
             }

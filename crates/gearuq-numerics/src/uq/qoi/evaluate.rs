@@ -124,8 +124,8 @@ pub fn evaluate(qoi: &Qoi, mesh: Option<&Mesh>, schedule: &Schedule, path: &[f64
     Ok(acc.value())
 }
 
-/// One output's series along a recorded trajectory (`path` as in [`evaluate`]): a coordinate, `dte` or
-/// `mesh_force` at every grid point.
+/// One output's series along a recorded trajectory (`path` as in [`evaluate`]): a coordinate, `dte`,
+/// `mesh_force` or `separated` at every grid point.
 pub fn series(output: Output, mesh: Option<&Mesh>, schedule: &Schedule, path: &[f64]) -> Result<Vec<f64>, QoiError> {
     let points = schedule.points();
     if path.is_empty() || !path.len().is_multiple_of(points) {
@@ -134,7 +134,7 @@ pub fn series(output: Output, mesh: Option<&Mesh>, schedule: &Schedule, path: &[
     let dof = path.len() / points;
     match output {
         Output::Coordinate(i) if i >= dof => return Err(QoiError::Coordinate(i)),
-        Output::Dte | Output::MeshForce if mesh.is_none() => {
+        _ if output.needs_mesh() && mesh.is_none() => {
             return Err(QoiError::NoMesh(format!("{output:?}")));
         }
         _ => {}

@@ -75,6 +75,14 @@ struct Derived {
     force: Lanes,
 }
 
+impl Derived {
+    /// The `separated` indicator of lane `lane`'s deflection.
+    #[inline]
+    fn separated(&self, lane: usize) -> f64 {
+        super::definition::separated(self.deflection[lane])
+    }
+}
+
 /// Every output's value at one point, lane by lane.
 pub(super) struct SeriesPoint<'q, const N: usize> {
     derived: Derived,
@@ -89,6 +97,7 @@ impl<const N: usize> SeriesPoint<'_, N> {
             Output::Coordinate(i) => self.q[i][lane],
             Output::Dte => self.derived.dte[lane],
             Output::MeshForce => self.derived.force[lane],
+            Output::Separated => self.derived.separated(lane),
         }
     }
 }
@@ -115,7 +124,10 @@ impl LaneGroup {
         let force = qois.iter().any(|q| {
             matches!(q.quantity, Quantity::DynamicFactor | Quantity::Statistic { output: Output::MeshForce, .. })
         });
-        let deflection = force || qois.iter().any(|q| q.quantity == Quantity::ContactLoss);
+        let deflection = force
+            || qois.iter().any(|q| {
+                matches!(q.quantity, Quantity::ContactLoss | Quantity::Statistic { output: Output::Separated, .. })
+            });
         LaneGroup {
             mesh,
             stats: vec![LaneStats::new(); qois.len()],
@@ -140,10 +152,15 @@ impl LaneGroup {
             let stats = &mut self.stats[c];
             match qoi.quantity {
                 Quantity::Statistic { output, statistic } => {
+                    let indicator: Lanes;
                     let y: &Lanes = match output {
                         Output::Coordinate(i) => &q[i],
                         Output::Dte => &derived.dte,
                         Output::MeshForce => &derived.force,
+                        Output::Separated => {
+                            indicator = std::array::from_fn(|l| derived.separated(l));
+                            &indicator
+                        }
                     };
                     add(stats, statistic, y);
                 }

@@ -1,8 +1,10 @@
 //! Gear quantities and quantities of interest (QoIs).
 //!
-//! Two derived series besides the coordinates, computed from a sample's dynamic component `q(t_j)`:
+//! Three derived series besides the coordinates, computed from a sample's dynamic component `q(t_j)`:
 //! - `dte`, the dynamic transmission error `L^T q` along the line of action;
-//! - `mesh_force`, the total mesh force `k_j L^T Q = k_j (L^T q + L^T Qs)`, static load included.
+//! - `mesh_force`, the total mesh force `k_j L^T Q = k_j (L^T q + L^T Qs)`, static load included;
+//! - `separated`, 1 where the mesh deflection `L^T Q < 0` (teeth not in drive contact), else 0: its mean is
+//!   the probability that the teeth are apart at a step.
 //!
 //! A QoI is one number per run: a statistic of one output over a window of mesh periods (`rms`,
 //! `peak_to_peak`, `max`, `min`, `max_abs`), the `dynamic_factor` (peak mesh force over the static one), or
@@ -16,6 +18,8 @@ mod evaluate;
 mod lanes;
 mod request;
 #[cfg(test)]
+mod separated_tests;
+#[cfg(test)]
 mod solver_tests;
 mod summary;
 mod surrogate;
@@ -25,7 +29,7 @@ mod track;
 #[cfg(test)]
 mod track_tests;
 
-pub use definition::{Output, Qoi, Quantity, Statistic, Window};
+pub use definition::{separated, Output, Qoi, Quantity, Statistic, Window};
 pub use evaluate::{evaluate, evaluate_at, integrate_meshed, series, Accumulator};
 pub use request::{
     Exceedance, Histogram, Quantile, Request, Source, Summary, Wanted, CONTACT_WARNING, DEFAULT_DRAWS,

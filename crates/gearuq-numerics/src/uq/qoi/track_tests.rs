@@ -8,13 +8,15 @@ use crate::dynamics::batch::{accumulate_batch_observed, Observed, StepPlan, Step
 use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
 use crate::uq::ParametricSystem;
 
-/// Every statistic of a coordinate, `dte` and `mesh_force`, the dynamic factor and contact loss, over windows
-/// that start at point 0, end at the last point, or lie inside.
+/// Every statistic of a coordinate, `dte`, `mesh_force` and `separated` (which the API refuses as a quantity's
+/// output, but the numerics define), the dynamic factor and contact loss, over windows that start at point 0,
+/// end at the last point, or lie inside.
 fn every_qoi(steps: usize) -> Vec<Qoi> {
     let windows = [Window { first: 0, last: steps / 3 }, Window { first: steps / 2, last: steps }];
     let mut qois = Vec::new();
-    for (k, output) in
-        [Output::Coordinate(0), Output::Coordinate(5), Output::Dte, Output::MeshForce].into_iter().enumerate()
+    for (k, output) in [Output::Coordinate(0), Output::Coordinate(5), Output::Dte, Output::MeshForce, Output::Separated]
+        .into_iter()
+        .enumerate()
     {
         for statistic in [Statistic::Rms, Statistic::PeakToPeak, Statistic::Max, Statistic::Min, Statistic::MaxAbs] {
             qois.push(Qoi { quantity: Quantity::Statistic { output, statistic }, window: windows[k % 2] });
@@ -40,7 +42,7 @@ fn lane_form_qois_and_derived_sums_equal_the_definition_on_the_kernels_own_state
     let weights = vec![1.0; systems.len()];
     let plan = StepPlan::new(&sched, systems[0].stiffness.len());
     let points = sched.points();
-    let outputs = [Output::Dte, Output::MeshForce];
+    let outputs = [Output::Dte, Output::MeshForce, Output::Separated];
     let derived_reference: Vec<f64> = (0..points * outputs.len()).map(|e| 1e-7 * (e % 7) as f64).collect();
     let qois = every_qoi(sched.steps);
     let what = Tracking { outputs: &outputs, reference: &derived_reference, qois: &qois };
