@@ -1,7 +1,8 @@
 // End-to-end test of the dashboard's analysis views (tests/e2e/run.sh starts `gearuq serve`): a job with
-// quantities of interest and Sobol indices, whose table, histogram and bars must show the result's own
-// numbers; the gear quantities dte and mesh_force with the contact-loss marks; a stability-only job's
-// multiplier map; and the adaptive solver's partition next to a stability solver.
+// quantities of interest and Sobol indices, whose table, histogram (and its x range) and bars must show the
+// result's own numbers; the gear quantities dte and mesh_force with the contact-loss marks; a backlash job
+// whose mesh-force plot is shaded from its `separated` series (and one without it, which says how to get it);
+// a stability-only job's multiplier map; and the adaptive solver's partition next to a stability solver.
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
@@ -32,6 +33,20 @@ const QOI_SPEC = {
     { output: 'contact_loss', thresholds: [0] },
   ],
 };
+
+/** The backlash mesh at the paper's 4 % radius case, whose teeth part: with `separated`, and without. */
+const BACKLASH_SPEC = {
+  name: 'e2e: backlash mesh with separated',
+  model: { mesh_contact: 'backlash', backlash: 1e-4 },
+  time: TIME,
+  uncertain: [{ parameter: 'wheel_radius', distribution: { kind: 'normal', mean: 1.0, std: 0.04 } }],
+  solvers: [
+    { method: 'mc', samples: 300, seed: 4 },
+    { method: 'collocation', nodes: 6 },
+  ],
+  outputs: ['dte', 'mesh_force', 'separated'],
+};
+const BACKLASH_PLAIN_SPEC = { ...BACKLASH_SPEC, name: 'e2e: backlash mesh without separated', outputs: ['dte', 'mesh_force'] };
 
 const STABILITY_SPEC = {
   name: 'e2e: stability only',
@@ -147,6 +162,75 @@ test('the histogram overlays the solvers with the thresholds marked', async () =
   assert.equal((await inspect(page)).histogram.unit, '');
 });
 
+/** `a` within `tol` of the span `span` of `b`. */
+const near = (a, b, span, what) => assert.ok(Math.abs(a - b) <= 1e-9 * Math.abs(span), `${what}: ${a} vs ${b}`);
+
+/** The share of a density histogram's mass outside [lo, hi], as the test counts it. */
+function outsideShare(h, lo, hi) {
+  let inside = 0;
+  let total = 0;
+  h.density.forEach((d, j) => {
+    const [a, b] = [h.edges[j], h.edges[j + 1]];
+    total += d * (b - a);
+    inside += d * Math.max(0, Math.min(b, hi) - Math.max(a, lo));
+  });
+  return 1 - inside / total;
+}
+
+test('the histogram opens on the solvers\' central quantiles, says how much lies outside, and shows all on request', async () => {
+  await page.selectOption('[data-testid=qoi-select]', 'rms(dte)');
+  await page.waitForFunction(() => window.__gearuq.inspect().histogram.quantity === 'rms(dte)');
+  const h = (await inspect(page)).histogram;
+  const qs = qoi.doc.solvers.map((s) => s.quantities['rms(dte)']);
+  const f = h.factor;
+  // Every edge of every solver is on the x grid: the data's extent.
+  const edges = qs.flatMap((q) => q.histogram.edges);
+  near(h.data.min, Math.min(...edges) * f, 1, 'data min');
+  near(h.data.max, Math.max(...edges) * f, 1, 'data max');
+  // The smallest 0.01 and the largest 0.99 quantile (and the thresholds, 1e-5 and 1.5e-5), padded by 15 %,
+  // inside the data.
+  const lo = Math.min(...qs.map((q) => q.quantiles['0.01']), 1.0e-5) * f;
+  const hi = Math.max(...qs.map((q) => q.quantiles['0.99']), 1.5e-5) * f;
+  const pad = 0.15 * (hi - lo);
+  const want = { min: Math.max(h.data.min, lo - pad), max: Math.min(h.data.max, hi + pad) };
+  const span = want.max - want.min;
+  assert.equal(h.range.full, false);
+  assert.deepEqual(h.leftOut, []);
+  near(h.range.min, want.min, span, 'range min');
+  near(h.range.max, want.max, span, 'range max');
+  // Each solver's share of histogram mass outside, in the caption too.
+  for (const s of qoi.doc.solvers) {
+    const share = outsideShare(s.quantities['rms(dte)'].histogram, want.min / f, want.max / f);
+    assert.ok(Math.abs(h.outside[s.label] - share) < 1e-9, `${s.label}: ${h.outside[s.label]} vs ${share}`);
+    if (share > 0) assert.match(h.rangeNote, new RegExp(`${s.label} [0-9.e-]+`));
+  }
+  assert.match(h.rangeNote, /^Range shown: .* from the solvers’ 0\.01 and 0\.99 quantiles/);
+  // The full range is a click away, and back.
+  await page.click('[data-testid=qoi-range-toggle]');
+  let full = (await inspect(page)).histogram;
+  assert.equal(full.range.full, true);
+  near(full.range.min, h.data.min, h.data.max - h.data.min, 'full min');
+  near(full.range.max, h.data.max, h.data.max - h.data.min, 'full max');
+  await page.click('[data-testid=qoi-range-toggle]');
+  full = (await inspect(page)).histogram;
+  assert.equal(full.range.full, false);
+  near(full.range.min, want.min, span, 'central again');
+  // The rule on what no small job produces: a surrogate whose draws extrapolated from -12 to 12 while the
+  // others sit near 2 is left out of the range (it would squash them), and most of its mass is outside.
+  const far = await page.evaluate(() => {
+    const { centralRange, massOutside } = window.__gearuq.histogramRange;
+    const q = (lo, hi) => ({ quantiles: { '0.01': lo, '0.5': (lo + hi) / 2, '0.99': hi }, histogram: { edges: [lo, hi], density: [1 / (hi - lo)] } });
+    const qs = [q(1.9, 2.1), q(1.85, 2.12), q(-12, 12)];
+    const r = centralRange(qs, [], 1);
+    return { r, outside: qs.map((x) => massOutside(x.histogram, r.min, r.max)) };
+  });
+  assert.deepEqual(far.r.left, [2]);
+  near(far.r.min, 1.85 - 0.15 * 0.27, 1, 'far min');
+  near(far.r.max, 2.12 + 0.15 * 0.27, 1, 'far max');
+  assert.deepEqual(far.outside.slice(0, 2), [0, 0]);
+  near(far.outside[2], 1 - (0.27 * 1.3) / 24, 1, 'far outside');
+});
+
 test('the Sobol bars show each solver\'s indices with the Monte Carlo intervals', async () => {
   const sensitive = qoi.doc.solvers.filter((s) => s.sensitivity);
   assert.equal(sensitive.length, 3);
@@ -203,8 +287,10 @@ test('dte and mesh_force are in the picker, with units and the contact-loss mark
     minusStd += runCount(r.mean.length, (i) => r.mean[i] - r.std[i] < 0);
     mean += runCount(r.mean.length, (i) => r.mean[i] < 0);
   }
+  assert.equal(v.separation.source, 'mesh_force');
   assert.equal(v.separation.minusStd, minusStd);
   assert.equal(v.separation.mean, mean);
+  assert.match(v.separation.note, /mean − std of the mesh force below 0.*Ask for output separated/);
   // Contact loss: each warning is in the banner with its probability, and the contact_loss quantity agrees.
   for (const s of qoi.doc.solvers) {
     const w = (s.warnings ?? []).find((x) => x.startsWith('contact loss:'));
@@ -218,6 +304,53 @@ test('dte and mesh_force are in the picker, with units and the contact-loss mark
     assert.ok(p > 1e-3);
   }
   await page.screenshot({ path: join(artifacts, 'dashboard-quantities.png'), fullPage: true });
+});
+
+test('a backlash job with separated shades the mesh-force plot where the teeth are apart', async () => {
+  const { id } = await run(BACKLASH_SPEC);
+  await page.waitForFunction(() => window.__gearuq.inspect()?.mean?.points > 0, null, { timeout: 15_000 });
+  assert.deepEqual((await inspect(page)).coords, ['dte', 'mesh_force', 'separated']);
+  await page.click('[data-coord=mesh_force]');
+  await page.waitForFunction(() => window.__gearuq.inspect().coord === 'mesh_force' && window.__gearuq.inspect().separation?.source === 'separated');
+  await nextFrame(page);
+  const v = await inspect(page);
+  const doc = await (await page.request.get(`${base}/v1/jobs/${id}/result?outputs=mesh_force,separated`)).json();
+  let light = 0;
+  let strong = 0;
+  for (const s of doc.solvers) {
+    const p = s.series.separated.mean;
+    assert.equal(p.length, doc.t.length);
+    assert.ok(p.every((x) => x >= 0 && x <= 1), `${s.label}: a probability`);
+    light += runCount(p.length, (i) => p[i] > 1e-3);
+    strong += runCount(p.length, (i) => p[i] > 0.5);
+    // The backlash mesh's force is never negative: the mean − std marks of the linear mesh would show nothing.
+    assert.ok(Math.min(...s.series.mesh_force.mean) >= 0, `${s.label}: mesh force below 0`);
+  }
+  assert.ok(light > 0, 'the teeth part at this operating point');
+  assert.equal(v.separation.light, light);
+  assert.equal(v.separation.strong, strong);
+  assert.match(v.separation.note, /P\(apart\) > 0\.001.*P\(apart\) > 0\.5/);
+  assert.ok((await colouredPixels(page, '[data-testid=plot-mean]')) > 1500);
+  await page.screenshot({ path: join(artifacts, 'dashboard-backlash-separated.png'), fullPage: true });
+  // `separated` itself plots as a probability, on a 0..1 axis.
+  await page.click('[data-coord=separated]');
+  await page.waitForFunction(() => window.__gearuq.inspect().coord === 'separated');
+  const p = await inspect(page);
+  assert.ok(p.mean.axes.includes('P(teeth apart)'), `axes ${p.mean.axes}`);
+  assert.deepEqual(p.mean.y, [0, 1]);
+  assert.equal(p.separation, null);
+});
+
+test('a backlash job without separated says that asking for it shows where contact was lost', async () => {
+  await run(BACKLASH_PLAIN_SPEC);
+  await page.waitForFunction(() => window.__gearuq.inspect()?.mean?.points > 0, null, { timeout: 15_000 });
+  await page.click('[data-coord=mesh_force]');
+  await page.waitForFunction(() => window.__gearuq.inspect().coord === 'mesh_force');
+  const v = await inspect(page);
+  assert.equal(v.separation.source, 'none');
+  assert.equal(v.separation.light + v.separation.strong, 0);
+  assert.match(v.separation.note, /Backlash mesh: .*ask for output separated/);
+  assert.equal(await page.locator('[data-testid=separation-note]').isVisible(), true);
 });
 
 test('a stability-only job draws its multiplier map, not an error', async () => {

@@ -20,6 +20,8 @@ export interface Spec {
   name?: string;
   preset?: string;
   time?: { mesh_periods?: number; steps_per_period?: number };
+  /** Preset overrides; `mesh_contact` is `backlash` for the backlash mesh (absent for the linear one). */
+  model?: { mesh_contact?: string; backlash?: number; [k: string]: unknown };
   uncertain?: { parameter: string; distribution: Record<string, unknown> }[];
   solvers?: { method: string; label?: string; order?: number; samples?: number; nodes?: number; seed?: number }[];
   outputs?: string[];

@@ -5,6 +5,7 @@ import './style.css';
 import { api, eventsUrl, FieldError, HttpError, Job, Spec, Status } from './api';
 import { AuthEventSource, getToken, onAuthProblem, setToken, StreamEvent } from './auth';
 import { find, lineOf, locate, parseErrorAt } from './jsonpath';
+import { centralRange, massOutside } from './qoi-plot';
 import { ResultView } from './result';
 import { SweepView } from './sweep';
 import { COORDS, duration, el, fmtSeconds, fmtTime } from './units';
@@ -560,8 +561,9 @@ function init() {
     },
     () => undefined,
   );
-  // The end-to-end test reads what the plots hold through this.
-  (window as unknown as { __gearuq: unknown }).__gearuq = { inspect: () => state.view?.inspect() ?? null, state };
+  // The end-to-end test reads what the plots hold through this (and checks the histogram's range rule on
+  // solvers no small job produces: a surrogate whose draws extrapolated far).
+  (window as unknown as { __gearuq: unknown }).__gearuq = { inspect: () => state.view?.inspect() ?? null, state, histogramRange: { centralRange, massOutside } };
 }
 
 init();

@@ -40,16 +40,63 @@ export function tailOf(h: Quantity['histogram'], x: number): number {
   return p;
 }
 
+/** The central probabilities whose quantiles bound the range first shown. */
+export const CENTRAL: [number, number] = [0.01, 0.99];
+/** A solver whose central interval is this many times as wide as the narrowest solver's is left out of it. */
+export const WIDER = 10;
+
 /**
- * The x range first shown: the span of every solver's reported quantiles (1 % to 99 % by default) and the
- * thresholds, padded; a surrogate's far draws would otherwise squash the others. Double-click shows them all.
+ * A solver's central interval: its quantiles at the reported probabilities nearest inside [0.01, 0.99] (the
+ * outermost reported when none lies inside); null without quantiles.
  */
-export function centralRange(qs: Quantity[], thresholds: number[], factor: number): { min: number; max: number } | null {
-  const v = [...qs.flatMap((q) => Object.values(q.quantiles)), ...thresholds].map((x) => x * factor);
+export function centralInterval(q: Quantity): [number, number] | null {
+  const qs = Object.entries(q.quantiles)
+    .map(([p, v]) => [Number(p), v] as [number, number])
+    .filter(([p, v]) => Number.isFinite(p) && Number.isFinite(v))
+    .sort((a, b) => a[0] - b[0]);
+  if (!qs.length) return null;
+  const inside = qs.filter(([p]) => p >= CENTRAL[0] - 1e-12 && p <= CENTRAL[1] + 1e-12);
+  const use = inside.length ? inside : qs;
+  return [Math.min(...use.map((e) => e[1])), Math.max(...use.map((e) => e[1]))];
+}
+
+/**
+ * The x range first shown (in display units): the smallest 0.01 and the largest 0.99 quantile of the solvers
+ * (the thresholds too), padded. A surrogate whose draws extrapolated far (its histogram spanning -12 to 12
+ * while the others sit near 2) would squash the others, so a solver whose central interval is more than
+ * WIDER times the narrowest one's is left out of it; the caption says how much of each solver's histogram
+ * lies outside. The full range is a toggle (or a double-click) away.
+ */
+export function centralRange(qs: Quantity[], thresholds: number[], factor: number): { min: number; max: number; left: number[] } | null {
+  const intervals = qs.map(centralInterval);
+  const widths = intervals.filter((i): i is [number, number] => i !== null).map(([a, b]) => b - a);
+  const narrowest = widths.length ? Math.min(...widths) : 0;
+  const left: number[] = [];
+  const v: number[] = [...thresholds];
+  intervals.forEach((i, k) => {
+    if (!i) return;
+    // A width of zero (a deterministic quantity) admits only solvers of zero width, plus any within 1e-12.
+    if (i[1] - i[0] > WIDER * narrowest + 1e-12 * Math.max(1, Math.abs(i[0]))) left.push(k);
+    else v.push(i[0], i[1]);
+  });
   if (!v.length) return null;
-  const [lo, hi] = [Math.min(...v), Math.max(...v)];
+  const [lo, hi] = [Math.min(...v) * factor, Math.max(...v) * factor];
   const pad = (hi - lo) * 0.15 || Math.abs(lo) * 0.1 || 1;
-  return { min: lo - pad, max: hi + pad };
+  return { min: lo - pad, max: hi + pad, left };
+}
+
+/** The share of a density histogram's mass outside [lo, hi] (in the histogram's units). */
+export function massOutside(h: Quantity['histogram'], lo: number, hi: number): number {
+  let inside = 0;
+  let total = 0;
+  for (let j = 0; j < h.density.length; j++) {
+    const [a, b] = [h.edges[j], h.edges[j + 1]];
+    const m = h.density[j] * (b - a);
+    total += m;
+    const overlap = Math.max(0, Math.min(b, hi) - Math.max(a, lo));
+    inside += b > a ? (m * overlap) / (b - a) : a >= lo && a <= hi ? m : 0;
+  }
+  return total > 0 ? Math.max(0, 1 - inside / total) : 0;
 }
 
 export class QoiPlot {
@@ -58,6 +105,13 @@ export class QoiPlot {
   private plotEl = el('div', { class: 'plot', 'data-testid': 'plot-qoi' });
   private readout = el('div', { class: 'legend', 'data-testid': 'qoi-legend' });
   private exceed = el('div', { class: 'exceedance', 'data-testid': 'qoi-exceedance' });
+  private rangeNote = el('p', { class: 'hint range-note', 'data-testid': 'qoi-range-note' });
+  private rangeToggle = el('button', { type: 'button', class: 'secondary small', 'data-testid': 'qoi-range-toggle' }, 'Full range');
+  /** The central range of the quantity shown (display units), null when there is none. */
+  private central: { min: number; max: number; left: number[] } | null = null;
+  private full = false;
+  /** Per shown solver, the share of its histogram outside the central range. */
+  private outside: number[] = [];
   private plot: uPlot | null = null;
   private info: QuantityInfo;
   private drawnThresholds = 0;
@@ -72,14 +126,16 @@ export class QoiPlot {
     this.info = infos[0];
     this.select.replaceChildren(...infos.map((q) => el('option', { value: q.label }, q.label)));
     this.select.addEventListener('change', () => this.show(this.select.value));
+    this.rangeToggle.addEventListener('click', () => this.setFull(!this.full));
     this.root = el(
       'div',
       { class: 'qoi-plot' },
-      el('div', { class: 'card-head' }, el('h3', {}, 'Distribution'), el('label', { class: 'inline' }, 'quantity ', this.select)),
+      el('div', { class: 'card-head' }, el('h3', {}, 'Distribution'), el('label', { class: 'inline' }, 'quantity ', this.select), this.rangeToggle),
       this.readout,
       this.plotEl,
+      this.rangeNote,
       this.exceed,
-      el('p', { class: 'hint' }, 'Each solver’s density histogram (40 bins over its own range); dashed red lines are the thresholds. Hover to read P(quantity > x) from the histograms; drag to zoom, double-click for every draw.'),
+      el('p', { class: 'hint' }, 'Each solver’s density histogram (40 bins over its own range); dashed red lines are the thresholds. Hover to read P(quantity > x) from the histograms; drag to zoom, double-click for every draw (or Full range).'),
     );
   }
 
@@ -94,9 +150,24 @@ export class QoiPlot {
   }
 
   inspect() {
-    return this.plot
-      ? { quantity: this.info.label, points: this.plot.data[0].length, series: this.plot.data.length - 1, thresholds: this.drawnThresholds, unit: this.info.unit }
-      : null;
+    if (!this.plot) return null;
+    const x = this.plot.data[0] as number[];
+    const scale = this.plot.scales.x;
+    return {
+      quantity: this.info.label,
+      points: x.length,
+      series: this.plot.data.length - 1,
+      thresholds: this.drawnThresholds,
+      unit: this.info.unit,
+      factor: this.info.factor,
+      /** The x range shown, the data's, and the central one (display units). */
+      range: { min: scale.min ?? null, max: scale.max ?? null, full: this.full },
+      data: { min: x[0], max: x[x.length - 1] },
+      central: this.central ? { min: this.central.min, max: this.central.max } : null,
+      leftOut: this.central ? this.central.left.map((k) => this.shown[k].label) : [],
+      outside: Object.fromEntries(this.shown.map((s, k) => [s.label, this.outside[k]])),
+      rangeNote: this.rangeNote.textContent ?? '',
+    };
   }
 
   show(label: string) {
@@ -110,6 +181,7 @@ export class QoiPlot {
       f,
     );
     const thresholds = [...new Set(qs.flatMap((q) => q.exceedance.map((e) => e.threshold)))];
+    this.central = x.length ? centralRange(qs, thresholds, f) : null;
     const unit = this.info.unit ? ` (${this.info.unit})` : '';
     const series: uPlot.Series[] = [{ label: this.info.label }];
     this.shown.forEach((s) => {
@@ -132,14 +204,65 @@ export class QoiPlot {
         hooks: {
           draw: [(u) => (this.drawnThresholds = rulesX(u, thresholds.map((t) => ({ at: t * f, stroke: THRESHOLD_COLOUR, label: `> ${fmtNum(t * f)}` }))))],
           setCursor: [(u) => this.onCursor(u)],
-          ready: [(u) => u.setScale('x', centralRange(qs, thresholds, f) ?? { min: x[0], max: x[x.length - 1] })],
+          ready: [(u) => u.setScale('x', this.xRange(u))],
         },
       },
       [x, ...ys] as uPlot.AlignedData,
       this.plotEl,
     );
+    // Measured against the range as drawn (the central one clipped to the data).
+    const shown = this.xRangeShown();
+    this.outside = qs.map((q) => massOutside(q.histogram, shown.min / f, shown.max / f));
     this.renderExceedance(qs, thresholds);
+    this.renderRange();
     this.onCursor(null);
+  }
+
+  /** The x range to show: the central one, or every solver's edges (when asked, or when there is none). */
+  private xRange(u: uPlot): { min: number; max: number } {
+    const x = u.data[0] as number[];
+    const all = { min: x[0], max: x[x.length - 1] };
+    if (this.full || !this.central) return all;
+    // Never wider than the data: the padding only where the data reach.
+    return { min: Math.max(all.min, this.central.min), max: Math.min(all.max, this.central.max) };
+  }
+
+  /** Shows every solver's whole histogram, or the central range. */
+  setFull(full: boolean) {
+    this.full = full;
+    if (this.plot) this.plot.setScale('x', this.xRange(this.plot));
+    this.renderRange();
+  }
+
+  /** The caption of the range: what it spans, and how much of each solver's histogram lies outside. */
+  private renderRange() {
+    const f = this.info.factor;
+    const c = this.central;
+    this.rangeToggle.textContent = this.full ? 'Central range' : 'Full range';
+    this.rangeToggle.title = this.full ? 'the solvers’ 1 %–99 % quantiles' : 'every solver’s whole histogram';
+    this.rangeToggle.hidden = !c;
+    if (!c || this.full) {
+      this.rangeNote.replaceChildren(c ? 'Full range: every solver’s whole histogram.' : '');
+      return;
+    }
+    const shown = this.xRangeShown();
+    const beyond = this.shown
+      .map((s, k) => ({ label: s.label, share: this.outside[k] }))
+      .filter((o) => o.share > 0)
+      .map((o) => `${o.label} ${fmtPct(o.share)}`);
+    const unit = this.info.unit ? ` ${this.info.unit}` : '';
+    const leftOut = c.left.map((k) => this.shown[k].label);
+    this.rangeNote.replaceChildren(
+      `Range shown: ${fmtNum(shown.min, 4)} to ${fmtNum(shown.max, 4)}${unit}, from the solvers’ ${CENTRAL[0]} and ${CENTRAL[1]} quantiles`,
+      leftOut.length ? ` (not ${leftOut.join(', ')}: ${leftOut.length === 1 ? 'its' : 'their'} far wider spread would squash the others)` : '',
+      '. ',
+      beyond.length ? `Histogram mass outside it: ${beyond.join(', ')}. ` : 'Every histogram lies inside it. ',
+      'Full range shows them whole.',
+    );
+  }
+
+  private xRangeShown(): { min: number; max: number } {
+    return this.plot ? this.xRange(this.plot) : { min: this.central?.min ?? 0, max: this.central?.max ?? 0 };
   }
 
   private renderExceedance(qs: Quantity[], thresholds: number[]) {

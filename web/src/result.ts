@@ -53,7 +53,10 @@ export class ResultView {
     this.job = job;
     const colour = (label: string) => this.colours.get(label) ?? PALETTE[0];
     this.store = new SeriesStore(job.id, this.expectedPoints(), (coord) => {
-      if (this.destroyed || coord !== this.coord) return;
+      if (this.destroyed) return;
+      // The mesh-force plot is shaded from the full `separated` series once it is in.
+      if (coord === 'separated' && this.coord === 'mesh_force') this.plots.redraw();
+      if (coord !== this.coord) return;
       this.renderTable();
       this.plots.redraw();
     });
@@ -151,6 +154,7 @@ export class ResultView {
     const present = new Set(solvers.flatMap((s) => Object.keys(s.series)));
     this.outputs = [...OUTPUTS.filter((o) => present.has(o)), ...[...present].filter((o) => !(OUTPUTS as readonly string[]).includes(o))];
     this.coord = this.outputs[0];
+    this.plots.setContact({ backlash: this.job.spec?.model?.mesh_contact === 'backlash', hasSeparated: present.has('separated') });
     this.errors.setSolvers(solvers);
     const reset = el('button', { type: 'button', class: 'secondary small', title: 'show the whole time span (or double-click a plot)' }, 'Reset zoom');
     reset.addEventListener('click', () => this.plots.setWindow(null));
@@ -172,6 +176,7 @@ export class ResultView {
         p.legend,
         p.meanTitle,
         p.meanEl,
+        p.shadeNote,
         p.stdTitle,
         p.stdEl,
         el('p', { class: 'hint' }, 'Drag across a plot to zoom into a time window (both plots follow, drawn from the full series); double-click to zoom back out. Click a solver in the legend to hide or show it; hover a plot to read the values.'),
@@ -179,10 +184,17 @@ export class ResultView {
       this.errors.root,
     );
     this.renderCoordBar();
-    await this.store.loadOverview(this.coord);
+    await this.loadOverview(this.coord);
     if (this.destroyed) return;
     this.rebuild();
     void this.store.ensureFull(this.coord);
+  }
+
+  /** `c`'s overview; for the mesh force also that of `separated`, whose probability shades its plot. */
+  private async loadOverview(c: string) {
+    const shade = c === 'mesh_force' && this.outputs.includes('separated');
+    await Promise.all([this.store.loadOverview(c), shade ? this.store.loadOverview('separated') : null]);
+    if (shade) void this.store.ensureFull('separated');
   }
 
   private quantitiesSection(solvers: SolverResult[]) {
@@ -249,7 +261,7 @@ export class ResultView {
     const note = el('span', { class: 'hint' }, ' Loading…');
     this.status.append(note);
     try {
-      await this.store.loadOverview(c);
+      await this.loadOverview(c);
     } catch (e) {
       note.replaceWith(el('div', { class: 'alert' }, `Could not load ${c}: ${(e as Error).message}`));
       return;

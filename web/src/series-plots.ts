@@ -8,9 +8,16 @@ import { Rule, ruleY, runs, shadeX, Shade } from './plot-marks';
 import { SeriesStore } from './series-store';
 import { describe, displayUnit, el, fmtNum, isTotal, withAlpha } from './units';
 
-/** Where teeth separate: the mesh force below zero (mean − std: some of the probability; mean: most of it). */
+/**
+ * Where teeth separate. From the `separated` series when the job has it: P(apart) above SOME_APART (light),
+ * above MOST_APART (strong). Without it, for the linear mesh: the mesh force's mean − std below zero (light),
+ * its mean below zero (strong); the backlash mesh's force never goes below zero, so it shows nothing there.
+ */
 const SEPARATION_STD = 'rgba(213, 94, 0, 0.10)';
 const SEPARATION_MEAN = 'rgba(179, 38, 30, 0.22)';
+export const SOME_APART = 1e-3;
+export const MOST_APART = 0.5;
+const PROBABILITY = 'separated';
 const ZERO_LINE: Rule = { at: 0, stroke: '#b3261e', label: 'mesh force 0: teeth separate below', dash: [6, 4] };
 
 /** A zoomed window is drawn from the full series when it holds at most this many points. */
@@ -19,6 +26,15 @@ const MEAN_HEIGHT = 320;
 const STD_HEIGHT = 220;
 
 type Data = (number | null)[][];
+
+/** What the job tells the plots about contact loss: its mesh, and whether it reported `separated`. */
+export interface ContactContext {
+  backlash: boolean;
+  hasSeparated: boolean;
+}
+
+/** Where the shading of the mesh-force plot comes from. */
+type ShadeSource = 'separated' | 'mesh_force' | 'none';
 
 interface Built {
   mean: Data;
@@ -39,6 +55,8 @@ export class SeriesPlots {
   readonly stdTitle = el('h3', { class: 'plot-title' });
   readonly meanEl = el('div', { class: 'plot', 'data-testid': 'plot-mean' });
   readonly stdEl = el('div', { class: 'plot', 'data-testid': 'plot-std' });
+  /** The mesh-force plot's caption for its shading (empty on the other plots). */
+  readonly shadeNote = el('p', { class: 'hint shade-note', 'data-testid': 'separation-note' });
   window: [number, number] | null = null;
   private meanPlot: uPlot | null = null;
   private stdPlot: uPlot | null = null;
@@ -49,9 +67,13 @@ export class SeriesPlots {
   private solvers: SolverResult[] = [];
   private srcIsFull = false;
   private coord = '';
-  /** Time intervals where the mesh force's mean − std, and its mean, fall below 0 (mesh_force only). */
-  private separation: { minusStd: Shade[]; mean: Shade[] } = { minusStd: [], mean: [] };
+  /**
+   * The mesh-force plot's shaded time intervals: light and strong (from `separated`: P(apart) above
+   * SOME_APART and MOST_APART; else the mean − std and the mean below 0).
+   */
+  private separation: { light: Shade[]; strong: Shade[]; source: ShadeSource } = { light: [], strong: [], source: 'none' };
   private zeroDrawn = false;
+  private contact: ContactContext = { backlash: false, hasSeparated: false };
 
   constructor(
     private readonly store: SeriesStore,
@@ -64,11 +86,31 @@ export class SeriesPlots {
     this.stdPlot?.destroy();
   }
 
+  /** The job's mesh and whether it has `separated` (set before the first `show`). */
+  setContact(contact: ContactContext) {
+    this.contact = contact;
+  }
+
   /** For the end-to-end test: what the plots hold. */
   inspect() {
     const series = (u: uPlot | null) =>
-      u ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, axes: u.axes.map((a) => String(a.label ?? '')) } : null;
-    const separation = this.coord === 'mesh_force' ? { minusStd: this.separation.minusStd.length, mean: this.separation.mean.length, zeroLine: this.zeroDrawn } : null;
+      u
+        ? { points: u.data[0]?.length ?? 0, series: u.data.length - 1, axes: u.axes.map((a) => String(a.label ?? '')), y: [u.scales.y?.min ?? null, u.scales.y?.max ?? null] }
+        : null;
+    const sep = this.separation;
+    const separation =
+      this.coord === 'mesh_force'
+        ? {
+            source: sep.source,
+            light: sep.light.length,
+            strong: sep.strong.length,
+            // The linear mesh's marks, by their old names.
+            minusStd: sep.source === 'mesh_force' ? sep.light.length : 0,
+            mean: sep.source === 'mesh_force' ? sep.strong.length : 0,
+            zeroLine: this.zeroDrawn,
+            note: this.shadeNote.textContent ?? '',
+          }
+        : null;
     return {
       coord: this.coord,
       window: this.window,
@@ -92,16 +134,18 @@ export class SeriesPlots {
       for (let i = 0; i < r.mean.length; i++) maxAbs = Math.max(maxAbs, Math.abs(r.mean[i]) + r.std[i]);
     }
     ({ unit: this.unit, factor: this.factor } = displayUnit(coord, maxAbs));
+    const probability = coord === PROBABILITY;
+    const kind = probability ? 'a probability, 0 to 1' : `${isTotal(coord) ? 'whole value' : 'dynamic component'}, ${this.unit}`;
     this.meanTitle.replaceChildren(
       el('span', { class: 'coord' }, coord),
       ` mean ± std `,
-      el('span', { class: 'sub' }, `— ${describe(coord)}, ${isTotal(coord) ? 'whole value' : 'dynamic component'}, ${this.unit}`),
+      el('span', { class: 'sub' }, `— ${describe(coord)}, ${kind}`),
     );
     const withSe = this.solvers.filter((s) => s.series[coord].std_stderr).map((s) => s.label);
     this.stdTitle.replaceChildren(
       el('span', { class: 'coord' }, coord),
       ` standard deviation `,
-      el('span', { class: 'sub' }, `— ${this.unit}${withSe.length ? `; Monte Carlo (${withSe.join(', ')}) with its ±2 standard-error band` : ''}`),
+      el('span', { class: 'sub' }, `— ${probability ? 'sqrt(p (1 − p))' : this.unit}${withSe.length ? `; Monte Carlo (${withSe.join(', ')}) with its ±2 standard-error band` : ''}`),
     );
     this.meanPlot?.destroy();
     this.stdPlot?.destroy();
@@ -150,14 +194,16 @@ export class SeriesPlots {
         height: MEAN_HEIGHT,
         series: meanSeries,
         bands: meanBands,
-        axes: [xAxis('t (s)'), yAxis(`${coord} (${this.unit})`)],
+        axes: [xAxis('t (s)'), yAxis(probability ? 'P(teeth apart)' : `${coord} (${this.unit})`)],
+        // A probability keeps its 0..1 axis.
+        ...(probability ? { scales: { x: { time: false }, y: { range: [0, 1] as uPlot.Range.MinMax } } } : {}),
         // The mesh force's plot keeps 0 in view, with the intervals where teeth would separate shaded.
         ...(force
           ? {
               scales: { x: { time: false }, y: { range: (_u: uPlot, min: number, max: number) => { const lo = Math.min(0, min); const hi = Math.max(0, max); const pad = (hi - lo) * 0.05 || 1; return [lo - pad, hi + pad]; } } },
               hooks: {
                 ...common().hooks,
-                drawClear: [(u: uPlot) => shadeX(u, [...this.separation.minusStd, ...this.separation.mean])],
+                drawClear: [(u: uPlot) => shadeX(u, [...this.separation.light, ...this.separation.strong])],
                 draw: [(u: uPlot) => (this.zeroDrawn = ruleY(u, ZERO_LINE))],
               },
             }
@@ -189,7 +235,7 @@ export class SeriesPlots {
         series: stdSeries,
         bands: stdBands,
         scales: { x: { time: false }, y: { range: (_u: uPlot, _min: number, max: number) => [0, max > 0 ? max * 1.08 : 1] } },
-        axes: [xAxis('t (s)'), yAxis(`std ${coord} (${this.unit})`)],
+        axes: [xAxis('t (s)'), yAxis(probability ? `std ${coord}` : `std ${coord} (${this.unit})`)],
       } as uPlot.Options,
       this.built.std as uPlot.AlignedData,
       this.stdEl,
@@ -230,22 +276,25 @@ export class SeriesPlots {
     const means: (number | null)[][] = [];
     const meanSe: (number[] | null)[] = [];
     const shown = new Set(this.solvers.map((s) => s.label));
-    const sep = { minusStd: [] as Shade[], mean: [] as Shade[] };
+    const fromForce = this.coord === 'mesh_force' && !this.contact.hasSeparated && !this.contact.backlash;
+    const sep = { light: [] as Shade[], strong: [] as Shade[] };
+    // A probability's mean ± std stays inside 0..1.
+    const clip = this.coord === PROBABILITY ? (v: number) => Math.min(1, Math.max(0, v)) : (v: number) => v;
     for (const s of src.solvers) {
       if (!shown.has(s.label)) continue;
       const r = s.series[this.coord];
       const m = r ? r.mean.slice(lo, hi) : [];
       const sd = r ? r.std.slice(lo, hi) : [];
       mean.push(
-        m.map((v, i) => (v + sd[i]) * f),
-        m.map((v, i) => (v - sd[i]) * f),
+        m.map((v, i) => clip(v + sd[i]) * f),
+        m.map((v, i) => clip(v - sd[i]) * f),
       );
       means.push(m.map((v) => v * f));
       meanSe.push(r?.mean_stderr ? r.mean_stderr.slice(lo, hi).map((v) => v * f) : null);
       std.push(sd.map((v) => v * f));
-      if (this.coord === 'mesh_force') {
-        sep.minusStd.push(...runs(t, (i) => m[i] - sd[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_STD })));
-        sep.mean.push(...runs(t, (i) => m[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_MEAN })));
+      if (fromForce) {
+        sep.light.push(...runs(t, (i) => m[i] - sd[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_STD })));
+        sep.strong.push(...runs(t, (i) => m[i] < 0).map(([from, to]) => ({ from, to, fill: SEPARATION_MEAN })));
       }
       if (r?.std_stderr) {
         const se = r.std_stderr.slice(lo, hi);
@@ -256,9 +305,65 @@ export class SeriesPlots {
       }
     }
     mean.push(...means);
-    this.separation = sep;
+    this.separation = this.coord !== 'mesh_force' ? { ...sep, source: 'none' } : fromForce ? { ...sep, source: 'mesh_force' } : this.apartShades(shown);
+    this.renderShadeNote();
     this.srcIsFull = src !== ov || this.store.full.get(this.coord) === ov;
     return { mean, std, meanSe, points: t.length };
+  }
+
+  /**
+   * The mesh-force plot's shades from the `separated` series (the full one once it is in, the overview until
+   * then: a stride of it can miss short intervals), per shown solver; none without the series.
+   */
+  private apartShades(shown: Set<string>): { light: Shade[]; strong: Shade[]; source: ShadeSource } {
+    const res = this.store.full.get(PROBABILITY) ?? this.store.overview.get(PROBABILITY);
+    const out = { light: [] as Shade[], strong: [] as Shade[], source: 'none' as ShadeSource };
+    if (!this.contact.hasSeparated || !res) return out;
+    out.source = 'separated';
+    for (const s of res.solvers) {
+      const p = s.series[PROBABILITY]?.mean;
+      if (!shown.has(s.label) || !p) continue;
+      out.light.push(...runs(res.t, (i) => p[i] > SOME_APART).map(([from, to]) => ({ from, to, fill: SEPARATION_STD })));
+      out.strong.push(...runs(res.t, (i) => p[i] > MOST_APART).map(([from, to]) => ({ from, to, fill: SEPARATION_MEAN })));
+    }
+    return out;
+  }
+
+  /** Says what the mesh-force plot's shading shows, or why a backlash job's shows nothing. */
+  private renderShadeNote() {
+    const swatch = (fill: string) => el('span', { class: 'swatch shade', style: `--c:${fill}` });
+    if (this.coord !== 'mesh_force') {
+      this.shadeNote.replaceChildren();
+      this.shadeNote.hidden = true;
+      return;
+    }
+    this.shadeNote.hidden = false;
+    switch (this.separation.source) {
+      case 'separated':
+        this.shadeNote.replaceChildren(
+          'Shaded where the teeth are apart (output separated): ',
+          swatch(SEPARATION_STD),
+          ` P(apart) > ${SOME_APART}, `,
+          swatch(SEPARATION_MEAN),
+          ` P(apart) > ${MOST_APART}.`,
+        );
+        break;
+      case 'mesh_force':
+        this.shadeNote.replaceChildren(
+          'Shaded where the teeth would separate: ',
+          swatch(SEPARATION_STD),
+          ' mean − std of the mesh force below 0, ',
+          swatch(SEPARATION_MEAN),
+          ' its mean below 0. Ask for output separated to see the probability that they are apart.',
+        );
+        break;
+      default:
+        this.shadeNote.replaceChildren(
+          this.contact.backlash
+            ? 'Backlash mesh: the mesh force is 0 while the teeth are apart, never negative, so this plot cannot show where contact was lost; ask for output separated to see it shaded here.'
+            : '',
+        );
+    }
   }
 
   redraw() {

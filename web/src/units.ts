@@ -2,7 +2,7 @@
 
 export const COORDS = ['x1', 'y1', 'x2', 'y2', 'theta11', 'theta12', 'theta21', 'theta22'] as const;
 /** Every series a job may report, in the order the result lists them: the coordinates, then the gear quantities. */
-export const OUTPUTS = [...COORDS, 'dte', 'mesh_force'] as const;
+export const OUTPUTS = [...COORDS, 'dte', 'mesh_force', 'separated'] as const;
 
 const DESCRIPTION: Record<string, string> = {
   x1: 'block 1 (motor wheel 11 + pinion 12), translation x',
@@ -15,6 +15,7 @@ const DESCRIPTION: Record<string, string> = {
   theta22: 'rotation of the receiving wheel 22',
   dte: 'dynamic transmission error along the line of action',
   mesh_force: 'mesh force, static part included (teeth separate below 0)',
+  separated: 'whether the teeth are apart (mesh deflection below 0): its mean is the probability',
 };
 
 export const describe = (coord: string) => DESCRIPTION[coord] ?? coord;
@@ -22,8 +23,9 @@ export const describe = (coord: string) => DESCRIPTION[coord] ?? coord;
 /** Whether a series is a dynamic component (the coordinates, dte) or a whole value (mesh_force). */
 export const isTotal = (coord: string) => coord === 'mesh_force';
 
-/** SI base unit of a series: N for the mesh force, rad for rotations, m for translations and dte. */
-export const baseUnit = (coord: string) => (coord === 'mesh_force' ? 'N' : coord.startsWith('theta') ? 'rad' : 'm');
+/** SI base unit of a series: N for the mesh force, rad for rotations, m for translations and dte, none for `separated` (0 or 1). */
+export const baseUnit = (coord: string) =>
+  coord === 'separated' ? '' : coord === 'mesh_force' ? 'N' : coord.startsWith('theta') ? 'rad' : 'm';
 
 /** A display unit (with an SI prefix) that puts `maxAbs` between 1 and 1000. */
 export function displayUnit(coord: string, maxAbs: number): { unit: string; factor: number } {
