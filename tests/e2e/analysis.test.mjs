@@ -204,7 +204,7 @@ test('the histogram opens on the solvers\' central quantiles, says how much lies
     assert.ok(Math.abs(h.outside[s.label] - share) < 1e-9, `${s.label}: ${h.outside[s.label]} vs ${share}`);
     if (share > 0) assert.match(h.rangeNote, new RegExp(`${s.label} [0-9.e-]+`));
   }
-  assert.match(h.rangeNote, /^Range shown: .* from the solvers’ 0\.01 and 0\.99 quantiles/);
+  assert.match(h.rangeNote, /^Opened on .* from the solvers’ 0\.01 and 0\.99 quantiles/);
   // The full range is a click away, and back.
   await page.click('[data-testid=qoi-range-toggle]');
   let full = (await inspect(page)).histogram;
@@ -215,6 +215,12 @@ test('the histogram opens on the solvers\' central quantiles, says how much lies
   full = (await inspect(page)).histogram;
   assert.equal(full.range.full, false);
   near(full.range.min, want.min, span, 'central again');
+  // A double-click (uPlot's own reset) shows every draw too, and the toggle follows.
+  await page.dblclick('[data-testid=plot-qoi] .u-over');
+  await page.waitForFunction(() => window.__gearuq.inspect().histogram.range.full === true);
+  assert.match((await inspect(page)).histogram.rangeNote, /^Full range/);
+  await page.click('[data-testid=qoi-range-toggle]');
+  assert.equal((await inspect(page)).histogram.range.full, false);
   // The rule on what no small job produces: a surrogate whose draws extrapolated from -12 to 12 while the
   // others sit near 2 is left out of the range (it would squash them), and most of its mass is outside.
   const far = await page.evaluate(() => {

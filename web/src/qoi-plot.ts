@@ -204,12 +204,16 @@ export class QoiPlot {
         hooks: {
           draw: [(u) => (this.drawnThresholds = rulesX(u, thresholds.map((t) => ({ at: t * f, stroke: THRESHOLD_COLOUR, label: `> ${fmtNum(t * f)}` }))))],
           setCursor: [(u) => this.onCursor(u)],
-          ready: [(u) => u.setScale('x', this.xRange(u))],
+          // A double-click shows every draw: the toggle and the caption follow.
+          setScale: [(u, key) => key === 'x' && this.followScale(u)],
         },
       },
       [x, ...ys] as uPlot.AlignedData,
       this.plotEl,
     );
+    // Set here, not in the `ready` hook: uPlot fires that inside its commit, and a scale set there waits for
+    // the next commit (the histogram opened on every draw, squashed by a surrogate's far ones).
+    this.plot.setScale('x', this.xRange(this.plot));
     // Measured against the range as drawn (the central one clipped to the data).
     const shown = this.xRangeShown();
     this.outside = qs.map((q) => massOutside(q.histogram, shown.min / f, shown.max / f));
@@ -225,6 +229,19 @@ export class QoiPlot {
     if (this.full || !this.central) return all;
     // Never wider than the data: the padding only where the data reach.
     return { min: Math.max(all.min, this.central.min), max: Math.min(all.max, this.central.max) };
+  }
+
+  /** Keeps `full` (and the caption) in step with a range set by uPlot itself (a double-click). */
+  private followScale(u: uPlot) {
+    const x = u.data[0] as number[];
+    const { min, max } = u.scales.x;
+    if (!x.length || min == null || max == null) return;
+    const eps = 1e-9 * Math.max(1e-300, x[x.length - 1] - x[0]);
+    const full = Math.abs(min - x[0]) <= eps && Math.abs(max - x[x.length - 1]) <= eps;
+    if (full !== this.full && (full || this.central)) {
+      this.full = full;
+      this.renderRange();
+    }
   }
 
   /** Shows every solver's whole histogram, or the central range. */
@@ -253,7 +270,7 @@ export class QoiPlot {
     const unit = this.info.unit ? ` ${this.info.unit}` : '';
     const leftOut = c.left.map((k) => this.shown[k].label);
     this.rangeNote.replaceChildren(
-      `Range shown: ${fmtNum(shown.min, 4)} to ${fmtNum(shown.max, 4)}${unit}, from the solvers’ ${CENTRAL[0]} and ${CENTRAL[1]} quantiles`,
+      `Opened on ${fmtNum(shown.min, 4)} to ${fmtNum(shown.max, 4)}${unit}, from the solvers’ ${CENTRAL[0]} and ${CENTRAL[1]} quantiles`,
       leftOut.length ? ` (not ${leftOut.join(', ')}: ${leftOut.length === 1 ? 'its' : 'their'} far wider spread would squash the others)` : '',
       '. ',
       beyond.length ? `Histogram mass outside it: ${beyond.join(', ')}. ` : 'Every histogram lies inside it. ',
