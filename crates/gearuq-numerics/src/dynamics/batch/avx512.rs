@@ -22,7 +22,7 @@ use std::arch::x86_64::*;
 /// One row of eight lanes into a register.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn load8(x: &[f64; 8]) -> __m512d {
+pub(super) fn load8(x: &[f64; 8]) -> __m512d {
     // SAFETY: `x` refers to eight initialised f64s, exactly the 64 bytes the load reads, and an unaligned load
     // asks for no alignment beyond what the reference has.
     unsafe { _mm512_loadu_pd(x.as_ptr()) }
@@ -31,7 +31,7 @@ fn load8(x: &[f64; 8]) -> __m512d {
 /// A register into one row of eight lanes.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn store8(x: &mut [f64; 8], value: __m512d) {
+pub(super) fn store8(x: &mut [f64; 8], value: __m512d) {
     // SAFETY: `x` is an exclusive reference to eight f64s, exactly the 64 bytes the store writes, and an
     // unaligned store asks for no alignment beyond what the reference has.
     unsafe { _mm512_storeu_pd(x.as_mut_ptr(), value) }
@@ -58,10 +58,12 @@ macro_rules! add_powers {
     }};
 }
 
+pub(super) use add_powers;
+
 /// The state of a group into registers: displacements, velocities.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn load_state(state: &State<8>) -> ([__m512d; 8], [__m512d; 8]) {
+pub(super) fn load_state(state: &State<8>) -> ([__m512d; 8], [__m512d; 8]) {
     let mut u = [_mm512_setzero_pd(); 8];
     let mut v = [_mm512_setzero_pd(); 8];
     for i in 0..8 {
@@ -75,7 +77,7 @@ fn load_state(state: &State<8>) -> ([__m512d; 8], [__m512d; 8]) {
 /// where |u| is NaN, like the portable path.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
+pub(super) fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
     for i in 0..8 {
         store8(&mut state.u[i], u[i]);
         store8(&mut state.v[i], v[i]);
@@ -141,7 +143,7 @@ pub(super) fn dense(
 /// `L . x` as the portable `dot`: four partial products, added in a tree.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
+pub(super) fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
     let mut part = [_mm512_setzero_pd(); 4];
     for m in 0..4 {
         part[m] = _mm512_fmadd_pd(load8(&line[2 * m + 1]), x[2 * m + 1], _mm512_mul_pd(load8(&line[2 * m]), x[2 * m]));

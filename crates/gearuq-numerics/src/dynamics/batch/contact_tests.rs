@@ -102,10 +102,47 @@ fn bilinear_oscillator_in_the_batch_reaches_its_period_and_energy_at_second_orde
 }
 
 fn gear(p: &ParameterSet, periods: u32) -> (BacklashSystem, Schedule) {
+    gear_with_backlash(p, periods, 1e-4)
+}
+
+fn gear_with_backlash(p: &ParameterSet, periods: u32, backlash: f64) -> (BacklashSystem, Schedule) {
     let linear = gear_system(p).unwrap();
     let mesh = gear_mesh(p, &linear);
-    let system = BacklashSystem::from_linear(linear, DVector::from_vec(mesh.line), mesh.stiffness, 1e-4).unwrap();
+    let system = BacklashSystem::from_linear(linear, DVector::from_vec(mesh.line), mesh.stiffness, backlash).unwrap();
     (system, schedule(p, TimeGrid { mesh_periods: periods, steps_per_period: 100 }))
+}
+
+/// Runs `steppers` under every kernel this CPU has and asserts each gives the portable kernel's bits and
+/// outcomes (saying which it skipped); returns the portable run.
+fn assert_same_bits_under_every_kernel(
+    steppers: &[Stepper<8>],
+    sched: &Schedule,
+) -> (Vec<f64>, Vec<Result<(), DynamicsError>>) {
+    let portable = run(steppers, sched, Kernel::Portable);
+    let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (kernel, missing) in
+        [(Kernel::Avx512, "AVX-512F"), (Kernel::Avx2, "AVX2/FMA"), (Kernel::PortableFma, "FMA (or is not x86-64)")]
+    {
+        if !kernel.supported() {
+            eprintln!("skipped {kernel:?}: this CPU has no {missing}");
+            continue;
+        }
+        let other = run(steppers, sched, kernel);
+        assert_eq!(bits(&other.0), bits(&portable.0), "{kernel:?}");
+        assert_eq!(format!("{:?}", other.1), format!("{:?}", portable.1), "{kernel:?}");
+    }
+    portable
+}
+
+/// The steps at which the reference backlash integrator's run of `system` changes contact state, and the
+/// states it visits.
+fn contact_changes(system: &BacklashSystem, sched: &Schedule) -> (Vec<usize>, Vec<Contact>) {
+    let mesh = integrate_backlash(system, sched).unwrap().mesh;
+    let changes = (1..mesh.len()).filter(|&j| mesh[j].contact != mesh[j - 1].contact).collect();
+    let mut seen: Vec<Contact> = mesh.iter().map(|m| m.contact).collect();
+    seen.sort_by_key(|c| c.index());
+    seen.dedup();
+    (changes, seen)
 }
 
 #[test]
@@ -159,27 +196,68 @@ fn gear_that_never_separates_gives_the_linear_kernels_bits() {
 #[test]
 fn backlash_batches_give_the_same_bits_under_every_instruction_set() {
     // 21 gears over a radius range (two full groups and five lanes of a third), some separating more than
-    // others, so the lanes of a group change state on different steps.
-    let steppers: Vec<Stepper<8>> = (0..21)
+    // others, so the lanes of a group change state on different steps: the vector kernels' steps whose lanes
+    // are in different states (their rows blended from several level pairs) and their re-solves.
+    let systems: Vec<(BacklashSystem, Schedule)> = (0..21)
         .map(|k| {
             let mut p = ParameterSet::guerine2015();
             p.set(Parameter::WheelRadius, 0.85 + 0.015 * k as f64);
-            let (system, sched) = gear(&p, 10);
-            Stepper::<8>::with_backlash(&system, &sched).unwrap()
+            gear(&p, 10)
         })
         .collect();
     let (_, sched) = gear(&ParameterSet::guerine2015(), 10);
-    let portable = run(&steppers, &sched, Kernel::Portable);
+    let changes: Vec<Vec<usize>> = systems.iter().map(|(s, _)| contact_changes(s, &sched).0).collect();
+    let separating = changes[..8].iter().filter(|c| !c.is_empty()).count();
+    assert!(separating >= 2 && changes[..8].iter().any(|c| c != &changes[0]), "{changes:?}");
+    let steppers: Vec<Stepper<8>> =
+        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let portable = assert_same_bits_under_every_kernel(&steppers, &sched);
     assert!(portable.1.iter().all(Result::is_ok));
-    for (kernel, missing) in
-        [(Kernel::Avx512, "AVX-512"), (Kernel::Avx2, "AVX2/FMA"), (Kernel::PortableFma, "FMA (or is not x86-64)")]
-    {
-        if !kernel.supported() {
-            eprintln!("skipped {kernel:?}: this CPU has no {missing}");
-            continue;
+}
+
+#[test]
+fn backlash_batches_on_the_back_flanks_give_the_same_bits_under_every_instruction_set() {
+    // Clearances from so small that the teeth cross them and strike the back flanks to the preset's, which
+    // they never cross, different in each lane of a group (two groups of eight and one lane of a third), so
+    // a group holds all three states at once.
+    let p = ParameterSet::guerine2015();
+    let backlash = |k: usize| 2e-7 * 3.0_f64.powi((k % 8) as i32);
+    let systems: Vec<BacklashSystem> = (0..17).map(|k| gear_with_backlash(&p, 10, backlash(k)).0).collect();
+    let (_, sched) = gear(&p, 10);
+    let seen: Vec<Vec<Contact>> = systems.iter().map(|s| contact_changes(s, &sched).1).collect();
+    println!("contact states visited, lane by lane: {seen:?}");
+    assert!(seen[..8].iter().any(|s| s.contains(&Contact::Back)), "{seen:?}");
+    assert!(seen[..8].iter().any(|s| !s.contains(&Contact::Back)), "{seen:?}");
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|s| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let portable = assert_same_bits_under_every_kernel(&steppers, &sched);
+    assert!(portable.1.iter().all(Result::is_ok), "{:?}", portable.1);
+}
+
+#[test]
+fn a_lane_whose_contact_cannot_settle_fails_alone_under_every_instruction_set() {
+    // The one-sided spring of `two_mass` with a negative grounded stiffness: Khat is negative definite apart
+    // and positive in drive, so at the first step whose drive solve lands below delta = 0 the solves alternate
+    // drive, apart, drive... (as the reference integrator's own test of it). Such lanes alternate with lanes
+    // of a stiff, settled spring in one group: each fails at its step, the others run on.
+    let dt = 0.01;
+    let a0 = crate::dynamics::NewmarkConstants::new(dt).a0;
+    let sched = Schedule::constant(dt, 100);
+    let flipping = two_mass(-2.0 * a0, 1.25 * a0);
+    let settled = two_mass(4.0, 1.0);
+    let expected = match integrate_backlash(&flipping, &sched) {
+        Err(DynamicsError::ContactUnsettled { step, solves }) => (step, solves),
+        other => panic!("the reference integrator should fail to settle, got {other:?}"),
+    };
+    let systems: Vec<&BacklashSystem> = (0..11).map(|k| if k % 3 == 1 { &flipping } else { &settled }).collect();
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|s| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let portable = assert_same_bits_under_every_kernel(&steppers, &sched);
+    for (k, outcome) in portable.1.iter().enumerate() {
+        match outcome {
+            Err(DynamicsError::ContactUnsettled { step, solves }) if k % 3 == 1 => {
+                assert_eq!((*step, *solves), expected, "lane {k}");
+            }
+            Ok(()) if k % 3 != 1 => {}
+            other => panic!("lane {k}: {other:?}"),
         }
-        let other = run(&steppers, &sched, kernel);
-        let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&other.0), bits(&portable.0), "{kernel:?}");
     }
 }

@@ -295,12 +295,16 @@ fn tile_eight(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        use super::{avx2, avx512, lanes::Ops};
-        // A backlash group has an AVX2 kernel only; AVX-512 runs it too, on a CPU that has AVX2 and FMA.
-        if let (Kernel::Avx512 | Kernel::Avx2, Ops::Contact(s, c)) = (kernel, &g.ops) {
-            if Kernel::Avx2.supported() {
-                // SAFETY: `avx2_contact::tile` needs nothing but AVX2 and FMA, which `supported` has just found.
-                unsafe { super::avx2_contact::tile(s, c, &mut g.state, tile, lane_sums, trace) };
+        use super::{avx2, avx2_contact, avx512, avx512_contact, lanes::Ops};
+        // A backlash group: its own kernels, on the CPU checked here as for the linear ones below.
+        if let (Kernel::Avx512 | Kernel::Avx2, Group { ops: Ops::Contact(s, c), state, .. }) = (kernel, &mut *g) {
+            if kernel.supported() {
+                match kernel {
+                    // SAFETY: `avx512_contact::tile` needs nothing but AVX-512F, which `supported` has just found.
+                    Kernel::Avx512 => unsafe { avx512_contact::tile(s, c, state, tile, lane_sums, trace) },
+                    // SAFETY: `avx2_contact::tile` needs nothing but AVX2 and FMA, which `supported` has just found.
+                    _ => unsafe { avx2_contact::tile(s, c, state, tile, lane_sums, trace) },
+                }
                 return;
             }
         }

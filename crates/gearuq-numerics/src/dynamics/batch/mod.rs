@@ -31,7 +31,10 @@
 //!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
 //! - `avx512.rs`, `avx2.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
-//! - this file: [`Stepper`], a system's operators in both forms; `tests.rs`: the tests of them all.
+//! - `contact.rs` (portable), `avx512_contact.rs` and `avx2_contact.rs`: the same for a backlash mesh, each
+//!   lane finding its contact state step by step;
+//! - this file: [`Stepper`], a system's operators in both forms; `tests.rs` and `contact_tests.rs`: the tests of
+//!   them all.
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -39,6 +42,8 @@ mod avx2;
 mod avx2_contact;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod avx512_contact;
 mod contact;
 #[cfg(test)]
 mod contact_tests;
