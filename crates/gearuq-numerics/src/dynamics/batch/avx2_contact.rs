@@ -4,25 +4,19 @@
 //! gives the others their first solve's bits again, and every lane sees the portable kernel's operations in
 //! its order (the same bits).
 //!
-//! A step's operator rows are each lane's own level pair's: the first lane's rows, blended with the rows of
-//! every other pair the half's lanes take (a select, no arithmetic). Like [`super::avx2`], every function is
-//! a safe `#[target_feature(enable = "avx2,fma")]` function, entered only where the CPU has been checked
+//! As in [`super::avx512_contact`]: while the half's lanes are all in one state the step reads that level
+//! pair's rows as memory operands; otherwise each lane's rows are gathered (the first lane's, blended with the
+//! rows of every other pair the half's lanes take: a select, no arithmetic) into a buffer, kept while the
+//! states stay as they are. Like [`super::avx2`], every function is a safe
+//! `#[target_feature(enable = "avx2,fma")]` function, entered only where the CPU has been checked
 //! (`tile_eight` in [`super::driver`]); the raw pointers are in `avx2`'s load and store helpers.
 
 use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
+use super::avx512_contact::{Gathered, Rows};
 use super::driver::Tile;
 use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
-
-/// The operator rows of one step of a half, each lane's from its own level pair.
-struct StepOps {
-    shift: [__m256d; 8],
-    mesh: [__m256d; 8],
-    position_dot: [__m256d; 8],
-    offset: __m256d,
-    correction: [__m256d; 8],
-}
 
 /// All ones in the lanes `select` picks, zero elsewhere: a blend mask.
 #[target_feature(enable = "avx2,fma")]
@@ -32,11 +26,12 @@ fn lane_mask(select: [bool; 4]) -> __m256d {
     _mm256_castsi256_pd(_mm256_set_epi64x(m(select[3]), m(select[2]), m(select[1]), m(select[0])))
 }
 
-/// Row i of `rows[index[l]]`, lane l of half h, for every row i.
+/// Half h of `rows[index[l]]` (lane l) into half h of `out`, for every row i.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn gather_rows(rows: &[Coords<8>], index: &[usize; 4], h: usize, out: &mut [__m256d; 8]) {
-    for (i, x) in out.iter_mut().enumerate() {
+fn gather_table(rows: &[Coords<8>], index: &[usize; 4], h: usize, out: &mut Coords<8>) {
+    let mut x = [_mm256_setzero_pd(); 8];
+    for (i, x) in x.iter_mut().enumerate() {
         *x = load(&rows[index[0]][i], h);
     }
     for l in 1..4 {
@@ -44,32 +39,39 @@ fn gather_rows(rows: &[Coords<8>], index: &[usize; 4], h: usize, out: &mut [__m2
             continue;
         }
         let mask = lane_mask(std::array::from_fn(|k| index[k] == index[l]));
-        for (i, x) in out.iter_mut().enumerate() {
+        for (i, x) in x.iter_mut().enumerate() {
             *x = _mm256_blendv_pd(*x, load(&rows[index[l]][i], h), mask);
         }
     }
+    for (i, x) in x.into_iter().enumerate() {
+        store4(half_mut(&mut out[i], h), x);
+    }
 }
 
-/// `rows[index[l]]`, lane l of half h.
+/// Half h of each lane's rows of the level pairs `pair` and destination levels `to` into `out`.
 #[target_feature(enable = "avx2,fma")]
-#[inline]
-fn gather_row(rows: &[Aligned<Lanes>], index: &[usize; 4], h: usize) -> __m256d {
-    let mut x = load(&rows[index[0]], h);
+#[inline(never)]
+fn gather(ops: &SplitLanes<8>, pair: &[usize; 4], to: &[usize; 4], h: usize, out: &mut Gathered) {
+    gather_table(&ops.shift, pair, h, &mut out.shift);
+    gather_table(&ops.mesh, pair, h, &mut out.mesh);
+    gather_table(&ops.position_dot, pair, h, &mut out.position_dot);
+    gather_table(&ops.correction, to, h, &mut out.correction);
+    let mut x = load(&ops.offset[pair[0]], h);
     for l in 1..4 {
-        if !index[..l].contains(&index[l]) {
-            let mask = lane_mask(std::array::from_fn(|k| index[k] == index[l]));
-            x = _mm256_blendv_pd(x, load(&rows[index[l]], h), mask);
+        if !pair[..l].contains(&pair[l]) {
+            let mask = lane_mask(std::array::from_fn(|k| pair[k] == pair[l]));
+            x = _mm256_blendv_pd(x, load(&ops.offset[pair[l]], h), mask);
         }
     }
-    x
+    store4(half_mut(&mut out.offset, h), x);
 }
 
-/// The split step of the portable `split_step` (and `avx2::split`) from the rows of `o`.
+/// The split step of the portable `split_step` (and `avx2::split`) from the rows of `o`, half h.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn step(
     ops: &SplitLanes<8>,
-    o: &StepOps,
+    o: &Rows<'_>,
     u: &[__m256d; 8],
     v: &[__m256d; 8],
     h: usize,
@@ -79,21 +81,21 @@ fn step(
     let mut part = [_mm256_setzero_pd(); 4];
     for (m, x) in part.iter_mut().enumerate() {
         let (a, b) = (2 * m, 2 * m + 1);
-        *x = _mm256_mul_pd(o.position_dot[a], u[a]);
-        *x = _mm256_fmadd_pd(o.position_dot[b], u[b], *x);
+        *x = _mm256_mul_pd(load(&o.position_dot[a], h), u[a]);
+        *x = _mm256_fmadd_pd(load(&o.position_dot[b], h), u[b], *x);
         *x = _mm256_fmadd_pd(load(&ops.velocity_dot[a], h), v[a], *x);
         *x = _mm256_fmadd_pd(load(&ops.velocity_dot[b], h), v[b], *x);
     }
     let t = _mm256_add_pd(_mm256_add_pd(part[0], part[1]), _mm256_add_pd(part[2], part[3]));
-    let t = _mm256_add_pd(t, o.offset);
+    let t = _mm256_add_pd(t, load(o.offset, h));
     let (mut next_u, mut next_v) = (*u, *v);
     for i in 0..8 {
-        let mut du = _mm256_fmadd_pd(load(&ops.position_diag[i], h), u[i], o.shift[i]);
+        let mut du = _mm256_fmadd_pd(load(&ops.position_diag[i], h), u[i], load(&o.shift[i], h));
         du = _mm256_fmadd_pd(load(&ops.position_pair[i], h), u[i ^ 1], du);
         du = _mm256_fmadd_pd(load(&ops.velocity_diag[i], h), v[i], du);
         du = _mm256_fmadd_pd(load(&ops.velocity_pair[i], h), v[i ^ 1], du);
-        du = _mm256_fmadd_pd(o.mesh[i], s, du);
-        let increment = _mm256_fnmadd_pd(o.correction[i], t, du);
+        du = _mm256_fmadd_pd(load(&o.mesh[i], h), s, du);
+        let increment = _mm256_fnmadd_pd(load(&o.correction[i], h), t, du);
         next_v[i] = _mm256_fmsub_pd(h2, increment, v[i]);
         next_u[i] = _mm256_add_pd(u[i], increment);
     }
@@ -138,14 +140,16 @@ pub(super) fn tile(
 ) {
     let traced = !trace.is_empty();
     let states = c.levels * 3;
-    let zero = [_mm256_setzero_pd(); 8];
+    // Rows gathered for lanes in different states (`gathered_for`: the half, its start and assumed states,
+    // and the segment's levels they are for).
+    let mut gathered: Option<Gathered> = None;
+    let mut gathered_for = None;
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
         let w = load(&state.weight, h);
         let Tile { start, reference, half_a2, .. } = tile;
         let h2 = _mm256_set1_pd(half_a2);
         let mut contact: [u8; 4] = std::array::from_fn(|l| state.contact[4 * h + l]);
-        let mut o = StepOps { shift: zero, mesh: zero, position_dot: zero, offset: zero[0], correction: zero };
         for (seg, steps) in tile.runs() {
             let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
             for j in steps {
@@ -154,14 +158,29 @@ pub(super) fn tile(
                 let mut solves = 0;
                 let (next_u, next_v) = loop {
                     solves += 1;
+                    // Opaque per solve: see `avx512_contact::tile`.
+                    let (ops, c) = std::hint::black_box((ops, c));
                     let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed[l] as usize);
                     let pair: [usize; 4] = std::array::from_fn(|l| from[l] + to[l]);
-                    gather_rows(&ops.shift, &pair, h, &mut o.shift);
-                    gather_rows(&ops.mesh, &pair, h, &mut o.mesh);
-                    gather_rows(&ops.position_dot, &pair, h, &mut o.position_dot);
-                    o.offset = gather_row(&ops.offset, &pair, h);
-                    gather_rows(&ops.correction, &to, h, &mut o.correction);
-                    let (nu, nv) = step(ops, &o, &u, &v, h, h2);
+                    let rows = if pair.iter().all(|&p| p == pair[0]) {
+                        let p = pair[0];
+                        Rows {
+                            shift: &ops.shift[p],
+                            mesh: &ops.mesh[p],
+                            position_dot: &ops.position_dot[p],
+                            offset: &ops.offset[p],
+                            correction: &ops.correction[to[0]],
+                        }
+                    } else {
+                        let held = gathered.get_or_insert_with(Gathered::zero);
+                        let key = (h, contact, assumed, seg.pair);
+                        if gathered_for != Some(key) {
+                            gather(ops, &pair, &to, h, held);
+                            gathered_for = Some(key);
+                        }
+                        held.rows()
+                    };
+                    let (nu, nv) = step(ops, &rows, &u, &v, h, h2);
                     let class = classify(c, &nu, h);
                     if class == assumed {
                         break (nu, nv);

@@ -3,13 +3,15 @@
 //! classifying a step's deflection is two compares into mask registers, and whether every lane agrees with
 //! the state it was solved in is a comparison of two bytes.
 //!
-//! A step's operator rows are each lane's own level pair's. While every lane is in one state (almost every
-//! step) they are one pair's rows, read where they are used as [`super::avx512::split`] reads them;
-//! otherwise each row is the first pair's, with every other pair's row blended in over that pair's lanes
-//! (`vblendmpd` with a lane mask, a select: no arithmetic, no trip through the stack). Either way each lane
-//! sees the portable kernel's operations in its order, so the bits are the portable kernel's; lanes never
-//! meet, so re-solving the group for the lanes that changed class gives the others their first solve's bits
-//! again.
+//! A step's operator rows are each lane's own level pair's. The step loop is [`super::avx512::split`]'s
+//! with a classification after each step: while every lane is in one state and stays in it (almost every
+//! step), the rows are one pair's, memory operands of the multiply-adds. The rest, a step whose lanes start
+//! in different states or one that some lane leaves, goes to [`settle`], out of line so that the step loop
+//! keeps its registers: there each row is the first pair's with every other pair's row blended in over that
+//! pair's lanes (`vblendmpd` with a lane mask, a select: no arithmetic, no trip through the stack), and the
+//! group is solved again until every lane agrees with the state it was solved in. Either way each lane sees
+//! the portable kernel's operations in its order, so the bits are the portable kernel's; lanes never meet, so
+//! re-solving the group for the lanes that changed class gives the others their first solve's bits again.
 //!
 //! Like [`super::avx512`], every function here is a safe `#[target_feature(enable = "avx512f")]` function,
 //! entered only where the CPU has been checked (`tile_eight` in [`super::driver`]); the raw pointers are in
@@ -70,6 +72,54 @@ impl States {
     }
 }
 
+/// The operator rows of one level pair (and its destination level) for every lane (also `avx2_contact`'s).
+pub(super) struct Rows<'a> {
+    pub(super) shift: &'a Coords<8>,
+    pub(super) mesh: &'a Coords<8>,
+    pub(super) position_dot: &'a Coords<8>,
+    pub(super) offset: &'a Aligned<Lanes>,
+    pub(super) correction: &'a Coords<8>,
+}
+
+/// The split step of the portable `split_step` (and `avx512::split`) with the rows `r` in every lane.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn step(
+    ops: &SplitLanes<8>,
+    r: &Rows<'_>,
+    u: &[__m512d; 8],
+    v: &[__m512d; 8],
+    h2: __m512d,
+) -> ([__m512d; 8], [__m512d; 8]) {
+    let s = dot(&ops.line, u);
+    let mut part = [_mm512_setzero_pd(); 4];
+    for (m, x) in part.iter_mut().enumerate() {
+        let (a, b) = (2 * m, 2 * m + 1);
+        *x = _mm512_mul_pd(load8(&r.position_dot[a]), u[a]);
+        *x = _mm512_fmadd_pd(load8(&r.position_dot[b]), u[b], *x);
+        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[a]), v[a], *x);
+        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[b]), v[b], *x);
+    }
+    let t = _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]));
+    let t = _mm512_add_pd(t, load8(r.offset));
+    // Rows read the partner's old state: the state is updated once every increment is known.
+    let mut increment = [_mm512_setzero_pd(); 8];
+    for (i, x) in increment.iter_mut().enumerate() {
+        let mut du = _mm512_fmadd_pd(load8(&ops.position_diag[i]), u[i], load8(&r.shift[i]));
+        du = _mm512_fmadd_pd(load8(&ops.position_pair[i]), u[i ^ 1], du);
+        du = _mm512_fmadd_pd(load8(&ops.velocity_diag[i]), v[i], du);
+        du = _mm512_fmadd_pd(load8(&ops.velocity_pair[i]), v[i ^ 1], du);
+        du = _mm512_fmadd_pd(load8(&r.mesh[i]), s, du);
+        *x = _mm512_fnmadd_pd(load8(&r.correction[i]), t, du);
+    }
+    let (mut next_u, mut next_v) = (*u, *v);
+    for i in 0..8 {
+        next_v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
+        next_u[i] = _mm512_add_pd(u[i], increment[i]);
+    }
+    (next_u, next_v)
+}
+
 /// Which table entries a step reads, lane by lane: entry `index[0]` for every lane, overwritten by entry
 /// `index[k]` in the lanes of `mask[k]` for `k` in `1..count` (the masks of the entries cover every lane
 /// between them, so the first entry's own lanes are what the others leave).
@@ -79,23 +129,12 @@ struct Pick {
     count: usize,
 }
 
-impl Pick {
-    /// One entry for every lane.
-    fn one(index: usize) -> Pick {
-        Pick { index: [index; 9], mask: [0xff; 9], count: 1 }
-    }
-}
-
 /// The level pairs (`from[l] + to[l]`) and destination levels (`to[l]`) of a step whose lanes start in
 /// `contact` and are solved in `assumed`, between stiffness levels `from_level` and `to_level` of a mesh with
 /// `states` levels `3 l + s`: one entry per (start state, assumed state) that some lane has.
 fn picks(from_level: usize, to_level: usize, states: usize, contact: States, assumed: States) -> (Pick, Pick) {
-    let pair = |c: usize, a: usize| (from_level * 3 + c) * states + to_level * 3 + a;
-    if let (Some(c), Some(a)) = (contact.common(), assumed.common()) {
-        return (Pick::one(pair(c, a)), Pick::one(to_level * 3 + a));
-    }
-    let (mut pairs, mut to) = (Pick::one(0), Pick::one(0));
-    (pairs.count, to.count) = (0, 0);
+    let empty = || Pick { index: [0; 9], mask: [0; 9], count: 0 };
+    let (mut pairs, mut to) = (empty(), empty());
     for a in 0..3 {
         let lanes = assumed.lanes(a);
         if lanes == 0 {
@@ -106,7 +145,8 @@ fn picks(from_level: usize, to_level: usize, states: usize, contact: States, ass
         for c in 0..3 {
             let both = lanes & contact.lanes(c);
             if both != 0 {
-                (pairs.index[pairs.count], pairs.mask[pairs.count]) = (pair(c, a), both);
+                let pair = (from_level * 3 + c) * states + to_level * 3 + a;
+                (pairs.index[pairs.count], pairs.mask[pairs.count]) = (pair, both);
                 pairs.count += 1;
             }
         }
@@ -114,72 +154,65 @@ fn picks(from_level: usize, to_level: usize, states: usize, contact: States, ass
     (pairs, to)
 }
 
-/// Row `i` of the table entries `pick` names, lane by lane: with `MIXED` false, of its first entry only
-/// (every lane reads it: a plain load, which folds into the multiply-add that uses it).
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn row<const MIXED: bool>(table: &[Coords<8>], pick: &Pick, i: usize) -> __m512d {
-    let mut x = load8(&table[pick.index[0]][i]);
-    if MIXED {
-        for k in 1..pick.count {
-            x = _mm512_mask_blend_pd(pick.mask[k], x, load8(&table[pick.index[k]][i]));
-        }
-    }
-    x
+/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
+/// states: [`step`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
+pub(super) struct Gathered {
+    pub(super) shift: Coords<8>,
+    pub(super) mesh: Coords<8>,
+    pub(super) position_dot: Coords<8>,
+    pub(super) offset: Aligned<Lanes>,
+    pub(super) correction: Coords<8>,
 }
 
-/// [`row`] of a table of single rows (the offsets).
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn single<const MIXED: bool>(table: &[Aligned<Lanes>], pick: &Pick) -> __m512d {
-    let mut x = load8(&table[pick.index[0]]);
-    if MIXED {
-        for k in 1..pick.count {
-            x = _mm512_mask_blend_pd(pick.mask[k], x, load8(&table[pick.index[k]]));
-        }
+impl Gathered {
+    /// All zero, to be filled by [`gather`].
+    pub(super) fn zero() -> Gathered {
+        let zero = Aligned([[0.0; LANES]; 8]);
+        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
     }
-    x
+
+    /// Its rows, as [`step`] reads them.
+    pub(super) fn rows(&self) -> Rows<'_> {
+        let Gathered { shift, mesh, position_dot, offset, correction } = self;
+        Rows { shift, mesh, position_dot, offset, correction }
+    }
 }
 
-/// The split step of the portable `split_step` (and `avx512::split`) with each lane's rows of the level pairs
-/// `pairs` and the destination levels `to`.
+/// Each lane's rows of the entries of `table` that `pick` names into `out`: the first entry's rows, with
+/// every other entry's blended in over its lanes (in registers, then one full store per row: a load of a row
+/// just written with a masked store would wait for it, where a full store forwards).
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn step<const MIXED: bool>(
-    ops: &SplitLanes<8>,
-    pairs: &Pick,
-    to: &Pick,
-    u: &[__m512d; 8],
-    v: &[__m512d; 8],
-    h2: __m512d,
-) -> ([__m512d; 8], [__m512d; 8]) {
-    let s = dot(&ops.line, u);
-    let mut part = [_mm512_setzero_pd(); 4];
-    for (m, x) in part.iter_mut().enumerate() {
-        let (a, b) = (2 * m, 2 * m + 1);
-        *x = _mm512_mul_pd(row::<MIXED>(&ops.position_dot, pairs, a), u[a]);
-        *x = _mm512_fmadd_pd(row::<MIXED>(&ops.position_dot, pairs, b), u[b], *x);
-        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[a]), v[a], *x);
-        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[b]), v[b], *x);
-    }
-    let t = _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]));
-    let t = _mm512_add_pd(t, single::<MIXED>(&ops.offset, pairs));
-    // Rows read the partner's old state: the state is updated once every increment is known.
-    let mut increment = [_mm512_setzero_pd(); 8];
-    for (i, x) in increment.iter_mut().enumerate() {
-        let mut du = _mm512_fmadd_pd(load8(&ops.position_diag[i]), u[i], row::<MIXED>(&ops.shift, pairs, i));
-        du = _mm512_fmadd_pd(load8(&ops.position_pair[i]), u[i ^ 1], du);
-        du = _mm512_fmadd_pd(load8(&ops.velocity_diag[i]), v[i], du);
-        du = _mm512_fmadd_pd(load8(&ops.velocity_pair[i]), v[i ^ 1], du);
-        du = _mm512_fmadd_pd(row::<MIXED>(&ops.mesh, pairs, i), s, du);
-        *x = _mm512_fnmadd_pd(row::<MIXED>(&ops.correction, to, i), t, du);
-    }
-    let (mut next_u, mut next_v) = (*u, *v);
+fn gather_table(table: &[Coords<8>], pick: &Pick, out: &mut Coords<8>) {
+    let first = &table[pick.index[0]];
+    let mut x = [_mm512_setzero_pd(); 8];
     for i in 0..8 {
-        next_v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
-        next_u[i] = _mm512_add_pd(u[i], increment[i]);
+        x[i] = load8(&first[i]);
     }
-    (next_u, next_v)
+    for k in 1..pick.count {
+        let (entry, lanes) = (&table[pick.index[k]], pick.mask[k]);
+        for i in 0..8 {
+            x[i] = _mm512_mask_blend_pd(lanes, x[i], load8(&entry[i]));
+        }
+    }
+    for i in 0..8 {
+        store8(&mut out[i], x[i]);
+    }
+}
+
+/// Fills `out` with each lane's rows of the level pairs `pairs` and destination levels `to`.
+#[target_feature(enable = "avx512f")]
+#[inline(never)]
+fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered) {
+    gather_table(&ops.shift, pairs, &mut out.shift);
+    gather_table(&ops.mesh, pairs, &mut out.mesh);
+    gather_table(&ops.position_dot, pairs, &mut out.position_dot);
+    gather_table(&ops.correction, to, &mut out.correction);
+    let mut offset = load8(&ops.offset[pairs.index[0]]);
+    for k in 1..pairs.count {
+        offset = _mm512_mask_blend_pd(pairs.mask[k], offset, load8(&ops.offset[pairs.index[k]]));
+    }
+    store8(&mut out.offset, offset);
 }
 
 /// The contact state of each lane at `u`, as `contact::classify_lanes` finds it: the deflection summed with
@@ -193,8 +226,8 @@ fn classify(c: &ContactLanes<8>, u: &[__m512d; 8]) -> States {
         sum = _mm512_add_pd(sum, _mm512_mul_pd(load8(&c.line[i]), *x));
     }
     let delta = _mm512_add_pd(sum, load8(&c.static_deflection));
-    let minus_b = _mm512_sub_pd(_mm512_setzero_pd(), load8(&c.backlash));
     // `0 - b` is `-b` exactly, except that b = 0 gives +0 where `-b` is -0: the same compare either way.
+    let minus_b = _mm512_sub_pd(_mm512_setzero_pd(), load8(&c.backlash));
     let drive = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(delta, _mm512_setzero_pd());
     let back = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(delta, minus_b) & !drive;
     States { drive, back }
@@ -218,19 +251,44 @@ pub(super) fn tile(
     let Tile { start, reference, half_a2, .. } = tile;
     let h2 = _mm512_set1_pd(half_a2);
     let mut contact = States::from_indices(&state.contact);
+    // Rows gathered for lanes in different states (`gathered_for`: the start and assumed states, in this
+    // segment's levels, they are for).
+    let mut gathered: Option<Gathered> = None;
     for (seg, steps) in tile.runs() {
         let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
+        let mut gathered_for = None;
         for j in steps {
             let mut assumed = contact;
             let mut solves = 0;
             let (next_u, next_v) = loop {
                 solves += 1;
-                let (pairs, to) = picks(from_level, to_level, states, contact, assumed);
-                let (nu, nv) = if pairs.count == 1 {
-                    step::<false>(ops, &pairs, &to, &u, &v, h2)
-                } else {
-                    step::<true>(ops, &pairs, &to, &u, &v, h2)
+                // Opaque per solve, so LLVM cannot hoist the ~60 invariant operator rows out of the loop into
+                // registers it does not have (see `avx512::split`): they stay memory operands.
+                let (ops, c) = std::hint::black_box((ops, c));
+                let rows = match (contact.common(), assumed.common()) {
+                    (Some(from), Some(to)) => {
+                        let pair = (from_level * 3 + from) * states + to_level * 3 + to;
+                        Rows {
+                            shift: &ops.shift[pair],
+                            mesh: &ops.mesh[pair],
+                            position_dot: &ops.position_dot[pair],
+                            offset: &ops.offset[pair],
+                            correction: &ops.correction[to_level * 3 + to],
+                        }
+                    }
+                    _ => {
+                        // Gathered again only when some lane's state has changed: lanes stay apart for many
+                        // steps, and a step's re-solves are few.
+                        let held = gathered.get_or_insert_with(Gathered::zero);
+                        if gathered_for != Some((contact, assumed)) {
+                            let (pairs, to) = picks(from_level, to_level, states, contact, assumed);
+                            gather(ops, &pairs, &to, held);
+                            gathered_for = Some((contact, assumed));
+                        }
+                        held.rows()
+                    }
                 };
+                let (nu, nv) = step(ops, &rows, &u, &v, h2);
                 let class = classify(c, &nu);
                 if class == assumed {
                     break (nu, nv);
