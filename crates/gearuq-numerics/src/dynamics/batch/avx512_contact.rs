@@ -4,14 +4,14 @@
 //! the state it was solved in is a comparison of two bytes.
 //!
 //! A step's operator rows are each lane's own level pair's. The step loop is [`super::avx512::split`]'s
-//! with a classification after each step: while every lane is in one state and stays in it (almost every
-//! step), the rows are one pair's, memory operands of the multiply-adds. The rest, a step whose lanes start
-//! in different states or one that some lane leaves, goes to [`settle`], out of line so that the step loop
-//! keeps its registers: there each row is the first pair's with every other pair's row blended in over that
-//! pair's lanes (`vblendmpd` with a lane mask, a select: no arithmetic, no trip through the stack), and the
-//! group is solved again until every lane agrees with the state it was solved in. Either way each lane sees
-//! the portable kernel's operations in its order, so the bits are the portable kernel's; lanes never meet, so
-//! re-solving the group for the lanes that changed class gives the others their first solve's bits again.
+//! with a classification after each solve. While every lane is in one state and is solved in one (almost
+//! every step), the rows are that level pair's, memory operands of the multiply-adds. Otherwise each lane's
+//! rows are gathered into a buffer ([`gather`]: the first pair's rows with every other pair's blended in
+//! over its lanes, `vblendmpd` with a lane mask, a select: no arithmetic), and the buffer is kept while the
+//! lanes' states stay as they are (lanes stay apart for many steps), so the stack round trip is once per
+//! change of states, not once per step. Either way each lane sees the portable kernel's operations in its
+//! order, so the bits are the portable kernel's; lanes never meet, so re-solving the group for the lanes that
+//! changed class gives the others their first solve's bits again.
 //!
 //! Like [`super::avx512`], every function here is a safe `#[target_feature(enable = "avx512f")]` function,
 //! entered only where the CPU has been checked (`tile_eight` in [`super::driver`]); the raw pointers are in

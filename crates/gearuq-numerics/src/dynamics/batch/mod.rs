@@ -97,6 +97,15 @@ pub struct Stepper<const N: usize> {
 impl<const N: usize> Stepper<N> {
     /// Builds the step operators (the same ones the reference integrator uses).
     pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
+        let mut stepper = Stepper::<N>::dense(system, schedule)?;
+        stepper.split =
+            split::find(system, schedule.dt, &stepper.transition, &stepper.velocity_gain, &stepper.forcing);
+        Ok(stepper)
+    }
+
+    /// The dense operators alone (no split form yet: [`Stepper::new`] and [`Stepper::with_backlash`] each look
+    /// for their own, so a backlash stepper does not find and check the linear one first).
+    fn dense(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         if system.dof() != N {
             return Err(DynamicsError::Shape(format!("a {N}-DOF stepper for a {}-DOF system", system.dof())));
         }
@@ -119,12 +128,11 @@ impl<const N: usize> Stepper<N> {
         let transition: Vec<[[f64; N]; N]> = parts.transition.iter().map(columns).collect();
         let velocity_gain: Vec<[[f64; N]; N]> = parts.velocity_gain.iter().map(columns).collect();
         let forcing: Vec<[f64; N]> = parts.forcing.iter().map(vector).collect();
-        let split = split::find(system, schedule.dt, &transition, &velocity_gain, &forcing);
         Ok(Stepper {
             transition,
             velocity_gain,
             forcing,
-            split,
+            split: None,
             contact: None,
             initial_displacement: vector(parts.initial_displacement),
             initial_velocity: vector(parts.initial_velocity),
@@ -138,7 +146,7 @@ impl<const N: usize> Stepper<N> {
     /// [`DynamicsError::Shape`] for a system without a split form (run it with the reference integrator).
     pub fn with_backlash(system: &BacklashSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         system.check()?;
-        let mut stepper = Stepper::<N>::new(&system.linear, schedule)?;
+        let mut stepper = Stepper::<N>::dense(&system.linear, schedule)?;
         let split = split::find_with_contact(
             system,
             schedule.dt,
