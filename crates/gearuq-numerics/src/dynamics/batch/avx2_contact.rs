@@ -18,6 +18,41 @@ use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
 
+/// The contact state of each lane of a half, as 4-bit lane masks (as `avx512_contact`'s `States`): bit l of
+/// `drive` (of `back`) is set where lane l is in drive (back) contact; apart where neither is.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct HalfStates {
+    drive: u8,
+    back: u8,
+}
+
+impl HalfStates {
+    /// From the states' [`Contact::index`](crate::dynamics::Contact::index)es, lane by lane.
+    fn from_indices(index: &[u8]) -> HalfStates {
+        let mask = |s: u8| (0..4).filter(|&l| index[l] == s).fold(0, |m, l| m | 1 << l);
+        HalfStates { drive: mask(0), back: mask(2) }
+    }
+
+    /// The state index of lane l (0 drive, 1 apart, 2 back).
+    fn lane(self, l: usize) -> usize {
+        match (self.drive >> l & 1, self.back >> l & 1) {
+            (1, _) => 0,
+            (_, 1) => 2,
+            _ => 1,
+        }
+    }
+
+    /// The one state every lane is in, if they all are in one.
+    fn common(self) -> Option<usize> {
+        match (self.drive, self.back) {
+            (0xf, _) => Some(0),
+            (_, 0xf) => Some(2),
+            (0, 0) => Some(1),
+            _ => None,
+        }
+    }
+}
+
 /// All ones in the lanes `select` picks, zero elsewhere: a blend mask.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -107,24 +142,16 @@ fn step(
 /// included, as there).
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn classify(c: &ContactLanes<8>, u: &[__m256d; 8], h: usize) -> [u8; 4] {
+fn classify(c: &ContactLanes<8>, u: &[__m256d; 8], h: usize) -> HalfStates {
     let mut sum = _mm256_setzero_pd();
     for (i, x) in u.iter().enumerate() {
         sum = _mm256_add_pd(sum, _mm256_mul_pd(load(&c.line[i], h), *x));
     }
     let delta = _mm256_add_pd(sum, load(&c.static_deflection, h));
     let minus_b = _mm256_xor_pd(load(&c.backlash, h), _mm256_set1_pd(-0.0));
-    let drive = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(delta, _mm256_setzero_pd()));
-    let back = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(delta, minus_b));
-    std::array::from_fn(|l| {
-        if drive >> l & 1 == 1 {
-            0
-        } else if back >> l & 1 == 1 {
-            2
-        } else {
-            1
-        }
-    })
+    let drive = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(delta, _mm256_setzero_pd())) as u8;
+    let back = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(delta, minus_b)) as u8 & !drive;
+    HalfStates { drive, back }
 }
 
 /// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
@@ -149,36 +176,39 @@ pub(super) fn tile(
         let w = load(&state.weight, h);
         let Tile { start, reference, half_a2, .. } = tile;
         let h2 = _mm256_set1_pd(half_a2);
-        let mut contact: [u8; 4] = std::array::from_fn(|l| state.contact[4 * h + l]);
+        let mut contact = HalfStates::from_indices(&state.contact[4 * h..4 * h + 4]);
         for (seg, steps) in tile.runs() {
             let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
             for j in steps {
-                let from: [usize; 4] = std::array::from_fn(|l| (from_level * 3 + contact[l] as usize) * states);
                 let mut assumed = contact;
                 let mut solves = 0;
                 let (next_u, next_v) = loop {
                     solves += 1;
                     // Opaque per solve: see `avx512_contact::tile`.
                     let (ops, c) = std::hint::black_box((ops, c));
-                    let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed[l] as usize);
-                    let pair: [usize; 4] = std::array::from_fn(|l| from[l] + to[l]);
-                    let rows = if pair.iter().all(|&p| p == pair[0]) {
-                        let p = pair[0];
-                        Rows {
-                            shift: &ops.shift[p],
-                            mesh: &ops.mesh[p],
-                            position_dot: &ops.position_dot[p],
-                            offset: &ops.offset[p],
-                            correction: &ops.correction[to[0]],
+                    let rows = match (contact.common(), assumed.common()) {
+                        (Some(from), Some(to)) => {
+                            let pair = (from_level * 3 + from) * states + to_level * 3 + to;
+                            Rows {
+                                shift: &ops.shift[pair],
+                                mesh: &ops.mesh[pair],
+                                position_dot: &ops.position_dot[pair],
+                                offset: &ops.offset[pair],
+                                correction: &ops.correction[to_level * 3 + to],
+                            }
                         }
-                    } else {
-                        let held = gathered.get_or_insert_with(Gathered::zero);
-                        let key = (h, contact, assumed, seg.pair);
-                        if gathered_for != Some(key) {
-                            gather(ops, &pair, &to, h, held);
-                            gathered_for = Some(key);
+                        _ => {
+                            let held = gathered.get_or_insert_with(Gathered::zero);
+                            let key = (h, contact, assumed, seg.pair);
+                            if gathered_for != Some(key) {
+                                let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed.lane(l));
+                                let pair: [usize; 4] =
+                                    std::array::from_fn(|l| (from_level * 3 + contact.lane(l)) * states + to[l]);
+                                gather(ops, &pair, &to, h, held);
+                                gathered_for = Some(key);
+                            }
+                            held.rows()
                         }
-                        held.rows()
                     };
                     let (nu, nv) = step(ops, &rows, &u, &v, h, h2);
                     let class = classify(c, &nu, h);
@@ -186,8 +216,9 @@ pub(super) fn tile(
                         break (nu, nv);
                     }
                     if solves == MAX_CONTACT_SOLVES {
+                        let changed = (class.drive ^ assumed.drive) | (class.back ^ assumed.back);
                         for l in 0..4 {
-                            if class[l] != assumed[l] && state.unsettled[4 * h + l] == 0 {
+                            if changed >> l & 1 == 1 && state.unsettled[4 * h + l] == 0 {
                                 state.unsettled[4 * h + l] = j + 1;
                             }
                         }
@@ -205,7 +236,9 @@ pub(super) fn tile(
                 }
             }
         }
-        state.contact[4 * h..4 * h + 4].copy_from_slice(&contact);
+        for l in 0..4 {
+            state.contact[4 * h + l] = contact.lane(l) as u8;
+        }
         finish(state, &u, &v, h);
     }
 }
