@@ -98,8 +98,7 @@ impl<const N: usize> Stepper<N> {
     /// Builds the step operators (the same ones the reference integrator uses).
     pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         let mut stepper = Stepper::<N>::dense(system, schedule)?;
-        stepper.split =
-            split::find(system, schedule.dt, &stepper.transition, &stepper.velocity_gain, &stepper.forcing);
+        stepper.split = split::find(system, schedule.dt, &stepper.transition, &stepper.velocity_gain, &stepper.forcing);
         Ok(stepper)
     }
 
