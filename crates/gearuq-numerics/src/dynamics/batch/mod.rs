@@ -31,7 +31,10 @@
 //!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
 //! - `avx512.rs`, `avx2.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
-//! - this file: [`Stepper`], a system's operators in both forms; `tests.rs`: the tests of them all.
+//! - `contact.rs` (portable), `avx512_contact.rs` and `avx2_contact.rs`: the same for a backlash mesh, each
+//!   lane finding its contact state step by step;
+//! - this file: [`Stepper`], a system's operators in both forms; `tests.rs` and `contact_tests.rs`: the tests of
+//!   them all.
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -39,6 +42,8 @@ mod avx2;
 mod avx2_contact;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod avx512_contact;
 mod contact;
 #[cfg(test)]
 mod contact_tests;
@@ -92,6 +97,14 @@ pub struct Stepper<const N: usize> {
 impl<const N: usize> Stepper<N> {
     /// Builds the step operators (the same ones the reference integrator uses).
     pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
+        let mut stepper = Stepper::<N>::dense(system, schedule)?;
+        stepper.split = split::find(system, schedule.dt, &stepper.transition, &stepper.velocity_gain, &stepper.forcing);
+        Ok(stepper)
+    }
+
+    /// The dense operators alone (no split form yet: [`Stepper::new`] and [`Stepper::with_backlash`] each look
+    /// for their own, so a backlash stepper does not find and check the linear one first).
+    fn dense(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         if system.dof() != N {
             return Err(DynamicsError::Shape(format!("a {N}-DOF stepper for a {}-DOF system", system.dof())));
         }
@@ -114,12 +127,11 @@ impl<const N: usize> Stepper<N> {
         let transition: Vec<[[f64; N]; N]> = parts.transition.iter().map(columns).collect();
         let velocity_gain: Vec<[[f64; N]; N]> = parts.velocity_gain.iter().map(columns).collect();
         let forcing: Vec<[f64; N]> = parts.forcing.iter().map(vector).collect();
-        let split = split::find(system, schedule.dt, &transition, &velocity_gain, &forcing);
         Ok(Stepper {
             transition,
             velocity_gain,
             forcing,
-            split,
+            split: None,
             contact: None,
             initial_displacement: vector(parts.initial_displacement),
             initial_velocity: vector(parts.initial_velocity),
@@ -133,7 +145,7 @@ impl<const N: usize> Stepper<N> {
     /// [`DynamicsError::Shape`] for a system without a split form (run it with the reference integrator).
     pub fn with_backlash(system: &BacklashSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         system.check()?;
-        let mut stepper = Stepper::<N>::new(&system.linear, schedule)?;
+        let mut stepper = Stepper::<N>::dense(&system.linear, schedule)?;
         let split = split::find_with_contact(
             system,
             schedule.dt,

@@ -1,0 +1,319 @@
+//! The backlash tiles in AVX-512: [`super::contact`]'s scheme with the eight lanes of a group in one 512-bit
+//! vector per coordinate. Each lane's contact state is a bit of two masks (drive, back; apart is neither), so
+//! classifying a step's deflection is two compares into mask registers, and whether every lane agrees with
+//! the state it was solved in is a comparison of two bytes.
+//!
+//! A step's operator rows are each lane's own level pair's. The step loop is [`super::avx512::split`]'s
+//! with a classification after each solve. While every lane is in one state and is solved in one (almost
+//! every step), the rows are that level pair's, memory operands of the multiply-adds. Otherwise each lane's
+//! rows are gathered into a buffer ([`gather`]: the first pair's rows with every other pair's blended in
+//! over its lanes, `vblendmpd` with a lane mask, a select: no arithmetic), and the buffer is kept while the
+//! lanes' states stay as they are (lanes stay apart for many steps), so the stack round trip is once per
+//! change of states, not once per step. Either way each lane sees the portable kernel's operations in its
+//! order, so the bits are the portable kernel's; lanes never meet, so re-solving the group for the lanes that
+//! changed class gives the others their first solve's bits again.
+//!
+//! Like [`super::avx512`], every function here is a safe `#[target_feature(enable = "avx512f")]` function,
+//! entered only where the CPU has been checked (`tile_eight` in [`super::driver`]); the raw pointers are in
+//! `avx512`'s `load8` and `store8`.
+
+use super::avx512::{add_powers, dot, finish, load8, load_state, store8};
+use super::driver::Tile;
+use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
+use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
+use std::arch::x86_64::*;
+
+/// The contact state of each lane of a group, as lane masks: bit l of `drive` (of `back`) is set where lane
+/// l is in drive (back) contact; apart where neither is.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct States {
+    drive: __mmask8,
+    back: __mmask8,
+}
+
+impl States {
+    /// From the states' [`Contact::index`](crate::dynamics::Contact::index)es, lane by lane.
+    fn from_indices(index: &[u8; LANES]) -> States {
+        let mask = |s: u8| (0..LANES).filter(|&l| index[l] == s).fold(0, |m, l| m | 1 << l);
+        States { drive: mask(0), back: mask(2) }
+    }
+
+    /// The indices back, lane by lane.
+    fn indices(self) -> [u8; LANES] {
+        std::array::from_fn(|l| match (self.drive >> l & 1, self.back >> l & 1) {
+            (1, _) => 0,
+            (_, 1) => 2,
+            _ => 1,
+        })
+    }
+
+    /// The lanes in the state of index `s` (0 drive, 1 apart, 2 back).
+    fn lanes(self, s: usize) -> __mmask8 {
+        match s {
+            0 => self.drive,
+            2 => self.back,
+            _ => !(self.drive | self.back),
+        }
+    }
+
+    /// The one state every lane is in, if they all are in one.
+    fn common(self) -> Option<usize> {
+        match (self.drive, self.back) {
+            (0xff, _) => Some(0),
+            (_, 0xff) => Some(2),
+            (0, 0) => Some(1),
+            _ => None,
+        }
+    }
+
+    /// The lanes whose state differs between `self` and `other`.
+    fn differ(self, other: States) -> __mmask8 {
+        (self.drive ^ other.drive) | (self.back ^ other.back)
+    }
+}
+
+/// The operator rows of one level pair (and its destination level) for every lane (also `avx2_contact`'s).
+pub(super) struct Rows<'a> {
+    pub(super) shift: &'a Coords<8>,
+    pub(super) mesh: &'a Coords<8>,
+    pub(super) position_dot: &'a Coords<8>,
+    pub(super) offset: &'a Aligned<Lanes>,
+    pub(super) correction: &'a Coords<8>,
+}
+
+/// The split step of the portable `split_step` (and `avx512::split`) with the rows `r` in every lane.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn step(
+    ops: &SplitLanes<8>,
+    r: &Rows<'_>,
+    u: &[__m512d; 8],
+    v: &[__m512d; 8],
+    h2: __m512d,
+) -> ([__m512d; 8], [__m512d; 8]) {
+    let s = dot(&ops.line, u);
+    let mut part = [_mm512_setzero_pd(); 4];
+    for (m, x) in part.iter_mut().enumerate() {
+        let (a, b) = (2 * m, 2 * m + 1);
+        *x = _mm512_mul_pd(load8(&r.position_dot[a]), u[a]);
+        *x = _mm512_fmadd_pd(load8(&r.position_dot[b]), u[b], *x);
+        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[a]), v[a], *x);
+        *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[b]), v[b], *x);
+    }
+    let t = _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]));
+    let t = _mm512_add_pd(t, load8(r.offset));
+    // Rows read the partner's old state: the state is updated once every increment is known.
+    let mut increment = [_mm512_setzero_pd(); 8];
+    for (i, x) in increment.iter_mut().enumerate() {
+        let mut du = _mm512_fmadd_pd(load8(&ops.position_diag[i]), u[i], load8(&r.shift[i]));
+        du = _mm512_fmadd_pd(load8(&ops.position_pair[i]), u[i ^ 1], du);
+        du = _mm512_fmadd_pd(load8(&ops.velocity_diag[i]), v[i], du);
+        du = _mm512_fmadd_pd(load8(&ops.velocity_pair[i]), v[i ^ 1], du);
+        du = _mm512_fmadd_pd(load8(&r.mesh[i]), s, du);
+        *x = _mm512_fnmadd_pd(load8(&r.correction[i]), t, du);
+    }
+    let (mut next_u, mut next_v) = (*u, *v);
+    for i in 0..8 {
+        next_v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
+        next_u[i] = _mm512_add_pd(u[i], increment[i]);
+    }
+    (next_u, next_v)
+}
+
+/// Which table entries a step reads, lane by lane: entry `index[0]` for every lane, overwritten by entry
+/// `index[k]` in the lanes of `mask[k]` for `k` in `1..count` (the masks of the entries cover every lane
+/// between them, so the first entry's own lanes are what the others leave).
+struct Pick {
+    index: [usize; 9],
+    mask: [__mmask8; 9],
+    count: usize,
+}
+
+/// The level pairs (`from[l] + to[l]`) and destination levels (`to[l]`) of a step whose lanes start in
+/// `contact` and are solved in `assumed`, between stiffness levels `from_level` and `to_level` of a mesh with
+/// `states` levels `3 l + s`: one entry per (start state, assumed state) that some lane has.
+fn picks(from_level: usize, to_level: usize, states: usize, contact: States, assumed: States) -> (Pick, Pick) {
+    let empty = || Pick { index: [0; 9], mask: [0; 9], count: 0 };
+    let (mut pairs, mut to) = (empty(), empty());
+    for a in 0..3 {
+        let lanes = assumed.lanes(a);
+        if lanes == 0 {
+            continue;
+        }
+        (to.index[to.count], to.mask[to.count]) = (to_level * 3 + a, lanes);
+        to.count += 1;
+        for c in 0..3 {
+            let both = lanes & contact.lanes(c);
+            if both != 0 {
+                let pair = (from_level * 3 + c) * states + to_level * 3 + a;
+                (pairs.index[pairs.count], pairs.mask[pairs.count]) = (pair, both);
+                pairs.count += 1;
+            }
+        }
+    }
+    (pairs, to)
+}
+
+/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
+/// states: [`step`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
+pub(super) struct Gathered {
+    pub(super) shift: Coords<8>,
+    pub(super) mesh: Coords<8>,
+    pub(super) position_dot: Coords<8>,
+    pub(super) offset: Aligned<Lanes>,
+    pub(super) correction: Coords<8>,
+}
+
+impl Gathered {
+    /// All zero, to be filled by [`gather`].
+    pub(super) fn zero() -> Gathered {
+        let zero = Aligned([[0.0; LANES]; 8]);
+        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
+    }
+
+    /// Its rows, as [`step`] reads them.
+    pub(super) fn rows(&self) -> Rows<'_> {
+        let Gathered { shift, mesh, position_dot, offset, correction } = self;
+        Rows { shift, mesh, position_dot, offset, correction }
+    }
+}
+
+/// Each lane's rows of the entries of `table` that `pick` names into `out`: the first entry's rows, with
+/// every other entry's blended in over its lanes (in registers, then one full store per row: a load of a row
+/// just written with a masked store would wait for it, where a full store forwards).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn gather_table(table: &[Coords<8>], pick: &Pick, out: &mut Coords<8>) {
+    let first = &table[pick.index[0]];
+    let mut x = [_mm512_setzero_pd(); 8];
+    for i in 0..8 {
+        x[i] = load8(&first[i]);
+    }
+    for k in 1..pick.count {
+        let (entry, lanes) = (&table[pick.index[k]], pick.mask[k]);
+        for i in 0..8 {
+            x[i] = _mm512_mask_blend_pd(lanes, x[i], load8(&entry[i]));
+        }
+    }
+    for i in 0..8 {
+        store8(&mut out[i], x[i]);
+    }
+}
+
+/// Fills `out` with each lane's rows of the level pairs `pairs` and destination levels `to`.
+#[target_feature(enable = "avx512f")]
+#[inline(never)]
+fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered) {
+    gather_table(&ops.shift, pairs, &mut out.shift);
+    gather_table(&ops.mesh, pairs, &mut out.mesh);
+    gather_table(&ops.position_dot, pairs, &mut out.position_dot);
+    gather_table(&ops.correction, to, &mut out.correction);
+    let mut offset = load8(&ops.offset[pairs.index[0]]);
+    for k in 1..pairs.count {
+        offset = _mm512_mask_blend_pd(pairs.mask[k], offset, load8(&ops.offset[pairs.index[k]]));
+    }
+    store8(&mut out.offset, offset);
+}
+
+/// The contact state of each lane at `u`, as `contact::classify_lanes` finds it: the deflection summed with
+/// plain multiplies and adds in coordinate order, `>= 0` drive, else `<= -b` back, else apart (NaN included,
+/// as there: it fails both ordered compares).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn classify(c: &ContactLanes<8>, u: &[__m512d; 8]) -> States {
+    let mut sum = _mm512_setzero_pd();
+    for (i, x) in u.iter().enumerate() {
+        sum = _mm512_add_pd(sum, _mm512_mul_pd(load8(&c.line[i]), *x));
+    }
+    let delta = _mm512_add_pd(sum, load8(&c.static_deflection));
+    // `0 - b` is `-b` exactly, except that b = 0 gives +0 where `-b` is -0: the same compare either way.
+    let minus_b = _mm512_sub_pd(_mm512_setzero_pd(), load8(&c.backlash));
+    let drive = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(delta, _mm512_setzero_pd());
+    let back = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(delta, minus_b) & !drive;
+    States { drive, back }
+}
+
+/// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
+/// goes there.
+#[target_feature(enable = "avx512f")]
+pub(super) fn tile(
+    ops: &SplitLanes<8>,
+    c: &ContactLanes<8>,
+    state: &mut State<8>,
+    tile: Tile<'_, 8>,
+    lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &mut [Coords<8>],
+) {
+    let traced = !trace.is_empty();
+    let states = c.levels * 3;
+    let (mut u, mut v) = load_state(state);
+    let w = load8(&state.weight);
+    let Tile { start, reference, half_a2, .. } = tile;
+    let h2 = _mm512_set1_pd(half_a2);
+    let mut contact = States::from_indices(&state.contact);
+    // Rows gathered for lanes in different states (`gathered_for`: the start and assumed states, in this
+    // segment's levels, they are for).
+    let mut gathered: Option<Gathered> = None;
+    for (seg, steps) in tile.runs() {
+        let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
+        let mut gathered_for = None;
+        for j in steps {
+            let mut assumed = contact;
+            let mut solves = 0;
+            let (next_u, next_v) = loop {
+                solves += 1;
+                // Opaque per solve, so LLVM cannot hoist the ~60 invariant operator rows out of the loop into
+                // registers it does not have (see `avx512::split`): they stay memory operands.
+                let (ops, c) = std::hint::black_box((ops, c));
+                let rows = match (contact.common(), assumed.common()) {
+                    (Some(from), Some(to)) => {
+                        let pair = (from_level * 3 + from) * states + to_level * 3 + to;
+                        Rows {
+                            shift: &ops.shift[pair],
+                            mesh: &ops.mesh[pair],
+                            position_dot: &ops.position_dot[pair],
+                            offset: &ops.offset[pair],
+                            correction: &ops.correction[to_level * 3 + to],
+                        }
+                    }
+                    _ => {
+                        // Gathered again only when some lane's state has changed: lanes stay apart for many
+                        // steps, and a step's re-solves are few.
+                        let held = gathered.get_or_insert_with(Gathered::zero);
+                        if gathered_for != Some((contact, assumed)) {
+                            let (pairs, to) = picks(from_level, to_level, states, contact, assumed);
+                            gather(ops, &pairs, &to, held);
+                            gathered_for = Some((contact, assumed));
+                        }
+                        held.rows()
+                    }
+                };
+                let (nu, nv) = step(ops, &rows, &u, &v, h2);
+                let class = classify(c, &nu);
+                if class == assumed {
+                    break (nu, nv);
+                }
+                if solves == MAX_CONTACT_SOLVES {
+                    let changed = class.differ(assumed);
+                    for l in 0..LANES {
+                        if changed >> l & 1 == 1 && state.unsettled[l] == 0 {
+                            state.unsettled[l] = j + 1;
+                        }
+                    }
+                    break (nu, nv);
+                }
+                assumed = class;
+            };
+            contact = assumed;
+            (u, v) = (next_u, next_v);
+            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if traced {
+                for i in 0..8 {
+                    store8(&mut trace[j - start][i], u[i]);
+                }
+            }
+        }
+    }
+    state.contact = contact.indices();
+    finish(state, &u, &v);
+}
