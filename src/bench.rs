@@ -68,8 +68,8 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
     let spec_json = include_str!("../examples/paper-sigma10.json");
     let mut spec = jobs::parse_spec(spec_json.as_bytes(), &Limits::default()).expect("the paper spec is valid");
     spec.solvers = vec![
-        SolverSpec::Pc { order: 8, label: "pc-8".into() },
-        SolverSpec::Collocation { nodes: 64, label: "collocation-64".into() },
+        SolverSpec::Pc { order: 8, label: "pc-8".into(), draws: None, seed: None },
+        SolverSpec::Collocation { nodes: 64, label: "collocation-64".into(), draws: None, seed: None },
         SolverSpec::Mc {
             samples: args.samples,
             seed: 2015,

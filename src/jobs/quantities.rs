@@ -4,13 +4,14 @@
 use indexmap::IndexMap;
 
 use super::result::{ExceedanceResult, HistogramResult, QuantityResult};
-use super::spec::{JobSpec, QuantitySpec};
+use super::spec::{JobSpec, QuantitySpec, SolverSpec};
 use crate::model::output_by_name;
 use crate::uq::qoi::{Output, Qoi, Quantity, Request, Source, Statistic, Summary, Wanted, Window};
 use crate::uq::qoi::{DEFAULT_DRAWS, DEFAULT_PROBABILITIES};
 
 /// The numerics' request of a validated spec: its derived outputs (in spec order), its quantities, the
-/// contact check over the default window, and the surrogate draws (seeded with 0).
+/// contact check over the default window, and the job's surrogate draws (seeded with 0; [`for_solver`] gives
+/// a solver's own).
 pub fn request(spec: &JobSpec) -> Result<Request, String> {
     let (periods, spp) = (spec.time.mesh_periods, spec.time.steps_per_period);
     let outputs = spec.outputs.iter().filter_map(|name| output_by_name(name)).filter(|o| o.needs_mesh()).collect();
@@ -23,6 +24,13 @@ pub fn request(spec: &JobSpec) -> Result<Request, String> {
         seed: 0,
         contact_window: Some(Window::default_for(periods, spp)),
     })
+}
+
+/// The request of the job's solver `solver`: the job's, with the solver's own `draws` and `seed` where it
+/// gives them.
+pub fn for_solver(request: &Request, solver: &SolverSpec) -> Request {
+    let (draws, seed) = solver.surrogate_draws();
+    Request { draws: draws.unwrap_or(request.draws), seed: seed.unwrap_or(request.seed), ..request.clone() }
 }
 
 /// One quantity of the spec as the numerics take it.

@@ -279,7 +279,7 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
             }
             _ => None,
         };
-        let request = &prepared.request;
+        let request = &super::quantities::for_solver(&prepared.request, solver);
         let mut out = match split {
             Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
                 Ok(run) => monte_carlo::output_with(&problem, request, &run.moments, Some(&run.values)),

@@ -50,7 +50,7 @@ pub struct JobSpec {
     #[schema(schema_with = schema::probabilities, required = false)]
     pub probabilities: Option<Vec<f64>>,
     /// Surrogate draws of pc, collocation and adaptive solvers for the QoI distributions (20,000 when left out;
-    /// filled in only when there are quantities).
+    /// filled in only when there are quantities); a solver's own `draws` overrides it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(required = false, minimum = 100, maximum = 1000000, value_type = u64)]
     pub draws: Option<u64>,
@@ -353,6 +353,14 @@ pub enum SolverSpec {
         /// Unique in the job (`pc-<order>` when left out).
         #[schema(required = false, min_length = 1, max_length = 64)]
         label: String,
+        /// Surrogate draws of this solver's QoI distributions (the job's `draws` when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 100, maximum = 1000000, value_type = u64)]
+        draws: Option<u64>,
+        /// Seed of this solver's surrogate draws (0 when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 0, maximum = 18446744073709549568.0, value_type = u64)]
+        seed: Option<u64>,
     },
     /// Monte Carlo.
     Mc {
@@ -380,6 +388,14 @@ pub enum SolverSpec {
         /// Unique in the job (`collocation-<nodes>` when left out).
         #[schema(required = false, min_length = 1, max_length = 64)]
         label: String,
+        /// Surrogate draws of this solver's QoI distributions (the job's `draws` when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 100, maximum = 1000000, value_type = u64)]
+        draws: Option<u64>,
+        /// Seed of this solver's surrogate draws (0 when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 0, maximum = 18446744073709549568.0, value_type = u64)]
+        seed: Option<u64>,
     },
     /// Adaptive multi-element collocation to a relative L2 tolerance, within a run budget.
     Adaptive {
@@ -393,6 +409,14 @@ pub enum SolverSpec {
         /// Unique in the job (`adaptive-<tolerance>` when left out).
         #[schema(required = false, min_length = 1, max_length = 64)]
         label: String,
+        /// Surrogate draws of this solver's QoI distributions (the job's `draws` when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 100, maximum = 1000000, value_type = u64)]
+        draws: Option<u64>,
+        /// Seed of this solver's surrogate draws (0 when left out).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 0, maximum = 18446744073709549568.0, value_type = u64)]
+        seed: Option<u64>,
     },
     /// Floquet stability scan of each uncertain parameter (no series).
     Stability {
@@ -420,6 +444,17 @@ impl SolverSpec {
             | SolverSpec::Collocation { label, .. }
             | SolverSpec::Adaptive { label, .. }
             | SolverSpec::Stability { label, .. } => label,
+        }
+    }
+
+    /// The solver's own surrogate draws and their seed, each None when the spec leaves it out (always None for
+    /// mc, whose distributions come from its samples, and stability).
+    pub fn surrogate_draws(&self) -> (Option<u64>, Option<u64>) {
+        match *self {
+            SolverSpec::Pc { draws, seed, .. }
+            | SolverSpec::Collocation { draws, seed, .. }
+            | SolverSpec::Adaptive { draws, seed, .. } => (draws, seed),
+            SolverSpec::Mc { .. } | SolverSpec::Stability { .. } => (None, None),
         }
     }
 

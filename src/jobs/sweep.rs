@@ -43,8 +43,9 @@ pub fn run_point(spec: &JobSpec, index: usize, control: &dyn Control) -> Result<
         }
         let share = Share { outer: control, start: i as f64, parts: spec.solvers.len() as f64 };
         let began = Instant::now();
-        let outcome = point(&problem, &method(solver), &prepared.request, &share)
-            .map_err(|e| RunError::of_solver(solver.label(), e))?;
+        let request = super::quantities::for_solver(&prepared.request, solver);
+        let outcome =
+            point(&problem, &method(solver), &request, &share).map_err(|e| RunError::of_solver(solver.label(), e))?;
         let elapsed_s = began.elapsed().as_secs_f64();
         solvers.push(match outcome {
             PointOutcome::Done { quantities, runs, system_size, warnings } => PointSolver {

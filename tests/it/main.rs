@@ -5,6 +5,7 @@
 
 mod common;
 
+mod jobs_draws;
 mod layers;
 mod numerics;
 mod openapi_snapshot;

@@ -15,17 +15,17 @@ use serde_json::{json, Map, Value};
 const METHODS: &[&str] = &["pc", "mc", "collocation", "adaptive", "stability", "magic"];
 /// Every key of every solver (each method's own, plus the shared `method` and `label`).
 const SOLVER_KEYS: &[&str] =
-    &["order", "samples", "seed", "nodes", "tolerance", "max_runs", "points", "sigmas", "scheme", "label"];
+    &["order", "samples", "seed", "draws", "nodes", "tolerance", "max_runs", "points", "sigmas", "scheme", "label"];
 /// Every top-level key of a spec.
 const TOP_KEYS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
 
 /// The keys a method reads besides `method` and `label`.
 fn own_keys(method: &str) -> &'static [&'static str] {
     match method {
-        "pc" => &["order"],
+        "pc" => &["order", "draws", "seed"],
         "mc" => &["samples", "seed"],
-        "collocation" => &["nodes"],
-        "adaptive" => &["tolerance", "max_runs"],
+        "collocation" => &["nodes", "draws", "seed"],
+        "adaptive" => &["tolerance", "max_runs", "draws", "seed"],
         "stability" => &["points", "sigmas", "scheme"],
         _ => &[],
     }
@@ -80,6 +80,7 @@ fn solver_value(key: &'static str) -> BoxedStrategy<Value> {
         "order" => whole(0..9, &[16, 17, 40]),
         "samples" => whole(2..3_000, &[0, 1, 10_000_001]),
         "seed" => any::<u64>().prop_map(|n| json!(n)).boxed(),
+        "draws" => whole(100..30_000, &[0, 99, 1_000_000, 1_000_001]),
         "nodes" => whole(1..10, &[0, 4096, 4097]),
         "tolerance" => prop_oneof![
             4 => (1e-6f64..0.5).prop_map(|x| json!(x)),

@@ -151,7 +151,12 @@ impl GearConfig {
             model: self.model.clone(),
             time: self.time,
             uncertain,
-            solvers: vec![SolverSpec::Collocation { nodes: 1, label: SOLVER_LABEL.to_string() }],
+            solvers: vec![SolverSpec::Collocation {
+                nodes: 1,
+                label: SOLVER_LABEL.to_string(),
+                draws: None,
+                seed: None,
+            }],
             outputs: coordinates,
             quantities: Vec::new(),
             probabilities: None,

@@ -396,7 +396,13 @@ mod tests {
         assert_eq!(labels, ["adaptive-1e-3", "adaptive-1e-4", "stability", "nm"]);
         assert_eq!(
             spec.solvers[0],
-            SolverSpec::Adaptive { tolerance: 1e-3, max_runs: 20_000, label: "adaptive-1e-3".into() }
+            SolverSpec::Adaptive {
+                tolerance: 1e-3,
+                max_runs: 20_000,
+                label: "adaptive-1e-3".into(),
+                draws: None,
+                seed: None
+            }
         );
         assert_eq!(
             spec.solvers[3],

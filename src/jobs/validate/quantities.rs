@@ -14,9 +14,9 @@ const QUANTITY_FIELDS: &[&str] = &["output", "statistic", "window", "thresholds"
 const MAX_QUANTITIES: usize = 64;
 const MAX_THRESHOLDS: usize = 64;
 const MAX_PROBABILITIES: usize = 99;
-/// Fewest and most surrogate draws.
-const MIN_DRAWS: u64 = 100;
-const MAX_DRAWS: u64 = 1_000_000;
+/// Fewest and most surrogate draws, of the job and of a solver.
+pub(super) const MIN_DRAWS: u64 = 100;
+pub(super) const MAX_DRAWS: u64 = 1_000_000;
 /// Longest quantity label, in characters.
 const MAX_LABEL_CHARS: usize = 64;
 

@@ -6,6 +6,7 @@ use std::collections::HashSet;
 use serde_json::{Map, Value};
 
 use super::checker::{join, kind, Checker};
+use super::quantities::{MAX_DRAWS, MIN_DRAWS};
 use crate::jobs::spec::{Limits, SolverSpec, StabilityScheme};
 use crate::uq::basis::Basis;
 use crate::uq::Distribution;
@@ -148,6 +149,20 @@ pub(super) fn validate_solvers(
     out
 }
 
+/// A surrogate solver's own `draws` and `seed` (each None when left out), or None when either is invalid.
+fn surrogate_draws(c: &mut Checker, item: &Item) -> Option<(Option<u64>, Option<u64>)> {
+    let (map, path) = (item.map, item.path.as_str());
+    let mut valid = true;
+    let mut optional = |c: &mut Checker, key: &str, min: u64, max: u64| {
+        let value = c.whole(map, path, key, min, max);
+        valid &= value.is_some() || !map.contains_key(key);
+        value
+    };
+    let draws = optional(c, "draws", MIN_DRAWS, MAX_DRAWS);
+    let seed = optional(c, "seed", 0, u64::MAX);
+    valid.then_some((draws, seed))
+}
+
 /// Records "is required" for `key` when the solver lacks it.
 fn require(c: &mut Checker, item: &Item, key: &str) {
     if !item.map.contains_key(key) {
@@ -158,9 +173,11 @@ fn require(c: &mut Checker, item: &Item, key: &str) {
 /// `pc`: a required `order` whose Galerkin system stays within `max_galerkin_size`.
 fn pc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
-    c.object(item.value, path, &["method", "label", "order"]);
+    c.object(item.value, path, &["method", "label", "order", "draws", "seed"]);
     require(c, item, "order");
+    let own = surrogate_draws(c, item);
     let order = c.whole(map, path, "order", 0, job.limits.max_pc_order as u64)?;
+    let (draws, seed) = own?;
     let dim = job.dim();
     let size = Basis::size(dim as usize, order as usize).saturating_mul(GALERKIN_UNKNOWNS_PER_TERM);
     if size > job.limits.max_galerkin_size as u128 {
@@ -170,14 +187,21 @@ fn pc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
         return None;
     }
     let order = order as u32;
-    Some(Checked::free(SolverSpec::Pc { order, label: item.label.clone().unwrap_or(format!("pc-{order}")) }))
+    let label = item.label.clone().unwrap_or(format!("pc-{order}"));
+    Some(Checked::free(SolverSpec::Pc { order, label, draws, seed }))
 }
 
 /// `mc`: required `samples` within `max_samples`, an optional `seed`.
 fn mc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
-    c.object(item.value, path, &["method", "label", "samples", "seed", "sensitivity_runs"]);
+    c.object(item.value, path, &["method", "label", "samples", "seed", "sensitivity_runs", "draws"]);
     require(c, item, "samples");
+    if map.contains_key("draws") {
+        c.error(
+            join(path, "draws"),
+            "mc takes no draws: its QoI distributions come from its samples (draws applies to pc, collocation and adaptive)",
+        );
+    }
     let samples = c.whole(map, path, "samples", MIN_MC_SAMPLES, job.limits.max_samples);
     let seed = if map.contains_key("seed") { c.whole(map, path, "seed", 0, u64::MAX) } else { Some(DEFAULT_MC_SEED) };
     let (samples, seed) = (samples?, seed?);
@@ -191,8 +215,9 @@ fn mc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
 /// `collocation`: required `nodes` per germ, whose tensor rule stays within `max_collocation_runs`.
 fn collocation(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
-    c.object(item.value, path, &["method", "label", "nodes"]);
+    c.object(item.value, path, &["method", "label", "nodes", "draws", "seed"]);
     require(c, item, "nodes");
+    let own = surrogate_draws(c, item);
     let nodes = c.whole(map, path, "nodes", 1, MAX_COLLOCATION_NODES)?;
     let dim = job.dim();
     let runs = (nodes as u128).pow(dim);
@@ -206,10 +231,11 @@ fn collocation(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
         );
         return None;
     }
+    let (draws, seed) = own?;
     let nodes = nodes as u32;
     let label = item.label.clone().unwrap_or(format!("collocation-{nodes}"));
     let sample_steps = (COLLOCATION_RULES * runs as u64).saturating_mul(job.steps);
-    Some(Checked { spec: SolverSpec::Collocation { nodes, label }, sample_steps })
+    Some(Checked { spec: SolverSpec::Collocation { nodes, label, draws, seed }, sample_steps })
 }
 
 /// `adaptive`: an optional `tolerance` and an optional `max_runs` budget, which must cover the initial
@@ -217,7 +243,8 @@ fn collocation(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
 fn adaptive(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
     let max_collocation_runs = job.limits.max_collocation_runs;
-    c.object(item.value, path, &["method", "label", "tolerance", "max_runs"]);
+    c.object(item.value, path, &["method", "label", "tolerance", "max_runs", "draws", "seed"]);
+    let own = surrogate_draws(c, item);
     let tolerance =
         if map.contains_key("tolerance") { c.number(map, path, "tolerance") } else { Some(DEFAULT_TOLERANCE) };
     let tolerance = tolerance.filter(|&t| {
@@ -248,10 +275,10 @@ fn adaptive(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
         c.error(join(path, "method"), format!(
             "adaptive collocation in {germs} germs needs {least} runs to start, over the limit of {max_collocation_runs} (max_collocation_runs)"));
     }
-    let (tolerance, max_runs) = (tolerance?, max_runs?);
+    let (tolerance, max_runs, (draws, seed)) = (tolerance?, max_runs?, own?);
     let label = item.label.clone().unwrap_or(format!("adaptive-{tolerance:e}"));
     Some(Checked {
-        spec: SolverSpec::Adaptive { tolerance, max_runs, label },
+        spec: SolverSpec::Adaptive { tolerance, max_runs, label, draws, seed },
         sample_steps: max_runs.saturating_mul(job.steps),
     })
 }

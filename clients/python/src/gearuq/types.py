@@ -193,6 +193,8 @@ class PcSolver(_PcRequired, total=False):
     """Intrusive Galerkin polynomial chaos of some order."""
 
     label: str
+    draws: int
+    seed: int
 
 
 class _McRequired(TypedDict):
@@ -217,6 +219,8 @@ class CollocationSolver(_CollocationRequired, total=False):
     """Tensor Gauss collocation with some nodes per parameter."""
 
     label: str
+    draws: int
+    seed: int
 
 
 class _AdaptiveRequired(TypedDict):
@@ -229,6 +233,8 @@ class AdaptiveSolver(_AdaptiveRequired, total=False):
     tolerance: float
     max_runs: int
     label: str
+    draws: int
+    seed: int
 
 
 class _StabilityRequired(TypedDict):
