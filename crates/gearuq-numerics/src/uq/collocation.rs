@@ -247,5 +247,5 @@ fn interpolant_quantities(
     let germs = draw_germs(problem, request.seed, request.draws);
     let drawn: Vec<Vec<f64>> = germs.par_iter().map(|xi| interpolant.eval(&table, tracked, xi)).collect();
     let draws: Vec<Vec<f64>> = (0..wanted).map(|k| drawn.iter().map(|v| v[k]).collect()).collect();
-    out.quantities = surrogate_summaries(request, &moments, &draws);
+    out.quantities = surrogate_summaries(request, &moments, draws);
 }

@@ -239,7 +239,7 @@ impl<'a> PcQuantities<'a> {
             (0..wanted).map(|c| rule_moments(&at_nodes(c), &self.qoi_nodes.weights)).collect();
         let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
         let draws = self.values_at(&germs, wanted);
-        out.quantities = surrogate_summaries(&self.request, &moments, &draws);
+        out.quantities = surrogate_summaries(&self.request, &moments, draws);
     }
 
     /// The indices of the first `wanted` QoIs of the expansion: each QoI at the nodes of a Gauss rule of

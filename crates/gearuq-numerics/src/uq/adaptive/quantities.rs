@@ -49,7 +49,7 @@ pub(super) fn summaries(ctx: &Context, leaves: &[Leaf], errors: &[f64]) -> (Vec<
         })
         .collect();
     let draws: Vec<Vec<f64>> = (0..wanted).map(|k| drawn.iter().flatten().map(|v| v[k]).collect()).collect();
-    let mut summaries = surrogate_summaries(&ctx.request, &moments, &draws);
+    let mut summaries = surrogate_summaries(&ctx.request, &moments, draws);
     if summaries.len() == errors.len() {
         for (s, &e) in summaries.iter_mut().zip(errors) {
             s.error_estimate = Some(e);

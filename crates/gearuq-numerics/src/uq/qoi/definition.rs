@@ -85,6 +85,18 @@ pub enum Quantity {
 }
 
 impl Quantity {
+    /// The values a run can give, `(low, high)`: RMS, peak-to-peak and largest magnitude are at least 0, the
+    /// contact-loss share is in [0, 1], anything else is unbounded.
+    pub fn range(&self) -> (f64, f64) {
+        match self {
+            Quantity::Statistic { statistic: Statistic::Rms | Statistic::PeakToPeak | Statistic::MaxAbs, .. } => {
+                (0.0, f64::INFINITY)
+            }
+            Quantity::ContactLoss => (0.0, 1.0),
+            Quantity::Statistic { .. } | Quantity::DynamicFactor => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+
     /// Whether the quantity needs the system's [`Mesh`].
     pub fn needs_mesh(&self) -> bool {
         match self {

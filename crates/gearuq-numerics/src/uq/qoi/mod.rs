@@ -20,6 +20,8 @@ mod solver_tests;
 mod summary;
 mod surrogate;
 #[cfg(test)]
+mod surrogate_tests;
+#[cfg(test)]
 mod tests;
 mod track;
 #[cfg(test)]

@@ -67,8 +67,10 @@ fn a_gaussian_qoi_exceeds_its_thresholds_as_the_closed_form_says() {
     let problem = Problem { system: &Plucked, inputs: &inputs, schedule: &sched, outputs: &[0] };
     let thresholds = vec![0.9, 1.0, 1.15, 1.25];
     let request = peak_request(thresholds.clone());
+    // Collocation's interpolant holds its edge value beyond its outermost node, so its nodes must reach past
+    // the largest threshold (2.5 std): 6 Gauss-Hermite nodes reach 3.32 std (4 would stop at 2.33).
     for method in
-        [Method::Pc { order: 2 }, Method::Collocation { nodes: 4 }, Method::MonteCarlo { samples: 20_000, seed: 3 }]
+        [Method::Pc { order: 2 }, Method::Collocation { nodes: 6 }, Method::MonteCarlo { samples: 20_000, seed: 3 }]
     {
         let out = solve_with(&problem, &method, &request, &Unattended).unwrap();
         let s = &out.quantities[0];

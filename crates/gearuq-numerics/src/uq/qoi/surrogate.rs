@@ -13,9 +13,16 @@ pub(crate) fn draw_germs(problem: &Problem, seed: u64, count: u64) -> Vec<Vec<f6
 
 /// The Lagrange interpolant on a tensor grid: one sorted set of distinct nodes per germ, values in tensor
 /// order (the last germ fastest, as [`crate::uq::quadrature::TensorRule`] lists its nodes).
+///
+/// Beyond the outermost node of an axis it holds the edge value: a germ is clamped to the nodes' hull on each
+/// axis before the basis is taken. The polynomial through n nodes, extrapolated into a Gaussian germ's tail,
+/// grows like xi^(n-1) and soon leaves anything a run could give (a negative RMS); nothing past the nodes
+/// says more than the edge node does.
 pub(crate) struct TensorInterpolant {
     axes: Vec<Vec<f64>>,
     barycentric: Vec<Vec<f64>>,
+    /// Each axis's smallest and largest node.
+    hull: Vec<(f64, f64)>,
 }
 
 impl TensorInterpolant {
@@ -29,16 +36,29 @@ impl TensorInterpolant {
                     .collect()
             })
             .collect();
-        TensorInterpolant { axes, barycentric }
+        let hull = axes
+            .iter()
+            .map(|x| x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &n| (lo.min(n), hi.max(n))))
+            .collect();
+        TensorInterpolant { axes, barycentric, hull }
     }
 
-    /// Each axis's Lagrange basis at germ point `xi` (barycentric form; exact at a node).
+    /// Each axis's Lagrange basis at germ point `xi` clamped to the nodes' hull (barycentric form; exact at a
+    /// node).
     fn basis(&self, xi: &[f64]) -> Vec<Vec<f64>> {
         self.axes
             .iter()
             .zip(&self.barycentric)
-            .zip(xi)
-            .map(|((nodes, w), &x)| {
+            .zip(self.hull.iter().zip(xi))
+            .map(|((nodes, w), (&(lo, hi), &x))| {
+                // Inside the hull x is unchanged (so are the bits); outside it lands on the edge node.
+                let x = if x < lo {
+                    lo
+                } else if x > hi {
+                    hi
+                } else {
+                    x
+                };
                 if let Some(hit) = nodes.iter().position(|&n| n == x) {
                     return (0..nodes.len()).map(|i| if i == hit { 1.0 } else { 0.0 }).collect();
                 }
@@ -94,14 +114,27 @@ pub(crate) fn rule_probability(lost: &[f64], weights: &[f64]) -> f64 {
 }
 
 /// The summaries of the wanted QoIs from surrogate draws (`draws[k]`, QoI k's values) and the method's
-/// own moments (`moments[k]`).
-pub(crate) fn surrogate_summaries(request: &Request, moments: &[(f64, f64)], draws: &[Vec<f64>]) -> Vec<Summary> {
+/// own moments (`moments[k]`). Each drawn value is first kept inside its quantity's range
+/// ([`super::Quantity::range`]): an interpolant may overshoot between nodes where no run could (an RMS below 0,
+/// a contact-loss share above 1).
+pub(crate) fn surrogate_summaries(request: &Request, moments: &[(f64, f64)], draws: Vec<Vec<f64>>) -> Vec<Summary> {
     request
         .quantities
         .iter()
         .zip(moments)
         .zip(draws)
         .filter(|(_, v)| !v.is_empty())
-        .map(|((wanted, &m), v)| summarize(v, wanted, &request.probabilities, Source::Surrogate, Some(m)))
+        .map(|((wanted, &m), mut v)| {
+            let (lo, hi) = wanted.qoi.quantity.range();
+            for x in &mut v {
+                // Comparisons, not f64::clamp, so a value in range (-0.0 included) keeps its bits.
+                if *x < lo {
+                    *x = lo;
+                } else if *x > hi {
+                    *x = hi;
+                }
+            }
+            summarize(&v, wanted, &request.probabilities, Source::Surrogate, Some(m))
+        })
         .collect()
 }
