@@ -12,6 +12,7 @@ pub mod copula;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
+mod pc_draws;
 mod pc_quantities;
 pub mod qoi;
 pub mod quadrature;

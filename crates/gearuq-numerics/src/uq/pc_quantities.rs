@@ -343,32 +343,11 @@ impl<'a> PcQuantities<'a> {
         (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
     }
 
-    /// [`PcQuantities::values_at`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`].
+    /// [`PcQuantities::values_at`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`],
+    /// in blocks of draws ([`super::pc_draws`]).
     fn values_linear(&self, germs: &[Vec<f64>], wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
-        let nb = self.basis.len();
         let qois = &self.qois[..wanted];
         let tables: Vec<Vec<f64>> = qois.iter().map(|q| self.coefficients(q, mesh)).collect();
-        let per_draw: Vec<Vec<f64>> = germs
-            .par_iter()
-            .map(|xi| {
-                let psi = self.basis.eval(xi);
-                qois.iter()
-                    .zip(&tables)
-                    .map(|(qoi, table)| {
-                        let mut acc = Accumulator::new(*qoi);
-                        for row in table.chunks_exact(nb) {
-                            let y: f64 = row.iter().zip(&psi).map(|(c, p)| c * p).sum();
-                            if qoi.quantity == Quantity::ContactLoss {
-                                acc.add_contact(y < 0.0);
-                            } else {
-                                acc.add(y);
-                            }
-                        }
-                        acc.value()
-                    })
-                    .collect()
-            })
-            .collect();
-        (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
+        super::pc_draws::fixed_mesh_values(&self.basis, qois, &tables, germs)
     }
 }
