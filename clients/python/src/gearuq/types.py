@@ -195,6 +195,8 @@ class PcSolver(_PcRequired, total=False):
     """Intrusive Galerkin polynomial chaos of some order."""
 
     label: str
+    draws: int
+    seed: int
 
 
 class _McRequired(TypedDict):
@@ -219,6 +221,8 @@ class CollocationSolver(_CollocationRequired, total=False):
     """Tensor Gauss collocation with some nodes per parameter."""
 
     label: str
+    draws: int
+    seed: int
 
 
 class _AdaptiveRequired(TypedDict):
@@ -231,6 +235,8 @@ class AdaptiveSolver(_AdaptiveRequired, total=False):
     tolerance: float
     max_runs: int
     label: str
+    draws: int
+    seed: int
 
 
 class _StabilityRequired(TypedDict):

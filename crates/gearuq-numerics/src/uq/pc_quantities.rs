@@ -239,7 +239,7 @@ impl<'a> PcQuantities<'a> {
             (0..wanted).map(|c| rule_moments(&at_nodes(c), &self.qoi_nodes.weights)).collect();
         let germs = draw_germs(self.problem, self.request.seed, self.request.draws);
         let draws = self.values_at(&germs, wanted);
-        out.quantities = surrogate_summaries(&self.request, &moments, &draws);
+        out.quantities = surrogate_summaries(&self.request, &moments, draws);
     }
 
     /// The indices of the first `wanted` QoIs of the expansion: each QoI at the nodes of a Gauss rule of
@@ -346,34 +346,11 @@ impl<'a> PcQuantities<'a> {
         (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
     }
 
-    /// [`PcQuantities::values_at`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`].
+    /// [`PcQuantities::values_at`] where the mesh is the same for every germ: by [`PcQuantities::coefficients`],
+    /// in blocks of draws ([`super::pc_draws`]).
     fn values_linear(&self, germs: &[Vec<f64>], wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
-        let nb = self.basis.len();
         let qois = &self.qois[..wanted];
         let tables: Vec<Vec<f64>> = qois.iter().map(|q| self.coefficients(q, mesh)).collect();
-        let per_draw: Vec<Vec<f64>> = germs
-            .par_iter()
-            .map(|xi| {
-                let psi = self.basis.eval(xi);
-                qois.iter()
-                    .zip(&tables)
-                    .map(|(qoi, table)| {
-                        let mut acc = Accumulator::new(*qoi);
-                        for row in table.chunks_exact(nb) {
-                            let y: f64 = row.iter().zip(&psi).map(|(c, p)| c * p).sum();
-                            match qoi.quantity {
-                                Quantity::ContactLoss => acc.add_contact(y < 0.0),
-                                Quantity::Statistic { output: Output::Separated, .. } => {
-                                    acc.add(super::qoi::separated(y))
-                                }
-                                _ => acc.add(y),
-                            }
-                        }
-                        acc.value()
-                    })
-                    .collect()
-            })
-            .collect();
-        (0..wanted).map(|c| per_draw.iter().map(|v| v[c]).collect()).collect()
+        super::pc_draws::fixed_mesh_values(&self.basis, qois, &tables, germs)
     }
 }
