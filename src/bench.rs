@@ -74,6 +74,8 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             samples: args.samples,
             seed: 2015,
             label: format!("mc-{}", args.samples),
+            sampling: Default::default(),
+            replicates: None,
             sensitivity_runs: None,
         },
     ];

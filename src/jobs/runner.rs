@@ -170,7 +170,15 @@ pub fn prepare(spec: &JobSpec) -> Result<Prepared, RunError> {
 pub fn method(solver: &SolverSpec) -> Method {
     match *solver {
         SolverSpec::Pc { order, .. } => Method::Pc { order: order as usize },
-        SolverSpec::Mc { samples, seed, .. } => Method::MonteCarlo { samples, seed },
+        SolverSpec::Mc { samples, seed, sampling, replicates, .. } => match (sampling.sampling(), replicates) {
+            (uq::designs::Sampling::Random, _) => Method::MonteCarlo { samples, seed },
+            (sampling, replicates) => Method::Replicated {
+                sampling,
+                samples,
+                replicates: replicates.unwrap_or(uq::replicated::DEFAULT_REPLICATES),
+                seed,
+            },
+        },
         SolverSpec::Collocation { nodes, .. } => Method::Collocation { nodes: nodes as usize },
         SolverSpec::Adaptive { tolerance, max_runs, .. } => Method::Adaptive { tolerance, max_runs },
         SolverSpec::Stability { points, sigmas, scheme, .. } => Method::Stability {
@@ -271,9 +279,10 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let began = Instant::now();
         // A split run's blocks hand back their moments and their samples' QoI values.
         let split = match (solver, control.blocks) {
-            // Pick-freeze runs in process: its A, B and A_B^i samples go together.
-            (&SolverSpec::Mc { samples, .. }, Some(blocks))
-                if monte_carlo::blocks(samples) > 1 && !spec.sensitivity =>
+            // Pick-freeze runs in process: its A, B and A_B^i samples go together. So do lhs and sobol designs,
+            // whose replicates' spread needs each replicate's moments whole.
+            (&SolverSpec::Mc { samples, sampling, .. }, Some(blocks))
+                if monte_carlo::blocks(samples) > 1 && !spec.sensitivity && sampling.is_random() =>
             {
                 Some((blocks, samples))
             }
@@ -282,7 +291,11 @@ pub fn run_job(spec: &JobSpec, job_id: &str, control: &JobControl) -> Result<Job
         let request = &prepared.request;
         let mut out = match split {
             Some((blocks, samples)) => match blocks.fold(index, samples, &ctl) {
-                Ok(run) => monte_carlo::output_with(&problem, request, &run.moments, Some(&run.values)),
+                Ok(run) => {
+                    let mut out = monte_carlo::output_with(&problem, request, &run.moments, Some(&run.values));
+                    out.warnings.extend(uq::tail_mass::warnings(&problem, &run.moments));
+                    out
+                }
                 Err(BlockError::Cancelled) => return Err(RunError::Cancelled),
                 Err(BlockError::Failed(why)) => return Err(RunError::Blocks(why)),
             },
@@ -343,9 +356,15 @@ pub fn run_block(
     block: u64,
     control: &dyn Control,
 ) -> Result<monte_carlo::Block, RunError> {
-    let Some(&SolverSpec::Mc { samples, seed, ref label, .. }) = spec.solvers.get(solver) else {
+    let Some(&SolverSpec::Mc { samples, seed, ref label, sampling, .. }) = spec.solvers.get(solver) else {
         return Err(RunError::Invalid(format!("solver {solver} of the spec is not a Monte Carlo solver")));
     };
+    if !sampling.is_random() {
+        return Err(RunError::Invalid(format!(
+            "solver {label} samples a design ({}), which runs whole, not in blocks",
+            sampling.sampling().name()
+        )));
+    }
     let prepared = prepare(spec)?;
     let problem = prepared.problem();
     monte_carlo::block_with(&problem, &prepared.request, samples, block, seed, control)

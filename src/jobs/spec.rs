@@ -365,6 +365,18 @@ pub enum SolverSpec {
         /// Unique in the job (`mc-<samples>` when left out).
         #[schema(required = false, min_length = 1, max_length = 64)]
         label: String,
+        /// Where the samples go: `random` (independent draws, also when left out; the normalised spec then
+        /// leaves it out), `lhs` (Latin hypercube) or `sobol` (Owen-scrambled Sobol points, at most 16 germs).
+        /// `lhs` and `sobol` are refused with `sensitivity`.
+        #[serde(default, skip_serializing_if = "SamplingSpec::is_random")]
+        #[schema(required = false)]
+        sampling: SamplingSpec,
+        /// Independent randomisations of an `lhs` or `sobol` design, whose spread gives the standard errors
+        /// (16 when left out; at least 2, `samples` a multiple of it with at least 2 samples in each); refused
+        /// with `random`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(required = false, minimum = 2, value_type = u64)]
+        replicates: Option<u64>,
         /// With `sensitivity`, the runs the pick-freeze estimators cost: samples x (parameters + 2). Set by
         /// the service in the normalised spec; ignored when sent.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -431,6 +443,36 @@ impl SolverSpec {
             SolverSpec::Collocation { .. } => "collocation",
             SolverSpec::Adaptive { .. } => "adaptive",
             SolverSpec::Stability { .. } => "stability",
+        }
+    }
+}
+
+/// How a Monte Carlo solver places its samples.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum SamplingSpec {
+    /// Independent draws, one seeded stream per sample.
+    #[default]
+    Random,
+    /// Latin hypercube, in replicates.
+    Lhs,
+    /// Owen-scrambled Sobol points, in replicates.
+    Sobol,
+}
+
+impl SamplingSpec {
+    /// Whether this is random sampling (the default, left out of a normalised spec).
+    pub fn is_random(&self) -> bool {
+        *self == SamplingSpec::Random
+    }
+
+    /// The numerics' sampling.
+    pub fn sampling(&self) -> crate::uq::designs::Sampling {
+        use crate::uq::designs::Sampling;
+        match self {
+            SamplingSpec::Random => Sampling::Random,
+            SamplingSpec::Lhs => Sampling::Lhs,
+            SamplingSpec::Sobol => Sampling::Sobol,
         }
     }
 }

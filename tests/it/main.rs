@@ -30,5 +30,6 @@ mod truth;
 mod umbridge;
 mod uq_adaptive;
 mod uq_distributions;
+mod uq_sampling;
 mod uq_sensitivity;
 mod uq_sensitivity_qoi;

@@ -46,16 +46,16 @@ impl ParametricSystem for CubicLoad {
     }
 }
 
-const OMEGA0: f64 = 2.0 * std::f64::consts::PI;
-const SIGMA: f64 = 0.05 * OMEGA0;
+pub(crate) const OMEGA0: f64 = 2.0 * std::f64::consts::PI;
+pub(crate) const SIGMA: f64 = 0.05 * OMEGA0;
 
-fn oscillator_schedule() -> Schedule {
+pub(crate) fn oscillator_schedule() -> Schedule {
     Schedule::constant(2e-3, 1000) // 2 s, 1001 points
 }
 
 /// The exact mean of the Newmark solution: x_j = cos(j theta(w)), theta = 2 atan(w dt / 2), averaged over w
 /// by a 200-node Gauss-Hermite rule (the integrand is entire, so this is exact to round-off).
-fn discrete_exact_mean_and_std(s: &Schedule) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn discrete_exact_mean_and_std(s: &Schedule) -> (Vec<f64>, Vec<f64>) {
     let rule = gauss(Family::Hermite, 120);
     let mut mean = vec![0.0; s.points()];
     let mut second = vec![0.0; s.points()];
@@ -72,7 +72,7 @@ fn discrete_exact_mean_and_std(s: &Schedule) -> (Vec<f64>, Vec<f64>) {
     (mean, std)
 }
 
-fn oscillator_problem<'a>(s: &'a Schedule, inputs: &'a [Distribution]) -> Problem<'a> {
+pub(crate) fn oscillator_problem<'a>(s: &'a Schedule, inputs: &'a [Distribution]) -> Problem<'a> {
     Problem { system: &Oscillator { inputs: 1 }, inputs, schedule: s, outputs: &[0] }
 }
 
@@ -268,7 +268,9 @@ fn monte_carlo_blocks_with_quantities_fold_to_one_run_bit_for_bit() {
     assert_eq!(folded.values[..], values[..2]);
     let solved =
         gearuq::uq::solve_with(&problem, &Method::MonteCarlo { samples, seed: 4 }, &request, &Unattended).unwrap();
-    let split = output_with(&problem, &request, &folded.moments, Some(&folded.values));
+    let mut split = output_with(&problem, &request, &folded.moments, Some(&folded.values));
+    // As the service's split runs do: the tail check on the folded moments.
+    split.warnings.extend(gearuq::uq::tail_mass::warnings(&problem, &folded.moments));
     assert_eq!(split.quantities, solved.quantities);
     assert_eq!(split.quantities.len(), 2);
     assert_eq!(split.warnings, solved.warnings);

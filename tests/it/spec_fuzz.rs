@@ -14,8 +14,20 @@ use serde_json::{json, Map, Value};
 /// The methods, and one the validator does not know.
 const METHODS: &[&str] = &["pc", "mc", "collocation", "adaptive", "stability", "magic"];
 /// Every key of every solver (each method's own, plus the shared `method` and `label`).
-const SOLVER_KEYS: &[&str] =
-    &["order", "samples", "seed", "nodes", "tolerance", "max_runs", "points", "sigmas", "scheme", "label"];
+const SOLVER_KEYS: &[&str] = &[
+    "order",
+    "samples",
+    "seed",
+    "sampling",
+    "replicates",
+    "nodes",
+    "tolerance",
+    "max_runs",
+    "points",
+    "sigmas",
+    "scheme",
+    "label",
+];
 /// Every top-level key of a spec.
 const TOP_KEYS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
 
@@ -23,7 +35,7 @@ const TOP_KEYS: &[&str] = &["name", "preset", "model", "time", "uncertain", "sol
 fn own_keys(method: &str) -> &'static [&'static str] {
     match method {
         "pc" => &["order"],
-        "mc" => &["samples", "seed"],
+        "mc" => &["samples", "seed", "sampling", "replicates"],
         "collocation" => &["nodes"],
         "adaptive" => &["tolerance", "max_runs"],
         "stability" => &["points", "sigmas", "scheme"],
@@ -80,6 +92,10 @@ fn solver_value(key: &'static str) -> BoxedStrategy<Value> {
         "order" => whole(0..9, &[16, 17, 40]),
         "samples" => whole(2..3_000, &[0, 1, 10_000_001]),
         "seed" => any::<u64>().prop_map(|n| json!(n)).boxed(),
+        "sampling" => {
+            prop::sample::select(&["random", "lhs", "sobol", "sobol", "halton"][..]).prop_map(|s| json!(s)).boxed()
+        }
+        "replicates" => whole(2..20, &[0, 1, 16, 10_000_001]),
         "nodes" => whole(1..10, &[0, 4096, 4097]),
         "tolerance" => prop_oneof![
             4 => (1e-6f64..0.5).prop_map(|x| json!(x)),

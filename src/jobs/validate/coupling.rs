@@ -47,6 +47,18 @@ pub(super) fn validate_coupling(
     if sensitivity {
         let d = parameters.max(1) as u64;
         for (i, s) in solvers.iter_mut().enumerate() {
+            if let SolverSpec::Mc { sampling, .. } = s {
+                if !sampling.is_random() {
+                    c.error(
+                        format!("solvers[{i}].sampling"),
+                        format!(
+                            "Sobol indices come from pick-freeze, whose A and B samples must be independent draws; \
+                             {} sampling places its samples as one design, so use random sampling with sensitivity",
+                            sampling.sampling().name()
+                        ),
+                    );
+                }
+            }
             if let SolverSpec::Mc { samples, sensitivity_runs, .. } = s {
                 let runs = samples.saturating_mul(d + 2);
                 *sensitivity_runs = Some(runs);

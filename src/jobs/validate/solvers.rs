@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use serde_json::{Map, Value};
 
 use super::checker::{join, kind, Checker};
-use crate::jobs::spec::{Limits, SolverSpec, StabilityScheme};
+use crate::jobs::spec::{Limits, SamplingSpec, SolverSpec, StabilityScheme};
 use crate::uq::basis::Basis;
 use crate::uq::Distribution;
 
@@ -173,19 +173,71 @@ fn pc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     Some(Checked::free(SolverSpec::Pc { order, label: item.label.clone().unwrap_or(format!("pc-{order}")) }))
 }
 
-/// `mc`: required `samples` within `max_samples`, an optional `seed`.
+/// `mc`: required `samples` within `max_samples`, an optional `seed`, an optional `sampling` with its
+/// `replicates` (a design's samples split evenly into them).
 fn mc(c: &mut Checker, item: &Item, job: &Job) -> Option<Checked> {
     let (map, path) = (item.map, item.path.as_str());
-    c.object(item.value, path, &["method", "label", "samples", "seed", "sensitivity_runs"]);
+    c.object(item.value, path, &["method", "label", "samples", "seed", "sampling", "replicates", "sensitivity_runs"]);
     require(c, item, "samples");
     let samples = c.whole(map, path, "samples", MIN_MC_SAMPLES, job.limits.max_samples);
     let seed = if map.contains_key("seed") { c.whole(map, path, "seed", 0, u64::MAX) } else { Some(DEFAULT_MC_SEED) };
-    let (samples, seed) = (samples?, seed?);
+    let sampling = match c.string(map, path, "sampling") {
+        None if !map.contains_key("sampling") => Some(SamplingSpec::Random),
+        None => None,
+        Some("random") => Some(SamplingSpec::Random),
+        Some("lhs") => Some(SamplingSpec::Lhs),
+        Some("sobol") => Some(SamplingSpec::Sobol),
+        Some(other) => {
+            c.error(join(path, "sampling"), format!("unknown sampling {other:?}; expected random, lhs or sobol"));
+            None
+        }
+    };
+    let (samples, seed, sampling) = (samples?, seed?, sampling?);
+    let replicates = mc_replicates(c, item, job, samples, sampling)?;
     let label = item.label.clone().unwrap_or(format!("mc-{samples}"));
     Some(Checked {
-        spec: SolverSpec::Mc { samples, seed, label, sensitivity_runs: None },
+        spec: SolverSpec::Mc { samples, seed, label, sampling, replicates, sensitivity_runs: None },
         sample_steps: samples.saturating_mul(job.steps),
     })
+}
+
+/// The `replicates` of an `lhs` or `sobol` solver (the default when left out), None for `random` (which
+/// refuses them); None when they or the design do not fit.
+fn mc_replicates(c: &mut Checker, item: &Item, job: &Job, samples: u64, sampling: SamplingSpec) -> Option<Option<u64>> {
+    let (map, path) = (item.map, item.path.as_str());
+    if sampling.is_random() {
+        if map.contains_key("replicates") {
+            c.error(
+                join(path, "replicates"),
+                "applies to lhs and sobol sampling only: random samples are independent, so their standard errors \
+                 need no replicates",
+            );
+            return None;
+        }
+        return Some(None);
+    }
+    let replicates = if map.contains_key("replicates") {
+        c.whole(map, path, "replicates", 2, job.limits.max_samples)?
+    } else {
+        crate::uq::replicated::DEFAULT_REPLICATES
+    };
+    if let Err(why) = crate::uq::replicated::check_sizes(samples, replicates) {
+        let key = if map.contains_key("replicates") { "replicates" } else { "samples" };
+        c.error(join(path, key), format!("{why}: {} sampling runs in equal replicates", sampling.sampling().name()));
+        return None;
+    }
+    let germs = job.germs.len();
+    if sampling == SamplingSpec::Sobol && germs > crate::uq::designs::SOBOL_MAX_DIMENSION {
+        c.error(
+            join(path, "sampling"),
+            format!(
+                "sobol points are defined here for at most {} germs; the job has {germs}",
+                crate::uq::designs::SOBOL_MAX_DIMENSION
+            ),
+        );
+        return None;
+    }
+    Some(Some(replicates))
 }
 
 /// `collocation`: required `nodes` per germ, whose tensor rule stays within `max_collocation_runs`.

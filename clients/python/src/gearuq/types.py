@@ -201,9 +201,13 @@ class _McRequired(TypedDict):
 
 
 class McSolver(_McRequired, total=False):
-    """Monte Carlo with some samples (seed 0 unless given)."""
+    """Monte Carlo with some samples (seed 0 unless given), on independent draws (``random``, the default), a
+    Latin hypercube (``lhs``) or scrambled Sobol points (``sobol``); the designs run in ``replicates`` (16
+    unless given) independent randomisations, whose spread gives the standard errors."""
 
     seed: int
+    sampling: Literal["random", "lhs", "sobol"]
+    replicates: int
     label: str
     sensitivity_runs: Optional[int]
 

@@ -9,6 +9,7 @@ pub mod adaptive;
 pub mod basis;
 pub mod collocation;
 pub mod copula;
+pub mod designs;
 pub mod distributions;
 pub mod galerkin;
 pub mod monte_carlo;
@@ -16,12 +17,14 @@ mod pc_quantities;
 pub mod qoi;
 pub mod quadrature;
 pub mod reference;
+pub mod replicated;
 mod sampling;
 pub mod sensitivity;
 pub mod special;
 pub mod stability;
 pub mod statistics;
 pub mod sweep;
+pub mod tail_mass;
 mod with_indices;
 
 #[cfg(test)]
@@ -95,6 +98,18 @@ pub enum Method {
         /// How many samples.
         samples: u64,
         /// The seed of the generator.
+        seed: u64,
+    },
+    /// Monte Carlo on a randomised design (Latin hypercube or scrambled Sobol points): `samples` samples in
+    /// `replicates` independent replicates, whose spread gives the standard errors ([`replicated`]).
+    Replicated {
+        /// The design: [`designs::Sampling::Lhs`] or [`designs::Sampling::Sobol`].
+        sampling: designs::Sampling,
+        /// How many samples in all (a multiple of `replicates`).
+        samples: u64,
+        /// How many independent randomisations of the design.
+        replicates: u64,
+        /// The seed of the randomisations.
         seed: u64,
     },
     /// Tensor Gauss collocation with `nodes` nodes per germ.
@@ -280,6 +295,9 @@ pub fn solve_with(
     let mut out = match *method {
         Method::Pc { order } => galerkin::solve_with(problem, request, order, control),
         Method::MonteCarlo { samples, seed } => monte_carlo::solve_with(problem, request, samples, seed, control),
+        Method::Replicated { sampling, samples, replicates, seed } => {
+            replicated::solve_with(problem, request, sampling, (samples, replicates), seed, control)
+        }
         Method::Collocation { nodes } => collocation::solve_with(problem, request, nodes, control),
         Method::Adaptive { tolerance, max_runs } => {
             adaptive::solve_with(problem, request, adaptive::Settings { tolerance, max_runs }, control)

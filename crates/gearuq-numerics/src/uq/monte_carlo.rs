@@ -9,11 +9,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use super::designs::Design;
 use super::qoi::{summarize, Qoi, Request, Source, Tracker, Tracking};
 use super::sampling::{
     checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Runner,
 };
-use super::statistics::{Moments, PowerSums};
+use super::statistics::{Moments, PowerSums, SampleStatistics};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 use crate::dynamics::DynamicsError;
 
@@ -37,15 +38,15 @@ fn classify(e: DynamicsError) -> String {
 
 /// What a chunk or block of samples hands back: its moments (coordinates, then the derived outputs, then
 /// the contact-loss indicator when there is one), each tracked QoI's values in sample order, the failures.
-struct Chunk {
-    moments: Moments,
-    values: Vec<Vec<f64>>,
-    failures: Vec<Failure>,
+pub(super) struct Chunk {
+    pub(super) moments: Moments,
+    pub(super) values: Vec<Vec<f64>>,
+    pub(super) failures: Vec<Failure>,
 }
 
 /// Runs samples `[start, end)` and returns their moments, QoI values and failures.
 fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> Result<Chunk, SolveError> {
-    let Sampler { problem, runner, reference, seed, .. } = sampler;
+    let Sampler { problem, runner, reference, .. } = sampler;
     let n = problem.system.dof();
     let mut sums = PowerSums::new(problem.schedule.points(), n);
     let mut failures = Vec::new();
@@ -55,7 +56,7 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
         if control.cancelled() {
             return Err(SolveError::Cancelled);
         }
-        let values = problem.values_at(&sample_germs(problem, *seed, index));
+        let values = problem.values_at(&sampler.germs(index));
         match model_at(problem, &values) {
             Ok(system) => {
                 systems.push(system);
@@ -122,7 +123,9 @@ pub fn solve_with(
         return Err(SolveError::Invalid("Monte Carlo needs at least 2 samples".into()));
     }
     let (moments, values) = moments_with(problem, request, samples, seed, control)?;
-    Ok(output_with(problem, request, &moments, Some(&values)))
+    let mut out = output_with(problem, request, &moments, Some(&values));
+    out.warnings.extend(super::tail_mass::warnings(problem, &moments));
+    Ok(out)
 }
 
 /// Chunks per block. A block is the unit a run can be split into (one batch of a split run per block); its
@@ -280,26 +283,46 @@ pub fn fold_blocks<'a>(entries: usize, blocks: impl IntoIterator<Item = &'a Mome
 }
 
 /// What every chunk of a run shares: the fast runner, the nominal trajectory the power sums are taken
-/// about (coordinates and derived outputs), and what to track.
-struct Sampler<'a> {
+/// about (coordinates and derived outputs), what to track, and where the samples are.
+pub(super) struct Sampler<'a> {
     problem: &'a Problem<'a>,
     runner: Runner<'a>,
     reference: Vec<f64>,
     derived: Vec<f64>,
-    request: Request,
+    pub(super) request: Request,
     qois: Vec<Qoi>,
     seed: u64,
+    /// A randomised design's points (sample `r M + k` is point k of replicate r); None for the seed's stream.
+    design: Option<Design>,
 }
 
 impl<'a> Sampler<'a> {
     fn new(problem: &'a Problem<'a>, request: &Request, seed: u64) -> Result<Self, SolveError> {
+        Self::with_design(problem, request, seed, None)
+    }
+
+    /// A sampler whose samples are `design`'s points (the seed's stream when None).
+    pub(super) fn with_design(
+        problem: &'a Problem<'a>,
+        request: &Request,
+        seed: u64,
+        design: Option<Design>,
+    ) -> Result<Self, SolveError> {
         let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
         let runner = Runner::new(problem.schedule, nominal.stiffness.len(), problem.system.dof());
         let request = checked_request(problem, request, &nominal)?;
         let reference = nominal_reference(problem);
         let derived = nominal_derived(problem, &request.outputs, &reference);
         let qois = request.tracked_qois();
-        Ok(Sampler { problem, runner, reference, derived, request, qois, seed })
+        Ok(Sampler { problem, runner, reference, derived, request, qois, seed, design })
+    }
+
+    /// The germs of sample `index`.
+    fn germs(&self, index: u64) -> Vec<f64> {
+        match &self.design {
+            None => sample_germs(self.problem, self.seed, index),
+            Some(d) => d.germs(self.problem.inputs, index / d.per_replicate(), index % d.per_replicate()),
+        }
     }
 
     fn tracking(&self) -> Tracking<'_> {
@@ -307,7 +330,7 @@ impl<'a> Sampler<'a> {
     }
 
     /// Entries of the moments: coordinates, derived outputs, and the contact indicator.
-    fn entries(&self) -> usize {
+    pub(super) fn entries(&self) -> usize {
         let points = self.problem.schedule.points();
         points * (self.problem.system.dof() + self.request.outputs.len())
             + usize::from(self.request.contact_window.is_some())
@@ -324,24 +347,38 @@ impl<'a> Sampler<'a> {
         (done_before, total_chunks): (u64, u64),
     ) -> Result<Chunk, SolveError> {
         let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
-        let wave = rayon::current_num_threads().max(1) * 2;
         let mut total = Moments::empty(self.entries());
         let mut failures = Vec::new();
         let mut values = vec![Vec::new(); self.qois.len()];
+        self.run_each(&chunks, control, (done_before, total_chunks), |_, chunk| {
+            total.merge(&chunk.moments);
+            failures.extend(chunk.failures);
+            for (all, v) in values.iter_mut().zip(chunk.values) {
+                all.extend(v);
+            }
+        })?;
+        Ok(Chunk { moments: total, values, failures })
+    }
+
+    /// Runs `chunks` (sample ranges) in parallel waves and hands each one's result to `each` with its position,
+    /// in the order given, whatever the thread count.
+    pub(super) fn run_each(
+        &self,
+        chunks: &[(u64, u64)],
+        control: &dyn Control,
+        (done_before, total_chunks): (u64, u64),
+        mut each: impl FnMut(usize, Chunk),
+    ) -> Result<(), SolveError> {
+        let wave = rayon::current_num_threads().max(1) * 2;
         for (w, group) in chunks.chunks(wave).enumerate() {
             let results: Vec<_> = group.par_iter().map(|&(s, e)| run_chunk(self, s, e, control)).collect();
-            for r in results {
-                let chunk = r?;
-                total.merge(&chunk.moments);
-                failures.extend(chunk.failures);
-                for (all, v) in values.iter_mut().zip(chunk.values) {
-                    all.extend(v);
-                }
+            for (k, r) in results.into_iter().enumerate() {
+                each(w * wave + k, r?);
             }
             let done = done_before + ((w + 1) * wave).min(chunks.len()) as u64;
             control.report(done as f64 / total_chunks.max(1) as f64);
         }
-        Ok(Chunk { moments: total, values, failures })
+        Ok(())
     }
 }
 
@@ -359,9 +396,19 @@ pub fn output_with(
     moments: &Moments,
     values: Option<&[Vec<f64>]>,
 ) -> SolverOutput {
+    output_from(problem, request, &moments.sample_statistics(), moments.count, values)
+}
+
+/// The Monte Carlo output of the statistics `st` of `count` samples, laid out as [`moments_with`] makes them.
+pub(super) fn output_from(
+    problem: &Problem,
+    request: &Request,
+    st: &SampleStatistics,
+    count: u64,
+    values: Option<&[Vec<f64>]>,
+) -> SolverOutput {
     let n = problem.system.dof();
     let points = problem.schedule.points();
-    let st = moments.sample_statistics();
     let coordinates = points * n;
     let pick = |v: &[f64], i: usize| -> Vec<f64> { v[..coordinates].iter().skip(i).step_by(n).copied().collect() };
     let series = problem
@@ -379,8 +426,8 @@ pub fn output_with(
         v[coordinates..coordinates + points * nd].iter().skip(k).step_by(nd).copied().collect()
     };
     // A system without a mesh has no contact check, whatever the request says (see `checked_request`).
-    let has_contact = moments.mean.len() > coordinates + points * nd;
-    let derived = (0..if moments.mean.len() >= coordinates + points * nd { nd } else { 0 })
+    let has_contact = st.mean.len() > coordinates + points * nd;
+    let derived = (0..if st.mean.len() >= coordinates + points * nd { nd } else { 0 })
         .map(|k| Series {
             mean: derived_part(&st.mean, k),
             std: derived_part(&st.std, k),
@@ -400,8 +447,8 @@ pub fn output_with(
     };
     let mut out = SolverOutput {
         series,
-        samples: Some(moments.count),
-        runs: moments.count,
+        samples: Some(count),
+        runs: count,
         error_estimate: None,
         system_size: n,
         warnings: Vec::new(),

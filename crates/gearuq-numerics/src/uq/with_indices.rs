@@ -42,6 +42,11 @@ pub fn solve_with_indices(
             Ok(out)
         }
         Method::MonteCarlo { samples, seed } => monte_carlo_with_indices(problem, request, samples, seed, control),
+        Method::Replicated { sampling, .. } => Err(SolveError::Invalid(format!(
+            "Sobol indices come from pick-freeze, whose A and B samples must be independent draws; {} sampling \
+             places its samples as one design, so ask for mc with random sampling",
+            sampling.name()
+        ))),
         Method::Adaptive { .. } => {
             let mut out = super::solve_with(problem, method, request, control)?;
             out.warnings.push(ADAPTIVE_HAS_NO_INDICES.into());
