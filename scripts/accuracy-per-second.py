@@ -4,7 +4,7 @@ compute, on the paper's 2 % and 10 % cases.
 
 Runs `gearuq run` (a release build: `cargo build --release` first) on one spec per case holding every solver
 (mc random / lhs / sobol at a few sample counts and seeds, pc, collocation, adaptive), and one spec with the
-reference (collocation with many nodes, checked against a second, finer one). Prints a Markdown table and
+reference (adaptive collocation at tolerance 1e-7, checked against collocation with many nodes). Prints a Markdown table and
 writes an SVG plot of error against seconds (no network, no plotting library: the SVG is written by hand).
 
     python3 scripts/accuracy-per-second.py --bin target/release/gearuq --svg docs/accuracy-per-second.svg
@@ -23,8 +23,8 @@ import sys
 import tempfile
 
 CASES = {"2 %": 0.02, "10 %": 0.1}
-SAMPLES = [1600, 6400, 25600, 102400]
-SEEDS = [1, 2, 3]
+SAMPLES = [1024, 4096, 16384]
+SEEDS = [1, 2]
 
 
 def spec(std, solvers):
@@ -44,7 +44,7 @@ def run(binary, body, threads):
         cmd = [binary, "run", path, "--out", out, "--quiet"]
         if threads:
             cmd += ["--threads", str(threads)]
-        subprocess.run(cmd, check=True)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         with open(out) as f:
             return json.load(f)
 
@@ -59,15 +59,18 @@ def std_error(solver, reference):
     return worst
 
 
-def solvers():
+def solvers(samples, seeds, examples_run):
     out = []
     for sampling in ["random", "lhs", "sobol"]:
-        for n in SAMPLES:
-            for seed in SEEDS:
+        for n in samples:
+            for seed in seeds:
                 entry = {"method": "mc", "samples": n, "seed": seed, "label": f"mc-{sampling}-{n}-s{seed}"}
                 if sampling != "random":
                     entry["sampling"] = sampling
                 out.append(entry)
+    # The examples' run: 100,000 random samples, whose tail-mass warning (or its absence) is printed.
+    if examples_run:
+        out.append({"method": "mc", "samples": 100000, "seed": 2015, "label": "mc-random-100000"})
     out += [{"method": "pc", "order": k} for k in [2, 4, 8]]
     out += [{"method": "collocation", "nodes": k} for k in [8, 16, 32, 64]]
     out += [{"method": "adaptive", "tolerance": t} for t in [1e-3, 1e-4, 1e-5]]
@@ -160,23 +163,32 @@ def main():
     p.add_argument("--bin", default="target/release/gearuq")
     p.add_argument("--svg", default="docs/accuracy-per-second.svg")
     p.add_argument("--threads", type=int, default=0)
-    p.add_argument("--reference-nodes", type=int, default=256)
+    p.add_argument("--reference-nodes", type=int, default=384)
+    p.add_argument("--quick", action="store_true", help="two small sample counts, one seed: checks the script")
     args = p.parse_args()
+    samples, seeds = ([160, 640], [1]) if args.quick else (SAMPLES, SEEDS)
+
     panels = []
     print("| case | solver | runs | seconds | std error |")
     print("|---|---|---|---|---|")
     for title, std in CASES.items():
+        # Collocation does not converge at 10 % (the response is rough in the radius over 100 mesh periods):
+        # the reference is adaptive collocation at 1e-7, checked against collocation with many nodes.
         nodes = args.reference_nodes
         ref = run(args.bin, spec(std, [{"method": "collocation", "nodes": nodes},
-                                       {"method": "collocation", "nodes": nodes // 2 * 3}]), args.threads)
+                                       {"method": "adaptive", "tolerance": 1e-7, "max_runs": 200000}]), args.threads)
         reference = {k: v["std"] for k, v in ref["solvers"][1]["series"].items()}
         agreement = std_error(ref["solvers"][0], reference)
-        print(f"<!-- {title}: reference collocation-{nodes // 2 * 3}; collocation-{nodes} is {agreement:.1e} "
-              f"from it -->", file=sys.stderr)
-        result = run(args.bin, spec(std, solvers()), args.threads)
+        print(f"{title}: reference adaptive-1e-7 (own estimate {ref['solvers'][1]['error_estimate']:.1e}, "
+              f"{ref['solvers'][1]['runs']} runs); collocation-{nodes} is {agreement:.1e} from it", file=sys.stderr)
+        result = run(args.bin, spec(std, solvers(samples, seeds, not args.quick)), args.threads)
         rows = rows_of(result, reference)
-        for fam, label, runs, seconds, error, seeds in rows:
-            seeded = f" (rms of {seeds} seeds)" if seeds > 1 else ""
+        for entry in result["solvers"]:
+            for w in entry.get("warnings", []):
+                if w.startswith("tail mass"):
+                    print(f"{title} {entry['label']}: {w}", file=sys.stderr)
+        for fam, label, runs, seconds, error, count in rows:
+            seeded = f" (rms of {count} seeds)" if count > 1 else ""
             print(f"| {title} | {label}{seeded} | {runs} | {seconds:.3g} | {error:.2e} |")
         panels.append((title, rows))
     svg(panels, args.svg)

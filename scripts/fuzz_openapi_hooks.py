@@ -5,7 +5,8 @@ rules join fields, and no JSON Schema can state them: a normal's mean +/- 5 std 
 uniform low < high, each uncertain parameter, solver label and quantity label once, a quantity's statistic
 as its output needs one, a window inside the run and not empty, a triangular's mode in
 [low, high], a truncated normal keeping enough probability, a correlation matrix's shape, unit diagonal,
-symmetry and positive definiteness, sensitivity without correlation, stability without correlation, and the job-size limits over the
+symmetry and positive definiteness, sensitivity without correlation, stability without correlation, an mc design's
+replicates dividing its samples (and neither with sensitivity), and the job-size limits over the
 grid and the solvers (steps, sample-steps, Galerkin size, collocation runs, the adaptive initial partition).
 A schema-valid spec may still break one of those, and the service rightly answers 422.
 
@@ -59,6 +60,11 @@ CROSS_FIELD = [
     (r"solvers\[\d+\]\.method", r"^a sweep keeps QoI statistics"),
     (r"sensitivity", r"^is not available in a sweep$"),
     (r"outputs", r"^a sweep reports quantities, not series"),
+    # Monte Carlo designs: replicates that divide the samples, only with a design, no design with sensitivity, and
+    # Sobol points for at most 16 germs.
+    (r"solvers\[\d+\]\.(samples|replicates)", r"runs in equal replicates$"),
+    (r"solvers\[\d+\]\.replicates", r"^applies to lhs and sobol sampling only"),
+    (r"solvers\[\d+\]\.sampling", r"^Sobol indices come from pick-freeze|^sobol points are defined here for at most"),
     # The backlash mesh: its clearance only with its contact model, and the solvers that need the linear mesh.
     (r"model\.backlash", r"^applies only with model\.mesh_contact = \"backlash\"$"),
     (r"solvers\[\d+\]\.method", r"with model\.mesh_contact = \"backlash\" use mc, collocation or adaptive$"),
