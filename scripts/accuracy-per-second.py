@@ -24,7 +24,7 @@ import tempfile
 
 CASES = {"2 %": 0.02, "10 %": 0.1}
 SAMPLES = [1024, 4096, 16384]
-SEEDS = [1, 2]
+SEEDS = [1]
 
 
 def spec(std, solvers):

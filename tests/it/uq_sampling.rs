@@ -225,7 +225,9 @@ fn the_tail_check_matches_a_closed_form_tail_and_warns_only_where_the_tail_is_he
             // itself noisy at kurtosis 46); the warning says so.
             let ratio = tail.share() / (2.0 * i[6] / 15.0);
             assert!((0.5..2.0).contains(&ratio), "share {} vs {}", tail.share(), 2.0 * i[6] / 15.0);
-            assert!(out.warnings[0].contains("% of the variance"), "{}", out.warnings[0]);
+            assert!(out.warnings[0].contains("raise the std series by about"), "{}", out.warnings[0]);
+            // The std would rise by sqrt(1 + share) - 1 at every grid point alike (x^3 scales all of them).
+            assert!((tail.shortfall - ((1.0 + tail.share()).sqrt() - 1.0)).abs() < 1e-3, "{}", tail.shortfall);
         }
     }
 }

@@ -8,6 +8,11 @@
 //! the Gaussian density on each tail `|xi| > t`, which gives that tail's share of the variance, summed over the
 //! grid points and the reported coordinate series, against the Monte Carlo variance. It never changes the
 //! Monte Carlo numbers; it only says when they are likely low.
+//!
+//! A resonance tongue can be narrow (on the paper's 10 % case it spans about 0.3 std around 4.6 std), so the
+//! tail is cut into panels, each with its own 4-node Gauss rule, more of them the more samples the run had:
+//! about one panel per 2,000 samples (at most 64 per tail, and the last one reaching to infinity), so the
+//! check costs at most about 0.4 % of the run per Gaussian germ.
 
 use nalgebra::DMatrix;
 
@@ -18,12 +23,18 @@ use super::special::{normal_cdf, normal_pdf, normal_quantile};
 use super::statistics::{Moments, PowerSums};
 use super::Problem;
 
-/// Nodes of the Gauss rule on each tail.
+/// Nodes of the Gauss rule on each panel of a tail.
 const TAIL_NODES: usize = 4;
-/// The share of the Monte Carlo variance past which the tail earns a warning.
-const WARN_SHARE: f64 = 0.01;
-/// A linear response keeps a share `2 (t phi(t) + Q(t))` of its variance beyond t, which the samples see as
-/// well as they see any of it; the warning waits for a tail that carries this many times that.
+/// Samples per tail panel, and the most panels per tail.
+const SAMPLES_PER_PANEL: u64 = 2_000;
+const MAX_PANELS: u64 = 64;
+/// The panels cover `(t, t + TAIL_SPAN)`, the last reaching on to infinity.
+const TAIL_SPAN: f64 = 3.0;
+/// The relative rise of the std series past which the tail earns a warning.
+const WARN_SHORTFALL: f64 = 0.01;
+/// A linear response keeps a share `g = 2 (t phi(t) + Q(t))` of its variance beyond t (its std would rise by
+/// `sqrt(1 + g) - 1`), which the samples see as well as they see any of it; the warning waits for a tail that
+/// does this many times that.
 const LINEAR_MARGIN: f64 = 2.0;
 
 /// The tail `|xi| > t` of one Gaussian germ and the variance it carries.
@@ -37,6 +48,11 @@ pub struct Tail {
     pub variance: f64,
     /// The Monte Carlo variance summed the same way.
     pub sampled: f64,
+    /// How much the std series would rise with the tail's variance added to the Monte Carlo variance at each
+    /// grid point: the relative L2 change, the largest over the coordinate series (the accuracy tables' norm).
+    pub shortfall: f64,
+    /// Runs the check made along this germ.
+    pub runs: usize,
     /// Tail nodes whose run failed (diverged or could not be built), with why.
     pub failed: Vec<(f64, String)>,
 }
@@ -58,7 +74,8 @@ impl Tail {
 
     /// Whether the tail is likely missing from the Monte Carlo std.
     pub fn missing(&self) -> bool {
-        !self.failed.is_empty() || self.share() > WARN_SHARE.max(LINEAR_MARGIN * self.linear_share())
+        let linear = (1.0 + self.linear_share()).sqrt() - 1.0;
+        !self.failed.is_empty() || self.shortfall > WARN_SHORTFALL.max(LINEAR_MARGIN * linear)
     }
 
     /// The warning, in the words of the result.
@@ -71,14 +88,15 @@ impl Tail {
             format!("; runs out there failed ({}), so the share is unknown and may be large", at.join("; "))
         };
         format!(
-            "{TAIL_MASS_WARNING} about {:.1} % of the variance (summed over the coordinate series) lies where \
-             {name}'s germ is beyond +/- {:.2} std, which {samples} samples reach only about once; the mc std is \
-             likely low by about {:.1} % (estimated from {} runs along that germ with the others at their \
-             means){failed}. adaptive (which integrates the tails to 8 std) or far more samples resolve it",
-            100.0 * share,
+            "{TAIL_MASS_WARNING} where {name}'s germ is beyond +/- {:.2} std, which {samples} samples reach only about \
+             once, {} runs along that germ (the others at their means) find variance that would raise the std \
+             series by about {:.1} % (relative L2, the largest over the coordinates; {:.2} % of the variance summed \
+             over them): the mc std is likely low by that much{failed}. adaptive (which integrates the tails to 8 \
+             std) or far more samples resolve it",
             self.beyond,
-            100.0 * ((1.0 + share).sqrt() - 1.0),
-            2 * TAIL_NODES,
+            self.runs,
+            100.0 * self.shortfall,
+            100.0 * share,
         )
     }
 }
@@ -87,11 +105,32 @@ impl Tail {
 pub const TAIL_MASS_WARNING: &str = "tail mass:";
 
 /// The n-point Gauss rule for the standard normal density restricted to `(t, inf)`, weights summing to
-/// `Q(t)`: Stieltjes' procedure on a fine composite Gauss-Legendre discretisation of that measure over
-/// `(t, t + 12)` (beyond which it has less than `e^-72` of its mass relative to its start), then Golub-Welsch.
+/// `Q(t)`.
 pub fn upper_tail_rule(t: f64, n: usize) -> Vec<(f64, f64)> {
+    panel_rule(t, f64::INFINITY, n)
+}
+
+/// The upper tail's rule of the check for a run of `samples`: panels of `(t, t + TAIL_SPAN)` (the last one to
+/// infinity), a 4-node Gauss rule on each.
+pub fn tail_rule(t: f64, samples: u64) -> Vec<(f64, f64)> {
+    let panels = (samples / SAMPLES_PER_PANEL).clamp(1, MAX_PANELS) as usize;
+    let h = TAIL_SPAN / panels as f64;
+    (0..panels)
+        .flat_map(|p| {
+            let b = if p + 1 == panels { f64::INFINITY } else { t + (p + 1) as f64 * h };
+            panel_rule(t + p as f64 * h, b, TAIL_NODES)
+        })
+        .collect()
+}
+
+/// The n-point Gauss rule for the standard normal density restricted to `(a, b)` (b may be infinite),
+/// weights summing to its mass there: Stieltjes' procedure on a fine composite Gauss-Legendre discretisation of
+/// that measure (over `(a, a + 12)` for an infinite b, beyond which it has less than `e^-72` of its mass
+/// relative to its start), then Golub-Welsch.
+fn panel_rule(a: f64, b: f64, n: usize) -> Vec<(f64, f64)> {
+    let t = a;
     let panel = gauss(Family::Legendre, 8);
-    let (panels, span) = (48, 12.0);
+    let (panels, span) = if b.is_finite() { (16, b - a) } else { (48, 12.0) };
     let h = span / panels as f64;
     let mut z = Vec::with_capacity(panels * 8);
     let mut w = Vec::with_capacity(panels * 8);
@@ -128,7 +167,7 @@ pub fn upper_tail_rule(t: f64, n: usize) -> Vec<(f64, f64)> {
         }
     }
     let eigen = jacobi.symmetric_eigen();
-    let mass = normal_cdf(-t);
+    let mass = if b.is_finite() { super::special::normal_interval(a, b) } else { normal_cdf(-a) };
     let mut rule: Vec<(f64, f64)> =
         (0..n).map(|i| (t + eigen.eigenvalues[i], eigen.eigenvectors[(0, i)].powi(2) * mass)).collect();
     rule.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -147,7 +186,7 @@ pub fn tails(problem: &Problem, moments: &Moments) -> Vec<Tail> {
     let mean = &moments.mean[..points * n];
     let entries = |j: usize| problem.outputs.iter().map(move |&o| j * n + o);
     let sampled: f64 = (0..points).flat_map(entries).map(|e| moments.m2[e] / (moments.count - 1) as f64).sum();
-    let upper = upper_tail_rule(beyond, TAIL_NODES);
+    let upper = tail_rule(beyond, moments.count);
     let nominal = problem.nominal_germ();
     let mut out = Vec::new();
     for (germ, d) in problem.inputs.iter().enumerate() {
@@ -172,7 +211,7 @@ pub fn tails(problem: &Problem, moments: &Moments) -> Vec<Tail> {
             }
         }
         let Some(first) = models.first() else {
-            out.push(Tail { germ, beyond, variance: 0.0, sampled, failed });
+            out.push(Tail { germ, beyond, variance: 0.0, sampled, shortfall: 0.0, runs: 0, failed });
             continue;
         };
         let runner = Runner::new(problem.schedule, first.linear().stiffness.len(), n);
@@ -184,11 +223,28 @@ pub fn tails(problem: &Problem, moments: &Moments) -> Vec<Tail> {
             }
         }
         // The weighted sums of (y - mean)^2, per grid point and output: the tail's variance.
-        let variance: f64 = (0..points)
-            .flat_map(|j| problem.outputs.iter().map(move |&o| (j, o)))
-            .map(|(j, o)| sums.sums[(j * 4 + 1) * n + o])
-            .sum();
-        out.push(Tail { germ, beyond, variance, sampled, failed });
+        let tail_at = |j: usize, o: usize| sums.sums[(j * 4 + 1) * n + o];
+        let variance: f64 = (0..points).flat_map(|j| problem.outputs.iter().map(move |&o| tail_at(j, o))).sum();
+        let shortfall = problem
+            .outputs
+            .iter()
+            .map(|&o| {
+                let (mut rise, mut norm) = (0.0, 0.0);
+                for j in 0..points {
+                    let var = moments.m2[j * n + o] / (moments.count - 1) as f64;
+                    let d = (var + tail_at(j, o)).sqrt() - var.sqrt();
+                    rise += d * d;
+                    norm += var;
+                }
+                if norm > 0.0 {
+                    (rise / norm).sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0, f64::max);
+        let runs = nodes.len();
+        out.push(Tail { germ, beyond, variance, sampled, shortfall, runs, failed });
     }
     out
 }
@@ -222,5 +278,30 @@ mod tests {
             }
             assert!(rule.iter().all(|&(x, w)| x > t && w > 0.0));
         }
+    }
+
+    #[test]
+    fn a_panel_rule_and_the_composite_tail_integrate_their_moments() {
+        // Int_a^b x^k phi = a^(k-1) phi(a) - b^(k-1) phi(b) + (k - 1) Int_a^b x^(k-2) phi.
+        let (a, b) = (4.4, 4.5);
+        let rule = panel_rule(a, b, TAIL_NODES);
+        let mut exact = vec![super::super::special::normal_interval(a, b), normal_pdf(a) - normal_pdf(b)];
+        for k in 2..8 {
+            let j = a.powi(k as i32 - 1) * normal_pdf(a) - b.powi(k as i32 - 1) * normal_pdf(b);
+            exact.push(j + (k - 1) as f64 * exact[k - 2]);
+        }
+        for (k, e) in exact.iter().enumerate() {
+            let got: f64 = rule.iter().map(|(x, w)| w * x.powi(k as i32)).sum();
+            assert!((got - e).abs() < 1e-10 * e.abs(), "k {k}: {got} vs {e}");
+        }
+        // 100,000 samples: 50 panels of 4 nodes, covering the whole tail's mass and second moment.
+        let t = 4.417;
+        let tail = tail_rule(t, 100_000);
+        assert_eq!(tail.len(), 200);
+        let mass: f64 = tail.iter().map(|p| p.1).sum();
+        let second: f64 = tail.iter().map(|(x, w)| w * x * x).sum();
+        assert!((mass / normal_cdf(-t) - 1.0).abs() < 1e-12, "{mass}");
+        assert!((second / (t * normal_pdf(t) + normal_cdf(-t)) - 1.0).abs() < 1e-10, "{second}");
+        assert!(tail.windows(2).all(|w| w[0].0 < w[1].0) && tail[199].0 > t + 3.0);
     }
 }
