@@ -181,7 +181,11 @@ def main():
         agreement = std_error(ref["solvers"][0], reference)
         print(f"{title}: reference adaptive-1e-7 (own estimate {ref['solvers'][1]['error_estimate']:.1e}, "
               f"{ref['solvers'][1]['runs']} runs); collocation-{nodes} is {agreement:.1e} from it", file=sys.stderr)
-        result = run(args.bin, spec(std, solvers(samples, seeds, not args.quick)), args.threads)
+        # A job holds at most 16 solvers (max_solvers): run them in jobs of 16.
+        entries = solvers(samples, seeds, not args.quick)
+        result = {"solvers": []}
+        for k in range(0, len(entries), 16):
+            result["solvers"] += run(args.bin, spec(std, entries[k:k + 16]), args.threads)["solvers"]
         rows = rows_of(result, reference)
         for entry in result["solvers"]:
             for w in entry.get("warnings", []):
