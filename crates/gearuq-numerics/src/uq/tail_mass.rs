@@ -3,16 +3,18 @@
 //! N samples reach, on each Gaussian germ, about `t = Phi^-1(1 - 1/(2N))` standard deviations: beyond it lies
 //! a probability of 1/N, which a run sees about once, and most runs not at all. A response that is huge there
 //! (a damped resonance tongue a few std out) carries variance the samples almost never show, and the i.i.d.
-//! standard errors, computed from the same samples, do not show it either. The check runs a few deterministic
-//! nodes beyond t along each Gaussian germ's axis (the other germs at their means): a 4-node Gauss rule for
-//! the Gaussian density on each tail `|xi| > t`, which gives that tail's share of the variance, summed over the
-//! grid points and the reported coordinate series, against the Monte Carlo variance. It never changes the
-//! Monte Carlo numbers; it only says when they are likely low.
+//! standard errors, computed from the same samples, do not show it either. The check runs deterministic nodes
+//! beyond t along each Gaussian germ's axis (the other germs at their means), the nodes of Gauss rules for the
+//! Gaussian density on each tail `|xi| > t`. They give the tail's variance at every grid point and coordinate;
+//! added to the Monte Carlo variance, it says how much the std series would rise, in relative L2 over the grid
+//! (the accuracy tables' norm), the largest over the coordinate series. A sum of variance over the grid would
+//! be the wrong test: it is dominated by the early, large-variance transient, while a tongue matters where the
+//! std is small. The check never changes the Monte Carlo numbers; it only says when they are likely low.
 //!
 //! A resonance tongue can be narrow (on the paper's 10 % case it spans about 0.3 std around 4.6 std), so the
 //! tail is cut into panels, each with its own 4-node Gauss rule, more of them the more samples the run had:
-//! about one panel per 2,000 samples (at most 64 per tail, and the last one reaching to infinity), so the
-//! check costs at most about 0.4 % of the run per Gaussian germ.
+//! one panel per 2,000 samples (1 to 64 per tail, the last one reaching to infinity), so the check costs 8 runs
+//! per germ below 4,000 samples and about 0.4 % of the samples above.
 
 use nalgebra::DMatrix;
 
