@@ -119,7 +119,9 @@ fn sobol_integrates_smooth_gaussian_moments_far_below_random_error() {
     // error at N = 4096 is sqrt(Var / N); scrambled Sobol points do far better on both (and on their product).
     let n = 4096;
     // The product, whose heavy tails in two germs at once the points fill less evenly, gains less.
-    let cases: [(&dyn Fn(&[f64]) -> f64, f64, f64, f64); 3] = [
+    // (integrand, exact mean, variance, the gain over random sampling asserted)
+    type Case<'a> = (&'a dyn Fn(&[f64]) -> f64, f64, f64, f64);
+    let cases: [Case; 3] = [
         (&|x| x[0].exp(), 0.5f64.exp(), 1f64.exp().powi(2) - 1f64.exp(), 10.0),
         (&|x| x[1] * x[1], 1.0, 2.0, 10.0),
         (&|x| x[0].exp() * x[1] * x[1], 0.5f64.exp(), 3.0 * 2f64.exp() - 1f64.exp(), 4.0),

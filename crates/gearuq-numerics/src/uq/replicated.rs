@@ -65,7 +65,7 @@ pub fn check_sizes(samples: u64, replicates: u64) -> Result<u64, String> {
     if replicates < 2 {
         return Err(format!("{replicates} replicates: the standard errors need at least 2"));
     }
-    if samples % replicates != 0 {
+    if !samples.is_multiple_of(replicates) {
         return Err(format!("{samples} samples are not a multiple of the {replicates} replicates"));
     }
     let per = samples / replicates;
