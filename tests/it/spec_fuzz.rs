@@ -14,8 +14,21 @@ use serde_json::{json, Map, Value};
 /// The methods, and one the validator does not know.
 const METHODS: &[&str] = &["pc", "mc", "collocation", "adaptive", "stability", "magic"];
 /// Every key of every solver (each method's own, plus the shared `method` and `label`).
-const SOLVER_KEYS: &[&str] =
-    &["order", "samples", "seed", "draws", "nodes", "tolerance", "max_runs", "points", "sigmas", "scheme", "label"];
+const SOLVER_KEYS: &[&str] = &[
+    "order",
+    "samples",
+    "seed",
+    "sampling",
+    "replicates",
+    "draws",
+    "nodes",
+    "tolerance",
+    "max_runs",
+    "points",
+    "sigmas",
+    "scheme",
+    "label",
+];
 /// Every top-level key of a spec.
 const TOP_KEYS: &[&str] = &["name", "preset", "model", "time", "uncertain", "solvers", "outputs"];
 
@@ -23,7 +36,7 @@ const TOP_KEYS: &[&str] = &["name", "preset", "model", "time", "uncertain", "sol
 fn own_keys(method: &str) -> &'static [&'static str] {
     match method {
         "pc" => &["order", "draws", "seed"],
-        "mc" => &["samples", "seed"],
+        "mc" => &["samples", "seed", "sampling", "replicates"],
         "collocation" => &["nodes", "draws", "seed"],
         "adaptive" => &["tolerance", "max_runs", "draws", "seed"],
         "stability" => &["points", "sigmas", "scheme"],
@@ -81,6 +94,10 @@ fn solver_value(key: &'static str) -> BoxedStrategy<Value> {
         "samples" => whole(2..3_000, &[0, 1, 10_000_001]),
         "seed" => any::<u64>().prop_map(|n| json!(n)).boxed(),
         "draws" => whole(100..30_000, &[0, 99, 1_000_000, 1_000_001]),
+        "sampling" => {
+            prop::sample::select(&["random", "lhs", "sobol", "sobol", "halton"][..]).prop_map(|s| json!(s)).boxed()
+        }
+        "replicates" => whole(2..20, &[0, 1, 16, 10_000_001]),
         "nodes" => whole(1..10, &[0, 4096, 4097]),
         "tolerance" => prop_oneof![
             4 => (1e-6f64..0.5).prop_map(|x| json!(x)),
