@@ -351,6 +351,6 @@ impl<'a> PcQuantities<'a> {
     fn values_linear(&self, germs: &[Vec<f64>], wanted: usize, mesh: &Mesh) -> Vec<Vec<f64>> {
         let qois = &self.qois[..wanted];
         let tables: Vec<Vec<f64>> = qois.iter().map(|q| self.coefficients(q, mesh)).collect();
-        super::pc_draws::fixed_mesh_values(&self.basis, qois, &tables, germs)
+        super::pc_draws::fixed_mesh_values(self.basis, qois, &tables, germs)
     }
 }
