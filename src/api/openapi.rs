@@ -77,6 +77,8 @@ fn apply_limits(doc: &mut Value, limits: &Limits) {
 
     property(solver(doc, "pc"), "", "order")["maximum"] = json!(highest_pc_order(limits));
     property(solver(doc, "mc"), "", "samples")["maximum"] = json!(limits.max_samples);
+    // The validator bounds `replicates` by the sample limit too (a replicate holds at least one sample).
+    property(solver(doc, "mc"), "", "replicates")["maximum"] = json!(limits.max_samples);
     let nodes = property(solver(doc, "collocation"), "", "nodes");
     let fixed = nodes["maximum"].as_f64().expect("a fixed maximum") as u64;
     nodes["maximum"] = json!(fixed.min(limits.max_collocation_runs));

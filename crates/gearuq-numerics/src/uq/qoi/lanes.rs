@@ -4,6 +4,8 @@
 //! order, that [`Accumulator::observe`](super::Accumulator::observe) applies to its run, so the values agree
 //! bit for bit (`track::tests`).
 
+use multiversion::multiversion;
+
 use super::{Mesh, Output, Qoi, Quantity, Statistic};
 use crate::dynamics::batch::LANES;
 
@@ -137,44 +139,10 @@ impl LaneGroup {
     }
 
     /// Adds grid point `point` (stiffness level `level`, dynamic component `q`, coordinate-major) to every QoI
-    /// whose window holds it.
+    /// whose window holds it ([`observe_group`]).
     #[inline]
     pub(super) fn observe<const N: usize>(&mut self, qois: &[Qoi], point: usize, level: usize, q: &[Lanes; N]) {
-        if !qois.iter().any(|qoi| (qoi.window.first..=qoi.window.last).contains(&point)) {
-            return;
-        }
-        let derived = self.derived(level, q, self.needs);
-        for (c, qoi) in qois.iter().enumerate() {
-            if point < qoi.window.first || point > qoi.window.last {
-                continue;
-            }
-            self.steps[c] += 1;
-            let stats = &mut self.stats[c];
-            match qoi.quantity {
-                Quantity::Statistic { output, statistic } => {
-                    let indicator: Lanes;
-                    let y: &Lanes = match output {
-                        Output::Coordinate(i) => &q[i],
-                        Output::Dte => &derived.dte,
-                        Output::MeshForce => &derived.force,
-                        Output::Separated => {
-                            indicator = std::array::from_fn(|l| derived.separated(l));
-                            &indicator
-                        }
-                    };
-                    add(stats, statistic, y);
-                }
-                Quantity::DynamicFactor => {
-                    let factor: Lanes = std::array::from_fn(|l| derived.force[l] / self.mesh.static_force[l]);
-                    add(stats, Statistic::Max, &factor);
-                }
-                Quantity::ContactLoss => {
-                    for l in 0..LANES {
-                        stats.lost[l] += if derived.deflection[l] < 0.0 { 1.0 } else { 0.0 };
-                    }
-                }
-            }
-        }
+        observe_group(self, qois, point, level, q);
     }
 
     /// `dte = L^T q` lane by lane, summed in [`Mesh::dte`]'s order with plain multiply-adds, and the deflection
@@ -268,6 +236,48 @@ fn add(stats: &mut LaneStats, statistic: Statistic, y: &Lanes) {
         Statistic::MaxAbs => {
             for (max_abs, y) in stats.max_abs.iter_mut().zip(y) {
                 *max_abs = max_abs.max(y.abs());
+            }
+        }
+    }
+}
+
+/// [`LaneGroup::observe`]: the loops over the lanes, compiled for AVX-512 and AVX2 as well as the baseline (whose
+/// SSE2 vectors hold two lanes of the eight). Plain multiplies, adds, compares and `max`/`min`, so every build
+/// gives the same bits (`qoi::track_tests` pins them to the per-run definition).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn observe_group<const N: usize>(group: &mut LaneGroup, qois: &[Qoi], point: usize, level: usize, q: &[Lanes; N]) {
+    if !qois.iter().any(|qoi| (qoi.window.first..=qoi.window.last).contains(&point)) {
+        return;
+    }
+    let derived = group.derived(level, q, group.needs);
+    for (c, qoi) in qois.iter().enumerate() {
+        if point < qoi.window.first || point > qoi.window.last {
+            continue;
+        }
+        group.steps[c] += 1;
+        let stats = &mut group.stats[c];
+        match qoi.quantity {
+            Quantity::Statistic { output, statistic } => {
+                let indicator: Lanes;
+                let y: &Lanes = match output {
+                    Output::Coordinate(i) => &q[i],
+                    Output::Dte => &derived.dte,
+                    Output::MeshForce => &derived.force,
+                    Output::Separated => {
+                        indicator = std::array::from_fn(|l| derived.separated(l));
+                        &indicator
+                    }
+                };
+                add(stats, statistic, y);
+            }
+            Quantity::DynamicFactor => {
+                let factor: Lanes = std::array::from_fn(|l| derived.force[l] / group.mesh.static_force[l]);
+                add(stats, Statistic::Max, &factor);
+            }
+            Quantity::ContactLoss => {
+                for l in 0..LANES {
+                    stats.lost[l] += if derived.deflection[l] < 0.0 { 1.0 } else { 0.0 };
+                }
             }
         }
     }
