@@ -60,7 +60,12 @@ TAGGED = {
     "SolverSpec": ("method", [T.PcSolver, T.McSolver, T.CollocationSolver, T.AdaptiveSolver, T.StabilitySolver]),
 }
 # String enums, as Literal types.
-ENUMS = {"JobStatus": T.JobStatus, "StabilityScheme": T.StabilityScheme, "SweepSpacing": T.SweepSpacing}
+ENUMS = {
+    "JobStatus": T.JobStatus,
+    "StabilityScheme": T.StabilityScheme,
+    "SweepSpacing": T.SweepSpacing,
+    "SamplingSpec": T.SamplingSpec,
+}
 NAME_OF = {**RESPONSES, **SPECS}
 
 # Schemas inlined in others, named by their place: `[]` is an array's items. JobSpec.uncertain's items are a

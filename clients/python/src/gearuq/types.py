@@ -23,6 +23,9 @@ StabilityScheme = Literal["exact", "newmark"]
 SweepSpacing = Literal["linear", "log"]
 """How a sweep's values are spaced between ``from`` and ``to``."""
 
+SamplingSpec = Literal["random", "lhs", "sobol"]
+"""How a Monte Carlo solver places its samples."""
+
 TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
 """Statuses a job never leaves."""
 
@@ -210,7 +213,7 @@ class McSolver(_McRequired, total=False):
     unless given) independent randomisations, whose spread gives the standard errors."""
 
     seed: int
-    sampling: Literal["random", "lhs", "sobol"]
+    sampling: SamplingSpec
     replicates: int
     label: str
     sensitivity_runs: Optional[int]
