@@ -72,6 +72,16 @@ pub(crate) fn discrete_exact_mean_and_std(s: &Schedule) -> (Vec<f64>, Vec<f64>) 
     (mean, std)
 }
 
+/// The z-scores of a Monte Carlo series' mean and std against exact ones, at every grid point but the first
+/// (where both are exact), by the series' own standard errors.
+pub(crate) fn z_scores(series: &gearuq::uq::Series, mean: &[f64], std: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let (se_m, se_s) = (series.mean_stderr.as_ref().unwrap(), series.std_stderr.as_ref().unwrap());
+    let z = |got: &[f64], want: &[f64], se: &[f64]| -> Vec<f64> {
+        (1..want.len()).map(|j| (got[j] - want[j]) / se[j]).collect()
+    };
+    (z(&series.mean, mean, se_m), z(&series.std, std, se_s))
+}
+
 pub(crate) fn oscillator_problem<'a>(s: &'a Schedule, inputs: &'a [Distribution]) -> Problem<'a> {
     Problem { system: &Oscillator { inputs: 1 }, inputs, schedule: s, outputs: &[0] }
 }
@@ -160,10 +170,7 @@ fn monte_carlo_sits_within_its_standard_errors_of_the_exact_mean() {
     let out =
         solve(&oscillator_problem(&s, &inputs), &Method::MonteCarlo { samples: 4000, seed: 3 }, &Unattended).unwrap();
     let (mean, std) = discrete_exact_mean_and_std(&s);
-    let series = &out.series[0];
-    let (se_m, se_s) = (series.mean_stderr.as_ref().unwrap(), series.std_stderr.as_ref().unwrap());
-    let z_mean: Vec<f64> = (1..s.points()).map(|j| (series.mean[j] - mean[j]) / se_m[j]).collect();
-    let z_std: Vec<f64> = (1..s.points()).map(|j| (series.std[j] - std[j]) / se_s[j]).collect();
+    let (z_mean, z_std) = z_scores(&out.series[0], &mean, &std);
     // Correlated along t, so look at the worst z and the rms z: an honest standard error keeps both moderate.
     for (name, z) in [("mean", &z_mean), ("std", &z_std)] {
         let worst = z.iter().fold(0.0_f64, |m, x| m.max(x.abs()));

@@ -6,7 +6,7 @@ use gearuq::uq::designs::Sampling;
 use gearuq::uq::{solve, Distribution, Method, SolverOutput, Unattended};
 use serde_json::{json, Value};
 
-use crate::numerics::{discrete_exact_mean_and_std, oscillator_problem, oscillator_schedule, OMEGA0, SIGMA};
+use crate::numerics::{discrete_exact_mean_and_std, oscillator_problem, oscillator_schedule, z_scores, OMEGA0, SIGMA};
 
 fn design(sampling: Sampling, samples: u64, seed: u64) -> Method {
     Method::Replicated { sampling, samples, replicates: 16, seed }
@@ -30,9 +30,7 @@ fn designs_sit_within_their_replicate_standard_errors_and_far_below_random_error
         let out = solve(&problem, &design(sampling, n, 3), &Unattended).unwrap();
         assert_eq!((out.samples, out.runs), (Some(n), n));
         let series = &out.series[0];
-        let (se_m, se_s) = (series.mean_stderr.as_ref().unwrap(), series.std_stderr.as_ref().unwrap());
-        let z_mean: Vec<f64> = (1..s.points()).map(|j| (series.mean[j] - mean[j]) / se_m[j]).collect();
-        let z_std: Vec<f64> = (1..s.points()).map(|j| (series.std[j] - std[j]) / se_s[j]).collect();
+        let (z_mean, z_std) = z_scores(series, &mean, &std);
         // 16 replicates: z is Student's t with 15 degrees of freedom, correlated along t.
         for (name, z) in [("mean", &z_mean), ("std", &z_std)] {
             let worst = z.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
@@ -40,7 +38,7 @@ fn designs_sit_within_their_replicate_standard_errors_and_far_below_random_error
         }
         // The design's mean error (and its standard error) are far below random sampling's at the same N.
         let error = rms((1..s.points()).map(|j| series.mean[j] - mean[j]));
-        let own_se = rms(se_m[1..].iter().copied());
+        let own_se = rms(series.mean_stderr.as_ref().unwrap()[1..].iter().copied());
         assert!(
             error < random_se / 5.0 && own_se < random_se / 5.0,
             "{sampling:?}: {error:.2e} {own_se:.2e} vs {random_se:.2e}"
