@@ -9,7 +9,7 @@
 use std::time::Duration;
 
 use futures::stream::BoxStream;
-use sqlx::postgres::{PgListener, PgPool, PgPoolOptions, PgQueryResult, PgRow};
+use sqlx::postgres::{PgConnectOptions, PgListener, PgPool, PgPoolOptions, PgQueryResult, PgRow};
 use sqlx::{Postgres, Row};
 use uuid::Uuid;
 
@@ -44,6 +44,12 @@ const SUBMIT: SubmitSql = SubmitSql {
     free_key: "UPDATE jobs SET idem_key = NULL, idem_hash = NULL, idem_expires_at = NULL WHERE id = $1",
 };
 
+/// How long a session may sit inside a transaction waiting for its client before the server ends it. Every
+/// transaction here runs its statements back to back, so a session that idles this long belongs to a process
+/// that stalled mid-transaction (stopped, swapped out, partitioned). Its row locks would otherwise block every
+/// other process's reclaim of that process's own expired lease for as long as it stays stalled.
+const IDLE_IN_TRANSACTION_TIMEOUT: &str = "5s";
+
 /// The block `($1, $2, $3)` held at attempt `$4`; the statements bind their own values from `$5`.
 const BATCH_HELD: &str = "job_id = $1 AND solver = $2 AND block = $3 AND attempts = $4 AND status = 'running'";
 /// The block's job still runs and wants its blocks.
@@ -56,6 +62,12 @@ const DROP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE job
 const SWEEP_BATCH_MOMENTS: &str = "UPDATE mc_batches SET moments = NULL WHERE moments IS NOT NULL
      AND job_id IN (SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled'))";
 
+/// How the store connects to the database at `url`: as the URL says, and with the session settings above.
+pub fn connect_options(url: &str) -> Result<PgConnectOptions, StoreError> {
+    let options: PgConnectOptions = url.parse()?;
+    Ok(options.options([("idle_in_transaction_session_timeout", IDLE_IN_TRANSACTION_TIMEOUT)]))
+}
+
 /// A job store on one PostgreSQL database.
 #[derive(Clone)]
 pub struct PostgresStore {
@@ -66,8 +78,11 @@ impl PostgresStore {
     /// Connects to and migrates the database at `url` (`postgres://...`). Migrations take PostgreSQL's
     /// advisory lock, so processes starting together apply them once.
     pub async fn open(url: &str) -> Result<PostgresStore, StoreError> {
-        let pool =
-            PgPoolOptions::new().max_connections(8).acquire_timeout(Duration::from_secs(60)).connect(url).await?;
+        let pool = PgPoolOptions::new()
+            .max_connections(8)
+            .acquire_timeout(Duration::from_secs(60))
+            .connect_with(connect_options(url)?)
+            .await?;
         sqlx::migrate!("./migrations/postgres").run(&pool).await?;
         Ok(PostgresStore { pool })
     }

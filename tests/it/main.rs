@@ -26,6 +26,7 @@ mod service_sweep;
 mod spec_fuzz;
 mod store_contract;
 mod store_sqlite_locks;
+mod store_stalled_transaction;
 mod toolchain;
 mod truth;
 mod umbridge;

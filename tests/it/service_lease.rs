@@ -28,9 +28,17 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
     let r = client.post(format!("{base_a}/v1/jobs")).json(&spec).send().await.unwrap();
     assert_eq!(r.status(), 202);
     let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while job(&client, &base_a, &id).await["status"] != "running" {
-        assert!(Instant::now() < deadline, "the job never started");
+    // Stop A once a block is done: by then it has planned the blocks, so it is not frozen inside the planning
+    // transaction. Frozen there, it would hold SQLite's write lock (which no other process can take from it) and
+    // B could not even start; PostgreSQL ends such a session itself (`store_stalled_transaction::`).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let j = job(&client, &base_a, &id).await;
+        assert!(j["status"] == "queued" || j["status"] == "running", "A must still be running when it is stopped: {j}");
+        if j["status"] == "running" && j["progress"].as_f64().unwrap() > 0.0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the job never made progress: {j}");
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     signal(a.id(), "-STOP");
