@@ -29,6 +29,7 @@ const EXAMPLES: &[(&str, &str)] = &[
     ("paper-sigma05", include_str!("../../examples/paper-sigma05.json")),
     ("paper-sigma10", include_str!("../../examples/paper-sigma10.json")),
     ("two-parameters", include_str!("../../examples/two-parameters.json")),
+    ("sampling", include_str!("../../examples/sampling.json")),
     ("speed-sweep", include_str!("../../examples/speed-sweep.json")),
     ("backlash-sweep", include_str!("../../examples/backlash-sweep.json")),
 ];

@@ -297,6 +297,7 @@ test('dte and mesh_force are in the picker, with units and the contact-loss mark
   assert.equal(v.separation.minusStd, minusStd);
   assert.equal(v.separation.mean, mean);
   assert.match(v.separation.note, /mean − std of the mesh force below 0.*Ask for output separated/);
+  assert.match(await page.locator('[data-testid=mean-title]').textContent(), /teeth separate below 0/);
   // Contact loss: each warning is in the banner with its probability, and the contact_loss quantity agrees.
   for (const s of qoi.doc.solvers) {
     const w = (s.warnings ?? []).find((x) => x.startsWith('contact loss:'));
@@ -329,7 +330,8 @@ test('a backlash job with separated shades the mesh-force plot where the teeth a
     assert.ok(p.every((x) => x >= 0 && x <= 1), `${s.label}: a probability`);
     light += runCount(p.length, (i) => p[i] > 1e-3);
     strong += runCount(p.length, (i) => p[i] > 0.5);
-    // The backlash mesh's force is never negative: the mean − std marks of the linear mesh would show nothing.
+    // No back-side contact here, so the backlash mesh's force stays at or above 0: the linear mesh's marks
+    // (mean − std below 0) would show nothing.
     assert.ok(Math.min(...s.series.mesh_force.mean) >= 0, `${s.label}: mesh force below 0`);
   }
   assert.ok(light > 0, 'the teeth part at this operating point');
@@ -357,6 +359,11 @@ test('a backlash job without separated says that asking for it shows where conta
   assert.equal(v.separation.light + v.separation.strong, 0);
   assert.match(v.separation.note, /Backlash mesh: .*ask for output separated/);
   assert.equal(await page.locator('[data-testid=separation-note]').isVisible(), true);
+  // The plot's title and the series' tab say what the backlash mesh force means, not the linear mesh's reading.
+  const title = await page.locator('[data-testid=mean-title]').textContent();
+  assert.match(title, /0 while the teeth are apart, below 0 on back-side contact/);
+  assert.doesNotMatch(title, /teeth separate below 0/);
+  assert.match(await page.locator('[data-coord=mesh_force]').getAttribute('title'), /back-side contact/);
 });
 
 test('a stability-only job draws its multiplier map, not an error', async () => {

@@ -125,7 +125,8 @@ async fn gear_quantities_keep_their_defining_relations() {
         "name": "gear",
         "input": [[1.0]],
         "config": {
-            "outputs": ["mesh_force", "dte", "x1", "rms(x1)", "max_abs(x1)", "dynamic_factor", "max(mesh_force)"],
+            "outputs": ["mesh_force", "dte", "x1", "rms(x1)", "max_abs(x1)", "dynamic_factor", "max(mesh_force)",
+                        "separated", "contact_loss"],
             "time": {"mesh_periods": mesh_periods, "steps_per_period": spp},
         },
     });
@@ -153,6 +154,15 @@ async fn gear_quantities_keep_their_defining_relations() {
     let peak = force[8 * spp..=mesh_periods * spp].iter().fold(f64::NEG_INFINITY, |m, &f| m.max(f));
     assert_eq!(out[6][0], peak, "max(mesh_force) is the window's largest mesh force");
     assert!((out[5][0] - peak / static_force).abs() < 1e-4 * out[5][0], "dynamic_factor {}", out[5][0]);
+    // `separated` marks the points where the linear mesh's force (k L^T Q, k > 0) is negative, and
+    // contact_loss is its share of the window's points.
+    let separated = &out[7];
+    assert_eq!(separated.len(), force.len());
+    for (j, (&s, &f)) in separated.iter().zip(force).enumerate() {
+        assert_eq!(s, if f < 0.0 { 1.0 } else { 0.0 }, "separated at point {j}, mesh force {f}");
+    }
+    let share = separated[8 * spp..=mesh_periods * spp].iter().sum::<f64>() / window.len() as f64;
+    assert_eq!(out[8][0], share, "contact_loss is the share of separated points in the window");
     server.stop().await;
 }
 
@@ -214,6 +224,12 @@ async fn bad_input_gets_umbridges_error_naming_the_field() {
             gear(json!(null), json!({"outputs": ["x9"]})).to_string().into(),
             "InvalidInput",
             "config.outputs[0]: unknown output \"x9\"",
+        ),
+        (
+            "OutputSizes",
+            gear(json!(null), json!({"outputs": ["rms(separated)"]})).to_string().into(),
+            "InvalidInput",
+            "config.outputs[0]: unknown output \"rms(separated)\"",
         ),
         (
             "OutputSizes",

@@ -245,7 +245,7 @@ export class ResultView {
       ...this.outputs.map((c) => {
         const b = el(
           'button',
-          { type: 'button', role: 'tab', class: c === this.coord ? 'on' : '', 'aria-selected': c === this.coord ? 'true' : 'false', title: describe(c), 'data-coord': c },
+          { type: 'button', role: 'tab', class: c === this.coord ? 'on' : '', 'aria-selected': c === this.coord ? 'true' : 'false', title: describe(c, this.job.spec?.model?.mesh_contact === 'backlash'), 'data-coord': c },
           c,
         );
         b.addEventListener('click', () => void this.selectCoord(c));

@@ -11,7 +11,8 @@ import { describe, displayUnit, el, fmtNum, isTotal, withAlpha } from './units';
 /**
  * Where teeth separate. From the `separated` series when the job has it: P(apart) above SOME_APART (light),
  * above MOST_APART (strong). Without it, for the linear mesh: the mesh force's mean − std below zero (light),
- * its mean below zero (strong); the backlash mesh's force never goes below zero, so it shows nothing there.
+ * its mean below zero (strong). The backlash mesh's force is 0 while the teeth are apart (and below zero only on
+ * back-side contact), so it cannot show where they are apart: without `separated` nothing is shaded.
  */
 const SEPARATION_STD = 'rgba(213, 94, 0, 0.10)';
 const SEPARATION_MEAN = 'rgba(179, 38, 30, 0.22)';
@@ -19,6 +20,7 @@ export const SOME_APART = 1e-3;
 export const MOST_APART = 0.5;
 const PROBABILITY = 'separated';
 const ZERO_LINE: Rule = { at: 0, stroke: '#b3261e', label: 'mesh force 0: teeth separate below', dash: [6, 4] };
+const BACKLASH_ZERO_LINE: Rule = { ...ZERO_LINE, label: 'mesh force 0: teeth apart (below: back-side contact)' };
 
 /** A zoomed window is drawn from the full series when it holds at most this many points. */
 const FULL_WINDOW_POINTS = 6000;
@@ -51,7 +53,7 @@ const meanIdx = (n: number, k: number) => 1 + 2 * n + k;
 export class SeriesPlots {
   readonly legend = el('div', { class: 'legend', 'data-testid': 'legend' });
   readonly zoomNote = el('span', { class: 'zoom-note', 'data-testid': 'zoom-note' });
-  readonly meanTitle = el('h3', { class: 'plot-title' });
+  readonly meanTitle = el('h3', { class: 'plot-title', 'data-testid': 'mean-title' });
   readonly stdTitle = el('h3', { class: 'plot-title' });
   readonly meanEl = el('div', { class: 'plot', 'data-testid': 'plot-mean' });
   readonly stdEl = el('div', { class: 'plot', 'data-testid': 'plot-std' });
@@ -139,7 +141,7 @@ export class SeriesPlots {
     this.meanTitle.replaceChildren(
       el('span', { class: 'coord' }, coord),
       ` mean ± std `,
-      el('span', { class: 'sub' }, `— ${describe(coord)}, ${kind}`),
+      el('span', { class: 'sub' }, `— ${describe(coord, this.contact.backlash)}, ${kind}`),
     );
     const withSe = this.solvers.filter((s) => s.series[coord].std_stderr).map((s) => s.label);
     this.stdTitle.replaceChildren(
@@ -204,7 +206,7 @@ export class SeriesPlots {
               hooks: {
                 ...common().hooks,
                 drawClear: [(u: uPlot) => shadeX(u, [...this.separation.light, ...this.separation.strong])],
-                draw: [(u: uPlot) => (this.zeroDrawn = ruleY(u, ZERO_LINE))],
+                draw: [(u: uPlot) => (this.zeroDrawn = ruleY(u, this.contact.backlash ? BACKLASH_ZERO_LINE : ZERO_LINE))],
               },
             }
           : {}),
@@ -360,7 +362,7 @@ export class SeriesPlots {
       default:
         this.shadeNote.replaceChildren(
           this.contact.backlash
-            ? 'Backlash mesh: the mesh force is 0 while the teeth are apart, never negative, so this plot cannot show where contact was lost; ask for output separated to see it shaded here.'
+            ? 'Backlash mesh: the mesh force is 0 while the teeth are apart (and below 0 only on back-side contact), so this plot cannot show where contact was lost; ask for output separated to see it shaded here.'
             : '',
         );
     }

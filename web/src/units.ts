@@ -18,7 +18,12 @@ const DESCRIPTION: Record<string, string> = {
   separated: 'whether the teeth are apart (mesh deflection below 0): its mean is the probability',
 };
 
-export const describe = (coord: string) => DESCRIPTION[coord] ?? coord;
+/** The backlash mesh's force is k h(δ): 0 while the teeth are apart, negative only on back-side contact. */
+const BACKLASH_FORCE = 'mesh force k h(δ), static part included (0 while the teeth are apart, below 0 on back-side contact)';
+
+/** What a series is; `backlash` when the job's mesh is the backlash one, whose mesh force reads differently. */
+export const describe = (coord: string, backlash = false) =>
+  backlash && coord === 'mesh_force' ? BACKLASH_FORCE : (DESCRIPTION[coord] ?? coord);
 
 /** Whether a series is a dynamic component (the coordinates, dte) or a whole value (mesh_force). */
 export const isTotal = (coord: string) => coord === 'mesh_force';

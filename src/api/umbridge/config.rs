@@ -23,14 +23,16 @@ const DEFAULT_OUTPUTS: &[&str] = &["rms(dte)"];
 /// The label of the one solver of an evaluation's job.
 const SOLVER_LABEL: &str = "umbridge";
 /// The gear quantities that are series, by name.
-const GEAR_SERIES: &[(&str, qoi::Output)] = &[("dte", qoi::Output::Dte), ("mesh_force", qoi::Output::MeshForce)];
+const GEAR_SERIES: &[(&str, qoi::Output)] =
+    &[("dte", qoi::Output::Dte), ("mesh_force", qoi::Output::MeshForce), ("separated", qoi::Output::Separated)];
 
 /// One requested output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
     /// A coordinate of Q, by its index: a series over the whole grid, from the job's run.
     Coordinate(usize),
-    /// A gear quantity (`dte`, `mesh_force`): a series over the whole grid, along the run's trajectory.
+    /// A gear quantity (`dte`, `mesh_force`, `separated`): a series over the whole grid, along the run's
+    /// trajectory.
     GearSeries(qoi::Output),
     /// A quantity of interest over the default window (the last 20 % of the mesh periods): one number.
     Qoi(qoi::Quantity),
@@ -54,6 +56,10 @@ impl Output {
         if let Some((statistic, rest)) = name.split_once('(') {
             let statistic = qoi::Statistic::from_name(statistic)?;
             let output = series(rest.strip_suffix(')')?)?;
+            // As in a job's quantities: an indicator's share of the window is contact_loss, not a statistic.
+            if output.is_indicator() {
+                return None;
+            }
             return Some(Output::Qoi(qoi::Quantity::Statistic { output, statistic }));
         }
         match series(name)? {
@@ -264,8 +270,9 @@ fn outputs(v: Option<&Value>) -> Result<Vec<Output>, UmbridgeError> {
         let name = item.as_str().ok_or_else(|| invalid(format!("{path} must be a string, not {}", kind(item))))?;
         let output = Output::from_name(name).ok_or_else(|| {
             invalid(format!(
-                "{path}: unknown output {name:?}; expected a coordinate ({}), dte, mesh_force, dynamic_factor, \
-                 contact_loss, or rms, peak_to_peak, max, min or max_abs of a series, as in rms(dte)",
+                "{path}: unknown output {name:?}; expected a coordinate ({}), dte, mesh_force, separated, \
+                 dynamic_factor, contact_loss, or rms, peak_to_peak, max, min or max_abs of a coordinate, dte \
+                 or mesh_force, as in rms(dte)",
                 COORDINATES.join(", ")
             ))
         })?;

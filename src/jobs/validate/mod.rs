@@ -326,22 +326,18 @@ mod tests {
 
     #[test]
     fn every_example_is_accepted() {
-        for name in [
-            "paper-sigma02",
-            "paper-sigma05",
-            "paper-sigma10",
-            "quick",
-            "two-parameters",
-            "adaptive-sigma10",
-            "stability-undamped",
-            "sensitivity",
-            "backlash",
-            "speed-sweep",
-            "backlash-sweep",
-        ] {
-            let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
+        // Every spec in examples/, read from the directory so that a new one cannot be left out.
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples");
+        let mut names: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "json"))
+            .collect();
+        names.sort();
+        assert!(names.len() >= 12, "examples/ holds {} specs", names.len());
+        for path in names {
             let body = std::fs::read(&path).unwrap();
-            let spec = parse_spec(&body, &Limits::default()).unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            let spec = parse_spec(&body, &Limits::default()).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
             assert!(!spec.solvers.is_empty());
         }
     }
