@@ -3,7 +3,9 @@
 # suites a second time on PostgreSQL when GEARUQ_TEST_POSTGRES_URL is set, the OpenAPI fuzzer against a live
 # service (scripts/fuzz-openapi.sh, which installs schemathesis from PyPI if missing), the Python client's tests
 # against the built service (in clients/python/.venv, made and filled from PyPI if missing), and the dashboard's
-# end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing).
+# end-to-end test in headless Chromium (which installs Debian's chromium and its npm packages if missing), and
+# the numerics' batch-kernel tests compiled for aarch64 and run under QEMU (scripts/aarch64.sh, which installs
+# Debian's rustc-web, its aarch64 standard library, the cross linker and qemu-user-static if missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # The suites that stop, kill and time real server processes run on their own, one test at a time: in the
@@ -28,3 +30,4 @@ bash scripts/fuzz-openapi.sh
 echo "== the Python client against the service"
 GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash clients/python/test.sh
 GEARUQ_BIN="$(pwd)/target/debug/gearuq" bash tests/e2e/run.sh
+bash scripts/aarch64.sh

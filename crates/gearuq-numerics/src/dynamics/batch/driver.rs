@@ -321,9 +321,26 @@ fn tile_eight(
                 (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums, trace) },
                 // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
                 (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums, trace) },
-                (Kernel::PortableFma | Kernel::Portable, _) | (_, Ops::Contact(..)) => unreachable!("a vector kernel"),
+                (Kernel::Neon | Kernel::PortableFma | Kernel::Portable, _) | (_, Ops::Contact(..)) => {
+                    unreachable!("an x86-64 vector kernel")
+                }
             }
             return;
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        use super::{lanes::Ops, neon};
+        // The backlash groups run the portable contact kernel here (there is no NEON one yet).
+        if kernel == Kernel::Neon && kernel.supported() {
+            let Group { ops, state, .. } = &mut *g;
+            match ops {
+                // SAFETY: `neon::dense` needs nothing but NEON, which every aarch64 target has (`supported`).
+                Ops::Dense(d) => return unsafe { neon::dense(d, state, tile, lane_sums, trace) },
+                // SAFETY: `neon::split` needs nothing but NEON, which every aarch64 target has.
+                Ops::Split(s) => return unsafe { neon::split(s, state, tile, lane_sums, trace) },
+                Ops::Contact(..) => {}
+            }
         }
     }
     portable_tile::<8>(g, tile, lane_sums, trace, kernel)

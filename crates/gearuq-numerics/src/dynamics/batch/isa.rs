@@ -10,12 +10,14 @@ use std::sync::atomic::{AtomicU8, Ordering};
 /// An instruction set for the batch kernel (the values of `GEARUQ_SIMD`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Isa {
-    /// The best this CPU can run: AVX-512, else AVX2 with FMA, else the portable kernel.
+    /// The best this CPU can run: AVX-512, else AVX2 with FMA (x86-64); NEON (aarch64); else the portable kernel.
     Auto,
     /// AVX-512F, eight systems per 512-bit vector (x86-64).
     Avx512,
     /// AVX2 with FMA, four systems per 256-bit vector, a group of eight as two halves (x86-64).
     Avx2,
+    /// NEON, two systems per 128-bit vector, a group of eight as four quarters (aarch64, where it is baseline).
+    Neon,
     /// The portable loops, compiled with the FMA instruction where the CPU has it.
     Portable,
 }
@@ -33,10 +35,10 @@ pub enum IsaError {
 
 impl Isa {
     /// The accepted names, for messages.
-    pub const CHOICES: &'static str = "auto, avx512, avx2, portable";
+    pub const CHOICES: &'static str = "auto, avx512, avx2, neon, portable";
 
     /// Every choice, best first after `Auto`.
-    pub const ALL: [Isa; 4] = [Isa::Auto, Isa::Avx512, Isa::Avx2, Isa::Portable];
+    pub const ALL: [Isa; 5] = [Isa::Auto, Isa::Avx512, Isa::Avx2, Isa::Neon, Isa::Portable];
 
     /// Parses a value of `GEARUQ_SIMD` (case and surrounding space ignored; empty means `auto`).
     pub fn from_env_value(value: &str) -> Result<Isa, IsaError> {
@@ -54,6 +56,7 @@ impl Isa {
             Isa::Auto => "auto",
             Isa::Avx512 => "avx512",
             Isa::Avx2 => "avx2",
+            Isa::Neon => "neon",
             Isa::Portable => "portable",
         }
     }
@@ -63,6 +66,7 @@ impl Isa {
         match self {
             Isa::Avx512 => "needs AVX-512F",
             Isa::Avx2 => "needs AVX2 and FMA",
+            Isa::Neon => "needs an aarch64 CPU",
             Isa::Auto | Isa::Portable => "needs nothing",
         }
     }
@@ -72,13 +76,14 @@ impl Isa {
         match self {
             Isa::Avx512 => avx512_detected(),
             Isa::Avx2 => avx2_detected(),
+            Isa::Neon => neon_detected(),
             Isa::Auto | Isa::Portable => true,
         }
     }
 
     /// The best instruction set this CPU can run (never `Auto`).
     pub fn best() -> Isa {
-        [Isa::Avx512, Isa::Avx2].into_iter().find(|isa| isa.supported()).unwrap_or(Isa::Portable)
+        [Isa::Avx512, Isa::Avx2, Isa::Neon].into_iter().find(|isa| isa.supported()).unwrap_or(Isa::Portable)
     }
 
     /// The instruction set that runs for this choice: `Auto` becomes [`Isa::best`]; an instruction set this
@@ -163,6 +168,11 @@ pub(super) fn avx2_detected() -> bool {
     }
 }
 
+/// Whether the NEON kernels can run: on every aarch64 CPU (NEON is in its baseline), on nothing else.
+pub(super) fn neon_detected() -> bool {
+    cfg!(target_arch = "aarch64")
+}
+
 /// Whether the portable kernel can be run in its FMA build (x86-64 CPUs with FMA; on targets whose baseline
 /// has FMA, such as aarch64, the plain build already has the instruction inline).
 pub(super) fn fma_detected() -> bool {
@@ -183,6 +193,8 @@ pub(super) enum Kernel {
     Avx512,
     /// `avx2`.
     Avx2,
+    /// `neon`.
+    Neon,
     /// `portable`, compiled with the FMA target feature (x86-64).
     PortableFma,
     /// `portable` as compiled for the target's baseline.
@@ -195,18 +207,20 @@ impl Kernel {
         match isa.resolve().ok()? {
             Isa::Avx512 => Some(Kernel::Avx512),
             Isa::Avx2 => Some(Kernel::Avx2),
+            Isa::Neon => Some(Kernel::Neon),
             _ if fma_detected() => Some(Kernel::PortableFma),
             _ => Some(Kernel::Portable),
         }
     }
 
     /// Whether this CPU can run it.
-    // Only the x86-64 dispatch (and the tests) ask: elsewhere there is one kernel.
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    // Only the vector dispatch (and the tests) ask.
+    #[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
     pub(super) fn supported(self) -> bool {
         match self {
             Kernel::Avx512 => avx512_detected(),
             Kernel::Avx2 => avx2_detected(),
+            Kernel::Neon => neon_detected(),
             Kernel::PortableFma => fma_detected(),
             Kernel::Portable => true,
         }

@@ -20,8 +20,9 @@
 //! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector, or two 256-bit ones; the hot
 //! loops are compiled for AVX-512 and for AVX2 with FMA, and the one that runs is chosen at run time (the
 //! best this CPU has, or the one [`set_isa`] forces), so the binary runs on any x86-64. Every kernel gives
-//! the same bits. There is no NEON kernel: aarch64 runs the portable loops, which have the FMA instruction
-//! inline there (it is in aarch64's baseline).
+//! the same bits. On aarch64 the linear kernels are also compiled for NEON (two lanes per vector), the
+//! backlash groups run the portable loops there, which have the FMA instruction inline (it is in aarch64's
+//! baseline).
 //!
 //! What lives where:
 //! - `split.rs`: finding the split form from the matrices (the 2x2 blocks and the rank-one term, the block
@@ -30,7 +31,8 @@
 //! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the dispatch of
 //!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
-//! - `avx512.rs`, `avx2.rs` and `portable.rs`: the kernels, one tile of one group, giving the same bits;
+//! - `avx512.rs`, `avx2.rs`, `neon.rs` and `portable.rs`: the kernels, one tile of one group, giving the same
+//!   bits;
 //! - `contact.rs` (portable), `avx512_contact.rs` and `avx2_contact.rs`: the same for a backlash mesh, each
 //!   lane finding its contact state step by step;
 //! - this file: [`Stepper`], a system's operators in both forms; `tests.rs` and `contact_tests.rs`: the tests of
@@ -50,6 +52,8 @@ mod contact_tests;
 mod driver;
 mod isa;
 mod lanes;
+#[cfg(target_arch = "aarch64")]
+mod neon;
 mod portable;
 mod split;
 #[cfg(test)]

@@ -114,6 +114,11 @@ fn avx2_and_portable_paths_give_the_same_bits() {
 }
 
 #[test]
+fn neon_and_portable_paths_give_the_same_bits() {
+    assert_same_bits_as_portable(Kernel::Neon, "NEON (it is not aarch64)");
+}
+
+#[test]
 fn the_portable_fma_build_and_the_baseline_build_give_the_same_bits() {
     assert_same_bits_as_portable(Kernel::PortableFma, "FMA (or is not x86-64: the FMA build is x86-64's)");
 }
@@ -142,7 +147,7 @@ fn monte_carlo_gives_the_same_bits_under_every_instruction_set() {
         series.map(|x| x.to_bits()).collect::<Vec<_>>()
     };
     let portable = bits(Isa::Portable);
-    for isa in [Isa::Avx512, Isa::Avx2] {
+    for isa in [Isa::Avx512, Isa::Avx2, Isa::Neon] {
         if isa.supported() {
             assert_eq!(bits(isa), portable, "{isa}");
         } else {
@@ -161,11 +166,13 @@ fn gearuq_simd_values_parse_and_resolve() {
     assert_eq!(Isa::from_env_value(""), Ok(Isa::Auto));
     let unknown = Isa::from_env_value("sse2").unwrap_err();
     assert_eq!(unknown, IsaError::Unknown("sse2".into()));
-    assert!(unknown.to_string().contains("auto, avx512, avx2, portable"), "{unknown}");
+    assert!(unknown.to_string().contains("auto, avx512, avx2, neon, portable"), "{unknown}");
+    assert_eq!(Isa::from_env_value("neon"), Ok(Isa::Neon));
     assert_eq!(Isa::Auto.resolve(), Ok(Isa::best()));
     assert_eq!(Isa::Portable.resolve(), Ok(Isa::Portable));
     assert_ne!(Isa::best(), Isa::Auto);
-    for isa in [Isa::Avx512, Isa::Avx2] {
+    assert_eq!(Isa::Neon.supported(), cfg!(target_arch = "aarch64"));
+    for isa in [Isa::Avx512, Isa::Avx2, Isa::Neon] {
         assert_eq!(isa.resolve().is_ok(), isa.supported());
     }
     assert!(IsaError::Unsupported(Isa::Avx512).to_string().contains("AVX-512F"));

@@ -102,7 +102,7 @@ fn adaptive_gives_the_same_bits_under_every_instruction_set_and_thread_count() {
         };
         let portable = run(Isa::Portable, 2);
         assert_eq!(run(Isa::Portable, 1), portable, "{contact:?}: one thread");
-        for isa in [Isa::Avx512, Isa::Avx2] {
+        for isa in [Isa::Avx512, Isa::Avx2, Isa::Neon] {
             if isa.supported() {
                 assert_eq!(run(isa, 2), portable, "{contact:?}: {isa}");
             } else {
