@@ -177,6 +177,26 @@ fn run_batch<const N: usize>(
     let contact = steppers[0].contact.is_some();
     assert!(steppers.iter().all(|s| s.contact.is_some() == contact), "a batch mixes linear and backlash meshes");
     let split = split || contact;
+    if !split {
+        // A split stepper builds its dense operators only now; one that fails (a singular level the split
+        // form did not see) is left out: its lane runs another system's operators with weight 0.
+        let failed: Vec<Option<DynamicsError>> = steppers.iter().map(|s| s.dense().err()).collect();
+        if let Some(stand_in) = failed.iter().position(Option::is_none) {
+            if failed.iter().any(Option::is_some) {
+                let kept: Vec<Stepper<N>> = failed
+                    .iter()
+                    .zip(steppers)
+                    .map(|(f, s)| if f.is_some() { &steppers[stand_in] } else { s }.clone())
+                    .collect();
+                let kept_weights: Vec<f64> =
+                    failed.iter().zip(weights).map(|(f, &w)| if f.is_some() { 0.0 } else { w }).collect();
+                let outcomes = run_batch(&kept, &kept_weights, plan, reference, sums, kernel, form, observer);
+                return outcomes.into_iter().zip(failed).map(|(o, f)| f.map_or(o, Err)).collect();
+            }
+        } else {
+            return failed.into_iter().flatten().map(Err).collect();
+        }
+    }
     let (reference, _) = reference.as_chunks::<N>();
     let (rows, _) = sums.as_chunks_mut::<N>();
     let mut groups: Vec<Group<N>> =

@@ -2,7 +2,7 @@
 //! cache-line aligned ([`Aligned`]), and a [`Group`] built from the systems' [`Stepper`]s.
 
 use super::split::Fused;
-use super::Stepper;
+use super::{DenseOps, Stepper};
 
 /// Systems integrated side by side: lane l of every array belongs to system l of the group.
 pub const LANES: usize = 8;
@@ -98,12 +98,19 @@ pub(super) struct Group<const N: usize> {
     pub(super) used: usize,
 }
 
+/// A stepper's dense operators, which the batch built for every stepper before it chose the dense form.
+fn dense_of<const N: usize>(s: &Stepper<N>) -> &DenseOps<N> {
+    s.dense().expect("a dense batch has every stepper's dense operators")
+}
+
 impl<const N: usize> Group<N> {
     /// The group of `steppers` (at most [`LANES`]) with their `weights`, in the split form if `split` (then
     /// every stepper has one; with `contact`, every stepper has a backlash mesh too) and the dense form otherwise.
     pub(super) fn new(steppers: &[Stepper<N>], weights: &[f64], split: bool, contact: bool) -> Self {
         let lane = |l: usize| if l < steppers.len() { l } else { 0 };
-        let matrices = |pick: &dyn Fn(&Stepper<N>) -> &Vec<[[f64; N]; N]>| -> Vec<Aligned<[[Lanes; N]; N]>> {
+        let matrices = |pick: &dyn Fn(&DenseOps<N>) -> &Vec<[[f64; N]; N]>| -> Vec<Aligned<[[Lanes; N]; N]>> {
+            // The batch built every stepper's dense operators before it chose the dense form.
+            let pick = |s| pick(dense_of(s));
             (0..pick(&steppers[0]).len())
                 .map(|m| {
                     let mut out = [[[0.0; LANES]; N]; N];
@@ -173,7 +180,9 @@ impl<const N: usize> Group<N> {
             Ops::Dense(Dense {
                 transition: matrices(&|s| &s.transition),
                 velocity_gain: matrices(&|s| &s.velocity_gain),
-                forcing: (0..steppers[0].forcing.len()).map(|m| vectors(&|s| s.forcing[m])).collect(),
+                forcing: {
+                    (0..dense_of(&steppers[0]).forcing.len()).map(|m| vectors(&|s| dense_of(s).forcing[m])).collect()
+                },
             })
         };
         let mut weight = [0.0; LANES];

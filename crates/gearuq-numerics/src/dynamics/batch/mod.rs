@@ -52,6 +52,7 @@ mod isa;
 mod lanes;
 mod portable;
 mod split;
+mod split_check;
 #[cfg(test)]
 pub(crate) mod tests;
 
@@ -59,7 +60,9 @@ pub use driver::{accumulate_batch, accumulate_batch_observed, Observed, Observer
 pub use isa::{active_isa, set_isa, Isa, IsaError};
 pub use lanes::LANES;
 
-use super::{BacklashSystem, DynamicsError, Integrator, LinearSystem, Schedule};
+use std::sync::OnceLock;
+
+use super::{BacklashSystem, DynamicsError, Integrator, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
 use split::Fused;
 
 /// What a backlash stepper needs besides its operators to find each step's contact state.
@@ -75,15 +78,49 @@ pub(super) struct ContactMesh<const N: usize> {
     levels: usize,
 }
 
-/// Step operators of one N-DOF system, column-major fixed-size arrays.
+/// The dense step operators of one N-DOF system, column-major fixed-size arrays (those of [`Integrator`]).
+#[derive(Clone)]
+pub(super) struct DenseOps<const N: usize> {
+    /// `transition[pair][k]`: column k of P for the level pair.
+    pub(super) transition: Vec<[[f64; N]; N]>,
+    /// `velocity_gain[level][k]`: column k of R for the destination level.
+    pub(super) velocity_gain: Vec<[[f64; N]; N]>,
+    /// `forcing[pair]`.
+    pub(super) forcing: Vec<[f64; N]>,
+}
+
+impl<const N: usize> DenseOps<N> {
+    /// The reference integrator's operators for `system` with steps of `dt`.
+    fn build(system: &LinearSystem, dt: f64) -> Result<Self, DynamicsError> {
+        // The operators depend on the step, not on the schedule's length or pattern.
+        let integrator = Integrator::new(system, &Schedule::constant(dt, 0))?;
+        let parts = integrator.parts();
+        let columns = |m: &nalgebra::DMatrix<f64>| {
+            let mut out = [[0.0; N]; N];
+            for (k, col) in out.iter_mut().enumerate() {
+                for (i, x) in col.iter_mut().enumerate() {
+                    *x = m[(i, k)];
+                }
+            }
+            out
+        };
+        Ok(DenseOps {
+            transition: parts.transition.iter().map(columns).collect(),
+            velocity_gain: parts.velocity_gain.iter().map(columns).collect(),
+            forcing: parts.forcing.iter().map(|f| std::array::from_fn(|i| f[i])).collect(),
+        })
+    }
+}
+
+/// Step operators of one N-DOF system: the split form when it has one, the dense form otherwise.
 #[derive(Clone)]
 pub struct Stepper<const N: usize> {
-    /// `transition[pair][k]`: column k of P for the level pair.
-    transition: Vec<[[f64; N]; N]>,
-    /// `velocity_gain[level][k]`: column k of R for the destination level.
-    velocity_gain: Vec<[[f64; N]; N]>,
-    /// `forcing[pair]`.
-    forcing: Vec<[f64; N]>,
+    /// The dense operators: built with the stepper when it has no split form; otherwise built from `deferred`
+    /// only if a batch runs in the dense form (one that holds a system without a split, or a test), since
+    /// building them costs more than the rest of the setup together.
+    dense: OnceLock<Result<DenseOps<N>, DynamicsError>>,
+    /// The linear system and step a split stepper's dense operators would be built from.
+    deferred: Option<Box<(LinearSystem, f64)>>,
     /// The split form of the step, when the system has one (with a backlash mesh: of its levels `3 l + s`).
     split: Option<Fused<N>>,
     /// The backlash mesh, for a stepper built by [`Stepper::with_backlash`].
@@ -95,65 +132,75 @@ pub struct Stepper<const N: usize> {
 }
 
 impl<const N: usize> Stepper<N> {
-    /// Builds the step operators (the same ones the reference integrator uses).
+    /// Builds the step operators: the split form if the system has one that passes its check, else the
+    /// reference integrator's dense operators.
     pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
-        let mut stepper = Stepper::<N>::dense(system, schedule)?;
-        stepper.split = split::find(system, schedule.dt, &stepper.transition, &stepper.velocity_gain, &stepper.forcing);
-        Ok(stepper)
+        let stepper = Stepper::<N>::checked(system, schedule)?;
+        let candidate = split::candidate(system, schedule.dt);
+        stepper.linear(system, schedule.dt, candidate)
     }
 
-    /// The dense operators alone (no split form yet: [`Stepper::new`] and [`Stepper::with_backlash`] each look
-    /// for their own, so a backlash stepper does not find and check the linear one first).
-    fn dense(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
+    /// This stepper with `candidate` as its split form if it passes the check ([`split::verified`]), with the
+    /// dense operators otherwise.
+    fn linear(mut self, system: &LinearSystem, dt: f64, candidate: Option<Fused<N>>) -> Result<Self, DynamicsError> {
+        match candidate.and_then(|c| split::verified(c, system, dt)) {
+            Some(split) => {
+                self.split = Some(split);
+                self.deferred = Some(Box::new((system.clone(), dt)));
+            }
+            None => self.dense = OnceLock::from(Ok(DenseOps::build(system, dt)?)),
+        }
+        Ok(self)
+    }
+
+    /// The stepper's parts that do not depend on the form, after the checks the reference integrator makes
+    /// (the sizes, and that the schedule's levels exist); no operators yet.
+    fn checked(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         if system.dof() != N {
             return Err(DynamicsError::Shape(format!("a {N}-DOF stepper for a {}-DOF system", system.dof())));
         }
-        let integrator = Integrator::new(system, schedule)?;
-        let parts = integrator.parts();
-        let columns = |m: &nalgebra::DMatrix<f64>| {
-            let mut out = [[0.0; N]; N];
-            for (k, col) in out.iter_mut().enumerate() {
-                for (i, x) in col.iter_mut().enumerate() {
-                    *x = m[(i, k)];
-                }
-            }
-            out
-        };
-        let vector = |v: &nalgebra::DVector<f64>| {
-            let mut out = [0.0; N];
-            out.copy_from_slice(v.as_slice());
-            out
-        };
-        let transition: Vec<[[f64; N]; N]> = parts.transition.iter().map(columns).collect();
-        let velocity_gain: Vec<[[f64; N]; N]> = parts.velocity_gain.iter().map(columns).collect();
-        let forcing: Vec<[f64; N]> = parts.forcing.iter().map(vector).collect();
+        system.check()?;
+        let levels = system.stiffness.len();
+        if schedule.levels() > levels {
+            return Err(DynamicsError::Shape(format!(
+                "the schedule uses {} levels, the system has {levels}",
+                schedule.levels()
+            )));
+        }
         Ok(Stepper {
-            transition,
-            velocity_gain,
-            forcing,
+            dense: OnceLock::new(),
+            deferred: None,
             split: None,
             contact: None,
-            initial_displacement: vector(parts.initial_displacement),
-            initial_velocity: vector(parts.initial_velocity),
-            half_a2: parts.half_a2,
-            bound: parts.bound,
+            initial_displacement: std::array::from_fn(|i| system.initial_displacement[i]),
+            initial_velocity: std::array::from_fn(|i| system.initial_velocity[i]),
+            // As the reference integrator computes them, so that both forms give its bits where they did.
+            half_a2: 0.5 * NewmarkConstants::new(schedule.dt).a2,
+            bound: DIVERGENCE_FACTOR * system.scale(schedule.steps as f64 * schedule.dt),
         })
+    }
+
+    /// The dense operators, built now if they were deferred; the error of building them if that failed.
+    pub(super) fn dense(&self) -> Result<&DenseOps<N>, DynamicsError> {
+        let built = self.dense.get_or_init(|| match &self.deferred {
+            Some(source) => DenseOps::build(&source.0, source.1),
+            None => Err(DynamicsError::Shape("a stepper without its dense operators or their system".into())),
+        });
+        built.as_ref().map_err(Clone::clone)
     }
 
     /// The stepper of a system with a backlash mesh: the split form over the levels `3 l + s` (stiffness level
     /// l, contact state s), each lane finding its state step by step as [`super::backlash`] does. Fails with
-    /// [`DynamicsError::Shape`] for a system without a split form (run it with the reference integrator).
+    /// [`DynamicsError::Shape`] for a system without a split form (run it with the reference integrator), or
+    /// with the error of the dense operators if the linear system has none.
     pub fn with_backlash(system: &BacklashSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         system.check()?;
-        let mut stepper = Stepper::<N>::dense(&system.linear, schedule)?;
-        let split = split::find_with_contact(
-            system,
-            schedule.dt,
-            &stepper.transition,
-            &stepper.velocity_gain,
-            &stepper.forcing,
-        )
-        .ok_or_else(|| DynamicsError::Shape("the batch kernel runs a backlash mesh only in the split form".into()))?;
+        let mut stepper = Stepper::<N>::checked(&system.linear, schedule)?;
+        let Some(split) = split::find_with_contact(system, schedule.dt) else {
+            // The dense operators only to report why, as before (a singular level), when they cannot be built.
+            DenseOps::<N>::build(&system.linear, schedule.dt)?;
+            return Err(DynamicsError::Shape("the batch kernel runs a backlash mesh only in the split form".into()));
+        };
         stepper.split = Some(split);
         stepper.contact = Some(ContactMesh {
             line: std::array::from_fn(|i| system.line[i]),

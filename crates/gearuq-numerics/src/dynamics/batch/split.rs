@@ -1,19 +1,30 @@
 //! The split form of one system's step (see the [module doc](super)): finding it from the matrices (the 2x2
 //! blocks, the rank-one mesh term, the block solve and the Sherman-Morrison correction), folding it into the
-//! coefficients the kernels run ([`Fused`]), and checking it against the dense operators before it is used.
+//! coefficients the kernels run ([`Fused`]); `split_check.rs` checks it before it is used.
 
+use nalgebra::DMatrix;
+
+use super::split_check::Equations;
 use crate::dynamics::{BacklashSystem, Contact, LinearSystem, NewmarkConstants};
 
-/// The split form of `system`'s step of `dt`, folded, if the system has one and it reproduces the dense
-/// operators (`P`, `R` column-major, `f`; see [`Fused::agrees_with`]); `None` means the dense form.
-pub(super) fn find<const N: usize>(
-    system: &LinearSystem,
-    dt: f64,
-    transition: &[[[f64; N]; N]],
-    velocity_gain: &[[[f64; N]; N]],
-    forcing: &[[f64; N]],
-) -> Option<Fused<N>> {
-    Split::new(system, dt).and_then(|s| s.fuse()).filter(|s| s.agrees_with(transition, velocity_gain, forcing))
+/// The split form of `system`'s step of `dt`, folded, if the system has one, not yet checked: [`verified`]
+/// checks it. Call it on a checked system only ([`LinearSystem::check`]).
+pub(super) fn candidate<const N: usize>(system: &LinearSystem, dt: f64) -> Option<Fused<N>> {
+    Split::new(system, dt)?.fuse()
+}
+
+/// `candidate` if it solves `system`'s effective-stiffness equations (see [`super::split_check`]); `None` means
+/// the dense form.
+pub(super) fn verified<const N: usize>(candidate: Fused<N>, system: &LinearSystem, dt: f64) -> Option<Fused<N>> {
+    let stiffness: Vec<&DMatrix<f64>> = system.stiffness.iter().collect();
+    let loads: Vec<[f64; N]> = (0..stiffness.len())
+        .map(|l| {
+            let g = system.dynamic_load(l);
+            std::array::from_fn(|i| g[i])
+        })
+        .collect();
+    let equations = Equations::new(&system.mass, &system.damping, dt, &stiffness, &loads);
+    Some(candidate).filter(|s| s.solves(&equations))
 }
 
 /// The split step of one system (see the [module doc](super)). Coordinates pair up as `(2m, 2m + 1)`: row i of a
@@ -150,35 +161,35 @@ impl<const N: usize> Split<N> {
 }
 
 /// The folded split form of `system`'s backlash step of `dt` (levels `3 l + s`, see [`Split::with_contact`]),
-/// if its linear system has a split form that reproduces the dense operators (as [`find`] checks it).
-pub(super) fn find_with_contact<const N: usize>(
-    system: &BacklashSystem,
-    dt: f64,
-    transition: &[[[f64; N]; N]],
-    velocity_gain: &[[[f64; N]; N]],
-    forcing: &[[f64; N]],
-) -> Option<Fused<N>> {
+/// if its linear system has a split form and the result solves each contact state's own effective-stiffness
+/// equations (see [`super::split_check`]). Call it on a checked system only ([`BacklashSystem::check`]).
+pub(super) fn find_with_contact<const N: usize>(system: &BacklashSystem, dt: f64) -> Option<Fused<N>> {
     let split = Split::new(&system.linear, dt)?;
     // Without a switching rank-one term the split has no mesh direction to take away when the teeth part.
     if split.line.iter().all(|&x| x == 0.0) {
         return None;
     }
-    split.fuse().filter(|s| s.agrees_with(transition, velocity_gain, forcing))?;
-    split.with_contact(system).fuse()
+    let contact = split.with_contact(system);
+    let stiffness: Vec<&DMatrix<f64>> = (0..system.linear.stiffness.len())
+        .flat_map(|l| {
+            Contact::ALL.map(|s| match s {
+                Contact::Drive | Contact::Back => &system.linear.stiffness[l],
+                Contact::Apart => &system.structural,
+            })
+        })
+        .collect();
+    let equations = Equations::new(&system.linear.mass, &system.linear.damping, dt, &stiffness, &contact.loads);
+    contact.fuse().filter(|s| s.solves(&equations))
 }
 
 /// How far a matrix may be from the split form, relative to its largest entry: a few roundings of the
 /// arithmetic that built it. Dropping a remainder this small perturbs the step at round-off.
 const SPLIT_TOLERANCE: f64 = 1e-13;
 
-/// How closely the split step must reproduce the dense operators (relative to their largest entry) for the
-/// split to be used: far looser than its round-off (1e-15), far tighter than any mistake.
-const SPLIT_CHECK: f64 = 1e-10;
-
 impl<const N: usize> Split<N> {
     /// The split form of `system`'s step of `dt`, if its matrices have it (see the [module doc](super)).
     fn new(system: &LinearSystem, dt: f64) -> Option<Self> {
-        use nalgebra::{DMatrix, DVector};
+        use nalgebra::DVector;
         if !N.is_multiple_of(2) || system.dof() != N {
             return None;
         }
@@ -272,7 +283,7 @@ impl<const N: usize> Split<N> {
 impl<const N: usize> Fused<N> {
     /// The increment `u' - u` of one step from level `from` to level `to` (for the check; plain arithmetic,
     /// which is exact enough for it and, unlike `mul_add` without a hardware FMA in the build, cheap).
-    fn step(&self, from: usize, to: usize, u: &[f64; N], v: &[f64; N], load: bool) -> [f64; N] {
+    pub(super) fn step(&self, from: usize, to: usize, u: &[f64; N], v: &[f64; N], load: bool) -> [f64; N] {
         let pair = from * self.correction.len() + to;
         let dot = |a: &[f64; N], x: &[f64; N]| (0..N).map(|i| a[i] * x[i]).sum::<f64>();
         let s = dot(&self.line, u);
@@ -288,17 +299,25 @@ impl<const N: usize> Fused<N> {
         })
     }
 
-    /// Whether this split reproduces the dense operators (`P`, `R` column by column and `f`) to [`SPLIT_CHECK`].
-    fn agrees_with(&self, transition: &[[[f64; N]; N]], velocity_gain: &[[[f64; N]; N]], forcing: &[[f64; N]]) -> bool {
+    /// Whether this split reproduces the dense operators (`P`, `R` column by column and `f`) to `tolerance` of
+    /// their largest entries (the test of the check that replaced this comparison).
+    #[cfg(test)]
+    pub(super) fn agrees_with(
+        &self,
+        transition: &[[[f64; N]; N]],
+        velocity_gain: &[[[f64; N]; N]],
+        forcing: &[[f64; N]],
+        tolerance: f64,
+    ) -> bool {
         let levels = self.correction.len();
         let amax = |x: &[f64]| x.iter().fold(0.0_f64, |m, y| m.max(y.abs()));
-        let close = |a: &[f64; N], b: &[f64; N], tolerance: f64| (0..N).all(|i| (a[i] - b[i]).abs() <= tolerance);
+        let close = |a: &[f64; N], b: &[f64; N], within: f64| (0..N).all(|i| (a[i] - b[i]).abs() <= within);
         let zero = [0.0; N];
         (0..levels * levels).all(|pair| {
             let (from, to) = (pair / levels, pair % levels);
             let (p, r) = (&transition[pair], &velocity_gain[to]);
-            let (p_tol, r_tol) = (SPLIT_CHECK * amax(p.as_flattened()), SPLIT_CHECK * amax(r.as_flattened()));
-            close(&self.step(from, to, &zero, &zero, true), &forcing[pair], SPLIT_CHECK * amax(&forcing[pair]))
+            let (p_tol, r_tol) = (tolerance * amax(p.as_flattened()), tolerance * amax(r.as_flattened()));
+            close(&self.step(from, to, &zero, &zero, true), &forcing[pair], tolerance * amax(&forcing[pair]))
                 && (0..N).all(|k| {
                     let e: [f64; N] = std::array::from_fn(|i| if i == k { 1.0 } else { 0.0 });
                     let column = self.step(from, to, &e, &zero, false);

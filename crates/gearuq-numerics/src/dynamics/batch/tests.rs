@@ -171,3 +171,56 @@ fn gearuq_simd_values_parse_and_resolve() {
     assert!(IsaError::Unsupported(Isa::Avx512).to_string().contains("AVX-512F"));
     assert_ne!(active_isa(), Isa::Auto);
 }
+
+#[test]
+fn the_split_step_equals_the_dense_step_on_the_gear() {
+    // The check that replaced the comparison with the dense operators passes the gear's split, and that split
+    // is still the dense step to 1e-10 of each operator's largest entry (the dense ones built on demand).
+    for radius in [0.8, 1.0, 1.07, 1.3] {
+        let (system, sched) = gear(radius);
+        let stepper = Stepper::<8>::new(&system, &sched).unwrap();
+        let split = stepper.split.as_ref().expect("the gear has the split form");
+        let dense = stepper.dense().unwrap();
+        assert!(split.agrees_with(&dense.transition, &dense.velocity_gain, &dense.forcing, 1e-10), "radius {radius}");
+    }
+}
+
+#[test]
+fn a_split_that_does_not_solve_the_system_falls_back_to_the_dense_form() {
+    let (system, sched) = gear(1.07);
+    let candidate = super::split::candidate::<8>(&system, sched.dt).expect("the gear has the split form");
+    assert!(super::split::verified(candidate.clone(), &system, sched.dt).is_some());
+    // One coefficient of each kind off by 1e-7 of the largest of its kind (for the blocks' partner entries, of
+    // the largest block entry): each is caught.
+    fn largest(x: &[f64]) -> f64 {
+        x.iter().fold(0.0_f64, |m, y| m.max(y.abs()))
+    }
+    fn nudge(x: &mut [f64], i: usize) {
+        x[i] += 1e-7 * largest(x);
+    }
+    let perturbations: [fn(&mut super::split::Fused<8>); 7] = [
+        |f| nudge(&mut f.position_diag, 2),
+        |f| f.position_pair[5] += 1e-7 * largest(&f.position_diag).max(largest(&f.position_pair)),
+        |f| f.velocity_pair[3] += 1e-7 * largest(&f.velocity_diag).max(largest(&f.velocity_pair)),
+        |f| nudge(&mut f.mesh[1], 6),
+        |f| nudge(&mut f.correction[1], 4),
+        |f| nudge(&mut f.shift[2], 0),
+        |f| nudge(&mut f.position_dot[3], 7),
+    ];
+    for (k, perturb) in perturbations.iter().enumerate() {
+        let mut wrong = candidate.clone();
+        perturb(&mut wrong);
+        assert!(super::split::verified(wrong.clone(), &system, sched.dt).is_none(), "perturbation {k} passed");
+        // Given that split, the stepper keeps the dense form, which is the reference integrator's step.
+        let stepper = Stepper::<8>::checked(&system, &sched).unwrap().linear(&system, sched.dt, Some(wrong)).unwrap();
+        assert!(stepper.split.is_none() && stepper.deferred.is_none(), "perturbation {k}");
+        if k == 0 {
+            let plan = StepPlan::new(&sched, 2);
+            let zero = vec![0.0; sched.points() * 8];
+            let mut sums = vec![0.0; sched.points() * 32];
+            let out = accumulate_batch_with(&[stepper], &[1.0], &plan, &zero, &mut sums, Kernel::Portable, Form::Best);
+            assert!(out.iter().all(Result::is_ok));
+            assert_tracks(&sums, &crate::dynamics::integrate(&system, &sched).unwrap());
+        }
+    }
+}
