@@ -14,8 +14,11 @@
 //! `c_l' = mu_l' S^-1 L / (1 + mu_l' L^T S^-1 L)`); the kernels run it folded ([`Fused`](split::Fused)).
 //! About 8 N fused multiply-adds instead of 2 N^2, a third of the operator data, and more accurate than
 //! `P u`: the large `a0 M u` never forms, so rounding is relative to the increment, not to u.
-//! [`Stepper::new`] finds the split from the matrices alone (checking it reproduces them to round-off, and
-//! the dense operators to 1e-10) and falls back to the dense form for any system without it.
+//! [`Stepper::new`] finds the split from the matrices alone (checking that its blocks and rank-one term
+//! reproduce them to round-off, and that its step solves the effective-stiffness equations `Khat_l' du = y`
+//! to 1e-10 of their terms, row by row, for probe states) and falls back to the dense form for any system
+//! without it. A split stepper builds the dense operators (N x N solves for every level pair, more than the
+//! rest of its setup) only if a batch runs in the dense form.
 //!
 //! For the gear (N = 8) a coordinate of eight systems is one 512-bit vector, or two 256-bit ones; the hot
 //! loops are compiled for AVX-512 and for AVX2 with FMA, and the one that runs is chosen at run time (the
@@ -25,7 +28,8 @@
 //!
 //! What lives where:
 //! - `split.rs`: finding the split form from the matrices (the 2x2 blocks and the rank-one term, the block
-//!   solve, the Sherman-Morrison correction), folding it, and checking it against the dense operators;
+//!   solve, the Sherman-Morrison correction) and folding it; `split_check.rs`: checking the result by its
+//!   residual in the effective-stiffness equations it solves;
 //! - `lanes.rs`: the lane layout, eight systems side by side in cache-line-aligned structure-of-arrays form;
 //! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the dispatch of
 //!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
