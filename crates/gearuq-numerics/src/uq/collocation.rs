@@ -3,6 +3,8 @@
 //! The error estimate is the distance to the rule with one node fewer per germ (also run): for a converging
 //! rule it bounds the error of the coarser one, so it overstates the error of the finer one rather than hides it.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use rayon::prelude::*;
 
 use super::qoi::{
@@ -52,13 +54,39 @@ pub fn rule_statistics_with(
     control: &dyn Control,
     progress: (f64, f64),
 ) -> Result<RuleOutput, SolveError> {
+    rule_statistics_about(problem, request, rule, control, progress, &Nominal::new(problem)?)
+}
+
+/// The nominal system and trajectory, which a rule's power sums are taken about: made once for both rules of
+/// a solve (the trajectory is a whole run of the reference step loop).
+struct Nominal {
+    system: crate::dynamics::LinearSystem,
+    /// Every coordinate, point-major.
+    reference: Vec<f64>,
+}
+
+impl Nominal {
+    fn new(problem: &Problem) -> Result<Self, SolveError> {
+        let system = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
+        Ok(Nominal { system, reference: nominal_reference(problem) })
+    }
+}
+
+/// [`rule_statistics_with`] about the `nominal` trajectory.
+fn rule_statistics_about(
+    problem: &Problem,
+    request: &Request,
+    rule: &TensorRule,
+    control: &dyn Control,
+    progress: (f64, f64),
+    nominal: &Nominal,
+) -> Result<RuleOutput, SolveError> {
     let n = problem.system.dof();
     let points = problem.schedule.points();
-    let nominal = system_at(problem, &problem.values_at(&problem.nominal_germ()))?;
-    let request = checked_request(problem, request, &nominal)?;
-    let runner = Runner::new(problem.schedule, nominal.stiffness.len(), n);
-    let reference = nominal_reference(problem);
-    let derived_reference = nominal_derived(problem, &request.outputs, &reference);
+    let request = checked_request(problem, request, &nominal.system)?;
+    let runner = Runner::new(problem.schedule, nominal.system.stiffness.len(), n);
+    let reference = &nominal.reference;
+    let derived_reference = nominal_derived(problem, &request.outputs, reference);
     let qois = request.tracked_qois();
     let tracking = Tracking { outputs: &request.outputs, reference: &derived_reference, qois: &qois };
     let nd = request.outputs.len();
@@ -90,7 +118,7 @@ pub fn rule_statistics_with(
                     kept.iter().zip(&systems).map(|((_, v), sys)| problem.system.mesh(v, sys.linear())).collect();
                 Tracker::new(tracking, problem.schedule, meshes, &weights)
             });
-            let outcomes = runner.accumulate_batch_tracked(&systems, &weights, &reference, &mut sums, tracker.as_mut());
+            let outcomes = runner.accumulate_batch_tracked(&systems, &weights, reference, &mut sums, tracker.as_mut());
             let node_values: Vec<(usize, Vec<f64>)> = match &tracker {
                 Some(t) => kept.iter().enumerate().map(|(run, (q, _))| (*q, t.qoi_values(run).collect())).collect(),
                 None => Vec::new(),
@@ -107,7 +135,7 @@ pub fn rule_statistics_with(
             let finished = done.fetch_add(e - s, std::sync::atomic::Ordering::Relaxed) + (e - s);
             control.report(progress.0 + progress.1 * finished as f64 / rule.len() as f64);
             let derived = tracker.map(|t| Moments::from_power_sums(&t.sums, &derived_reference));
-            Ok((Moments::from_power_sums(&sums, &reference), derived, node_values, failures))
+            Ok((Moments::from_power_sums(&sums, reference), derived, node_values, failures))
         })
         .collect();
     let mut total = Moments::empty(points * n);
@@ -157,6 +185,37 @@ pub fn rule_statistics_with(
     Ok(RuleOutput { series, derived, node_values, warnings })
 }
 
+/// The progress of the two rules run at once: each part's fraction (as f64 bits), reported as their weighted sum.
+struct Joint<'a> {
+    control: &'a dyn Control,
+    done: [AtomicU64; 2],
+    shares: [f64; 2],
+}
+
+impl Joint<'_> {
+    fn part(&self, part: usize) -> JointPart<'_> {
+        JointPart { joint: self, part }
+    }
+}
+
+/// One rule's view of a [`Joint`] progress.
+struct JointPart<'a> {
+    joint: &'a Joint<'a>,
+    part: usize,
+}
+
+impl Control for JointPart<'_> {
+    fn report(&self, fraction: f64) {
+        let j = self.joint;
+        j.done[self.part].store(fraction.to_bits(), Ordering::Relaxed);
+        let done = |p: usize| f64::from_bits(j.done[p].load(Ordering::Relaxed));
+        j.control.report(j.shares[0] * done(0) + j.shares[1] * done(1));
+    }
+    fn cancelled(&self) -> bool {
+        self.joint.control.cancelled()
+    }
+}
+
 /// Solves the problem by collocation with `nodes` Gauss nodes per germ.
 pub fn solve(problem: &Problem, nodes: usize, control: &dyn Control) -> Result<SolverOutput, SolveError> {
     solve_with(problem, &Request::default(), nodes, control)
@@ -180,18 +239,30 @@ pub fn solve_with(
     // only), it is not run.
     let estimate = nodes > 1 && !(problem.outputs.is_empty() && request.outputs.is_empty());
     let fine_share = if estimate { 0.6 } else { 1.0 };
-    let fine = rule_statistics_with(problem, request, &rule, control, (0.0, fine_share))?;
+    let nominal = Nominal::new(problem)?;
+    let coarse_rule = estimate.then(|| TensorRule::gauss(&families, &vec![nodes - 1; d]));
+    // Both rules at once: each one's serial part (merging its blocks, the statistics) overlaps the other's runs.
+    // A rule's blocks and their merge order do not depend on it, so neither do the results.
+    let progress =
+        Joint { control, done: [AtomicU64::new(0), AtomicU64::new(0)], shares: [fine_share, 1.0 - fine_share] };
+    let (fine, coarse) = rayon::join(
+        || rule_statistics_about(problem, request, &rule, &progress.part(0), (0.0, 1.0), &nominal),
+        || {
+            let r = coarse_rule.as_ref()?;
+            Some(rule_statistics_about(problem, &Request::default(), r, &progress.part(1), (0.0, 1.0), &nominal))
+        },
+    );
+    let fine = fine?;
     let (series, mut warnings) = (fine.series, fine.warnings);
     let mut runs = rule.len() as u64;
-    let error_estimate = if estimate {
-        let coarse_rule = TensorRule::gauss(&families, &vec![nodes - 1; d]);
-        runs += coarse_rule.len() as u64;
-        let (coarse, coarse_warnings) =
-            rule_statistics(problem, &coarse_rule, control, (fine_share, 1.0 - fine_share))?;
-        warnings.extend(coarse_warnings.into_iter().map(|w| format!("(error-estimate rule) {w}")));
-        Some(super::relative_l2(&coarse, &series))
-    } else {
-        None
+    let error_estimate = match (&coarse_rule, coarse) {
+        (Some(coarse_rule), Some(coarse)) => {
+            let coarse = coarse?;
+            runs += coarse_rule.len() as u64;
+            warnings.extend(coarse.warnings.into_iter().map(|w| format!("(error-estimate rule) {w}")));
+            Some(super::relative_l2(&coarse.series, &series))
+        }
+        _ => None,
     };
     let mut out = SolverOutput {
         series,

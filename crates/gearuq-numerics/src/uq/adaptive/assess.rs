@@ -1,6 +1,7 @@
 //! Assessing the partition: the statistics of the global sums, the pointwise error bounds and their relative L2
 //! estimate, and each leaf's share of it (its indicator).
 
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::evaluate::Leaf;
@@ -104,9 +105,10 @@ pub(super) struct Assessment {
 pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
     let entries = ctx.entries;
     let outputs = ctx.columns;
-    let unresolved: Vec<(f64, f64)> = (0..ctx.bounds.len()).map(|g| global.unresolved(g)).collect();
-    let mut e1: Vec<f64> = (0..entries).map(|e| unresolved[ctx.group(e % outputs)].0).collect();
-    let mut e2: Vec<f64> = (0..entries).map(|e| unresolved[ctx.group(e % outputs)].1).collect();
+    // What the unresolved mass adds to E1 and E2, per column.
+    let unresolved: Vec<(f64, f64)> = (0..outputs).map(|o| global.unresolved(ctx.group(o))).collect();
+    let mut e1: Vec<f64> = unresolved.iter().map(|u| u.0).cycle().take(entries).collect();
+    let mut e2: Vec<f64> = unresolved.iter().map(|u| u.1).cycle().take(entries).collect();
     const CHUNK: usize = 8192;
     e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
         let offset = c * CHUNK;
@@ -127,25 +129,27 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let mut mean2 = vec![0.0; outputs];
     let mut std2 = vec![0.0; outputs];
     let mut std_weight = vec![0.0; entries];
-    for e in 0..entries {
-        let o = e % outputs;
-        let (u1, u2) = unresolved[ctx.group(o)];
-        let m = global.s1[e];
-        mean[e] = ctx.reference[e] + m;
-        let var = (global.s2[e] - m * m).max(0.0);
-        std[e] = var.sqrt();
-        let dvar = e2[e] + 2.0 * m.abs() * e1[e] + e1[e] * e1[e];
-        let dstd = if std[e] > 0.0 { dvar.sqrt().min(dvar / std[e]) } else { dvar.sqrt() };
-        // A leaf's share of the std bound, linearised: |d std| ~ (|dE2| + 2 |m| |dE1|) / std.
-        std_weight[e] = if std[e] > 0.0 { 1.0 / std[e] } else { 0.0 };
-        let fvar = u2 + 2.0 * m.abs() * u1 + u1 * u1;
-        let fstd = if std[e] > 0.0 { fvar.sqrt().min(fvar / std[e]) } else { fvar.sqrt() };
-        fmean2[o] += u1 * u1;
-        fstd2[o] += fstd * fstd;
-        dmean2[o] += e1[e] * e1[e];
-        dstd2[o] += dstd * dstd;
-        mean2[o] += mean[e] * mean[e];
-        std2[o] += var;
+    // Point after point, the outputs inside (so every output's sums take the points in order).
+    for e in (0..entries).step_by(outputs.max(1)) {
+        for (o, &(u1, u2)) in unresolved.iter().enumerate() {
+            let e = e + o;
+            let m = global.s1[e];
+            mean[e] = ctx.reference[e] + m;
+            let var = (global.s2[e] - m * m).max(0.0);
+            std[e] = var.sqrt();
+            let dvar = e2[e] + 2.0 * m.abs() * e1[e] + e1[e] * e1[e];
+            let dstd = if std[e] > 0.0 { dvar.sqrt().min(dvar / std[e]) } else { dvar.sqrt() };
+            // A leaf's share of the std bound, linearised: |d std| ~ (|dE2| + 2 |m| |dE1|) / std.
+            std_weight[e] = if std[e] > 0.0 { 1.0 / std[e] } else { 0.0 };
+            let fvar = u2 + 2.0 * m.abs() * u1 + u1 * u1;
+            let fstd = if std[e] > 0.0 { fvar.sqrt().min(fvar / std[e]) } else { fvar.sqrt() };
+            fmean2[o] += u1 * u1;
+            fstd2[o] += fstd * fstd;
+            dmean2[o] += e1[e] * e1[e];
+            dstd2[o] += dstd * dstd;
+            mean2[o] += mean[e] * mean[e];
+            std2[o] += var;
+        }
     }
     let rel = |d: f64, n: f64| {
         if n > 0.0 {
@@ -186,13 +190,8 @@ fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64
     let outputs = ctx.columns;
     let mut m = vec![0.0; outputs];
     let mut s = vec![0.0; outputs];
-    for e in 0..ctx.entries {
-        let o = e % outputs;
-        let d1 = leaf.probability * leaf.d1[e] as f64;
-        let d2 = leaf.probability * leaf.d2[e] as f64;
-        m[o] += d1 * d1;
-        let ds = (d2 + 2.0 * global.s1[e].abs() * d1) * a.std_weight[e];
-        s[o] += ds * ds;
+    if outputs > 0 {
+        leaf_norms(leaf.probability, (&leaf.d1, &leaf.d2), &global.s1, &a.std_weight, (&mut m, &mut s));
     }
     (0..outputs)
         .filter(|&o| ctx.governs(o))
@@ -202,4 +201,24 @@ fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64
             rm.max(rs)
         })
         .fold(0.0, f64::max)
+}
+
+/// The squared norms, per output, of a leaf's (probability `p`) mean part `p d1` and linearised std part `(p d2
+/// + 2 |s1| p d1) w`, point after point (the entries are point-major, `m.len()` outputs a point). Every
+/// output's sum takes the points in order, so the sums are those of a loop over the entries; the loop runs
+/// across the outputs, compiled for AVX-512 and AVX2 as well (plain multiplies and adds: the same bits).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn leaf_norms(p: f64, (d1, d2): (&[f32], &[f32]), s1: &[f64], weight: &[f64], (m, s): (&mut [f64], &mut [f64])) {
+    let outputs = m.len();
+    let s = &mut s[..outputs];
+    let points = d1.chunks_exact(outputs).zip(d2.chunks_exact(outputs));
+    for ((d1, d2), (s1, w)) in points.zip(s1.chunks_exact(outputs).zip(weight.chunks_exact(outputs))) {
+        for o in 0..outputs {
+            let d1 = p * d1[o] as f64;
+            let d2 = p * d2[o] as f64;
+            m[o] += d1 * d1;
+            let ds = (d2 + 2.0 * s1[o].abs() * d1) * w[o];
+            s[o] += ds * ds;
+        }
+    }
 }

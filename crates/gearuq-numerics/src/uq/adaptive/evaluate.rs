@@ -2,6 +2,8 @@
 //! from the nominal trajectory are reduced, node by node in node order, to the box's Kronrod moments and its
 //! per-germ Gauss-Kronrod differences.
 
+use std::cell::RefCell;
+
 use super::qoi_error::LeafQoi;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::DynamicsError;
@@ -55,16 +57,18 @@ pub(super) enum Evaluated {
 /// The sums of one box, filled node by node in node order (every entry's sum is thus the same whatever
 /// the thread count or the batch kernel's instruction set).
 pub(super) struct Acc {
-    k1: Vec<f64>,
-    k2: Vec<f64>,
-    g1: Vec<Vec<f64>>,
-    g2: Vec<Vec<f64>>,
+    pub(super) k1: Vec<f64>,
+    pub(super) k2: Vec<f64>,
+    pub(super) g1: Vec<Vec<f64>>,
+    pub(super) g2: Vec<Vec<f64>>,
     /// One node's assessed columns at one point (turned into deviations by [`Acc::add_point`]).
     pub(super) row: Vec<f64>,
+    /// A lane group's rows at one point, lane-major (turned into deviations by [`Acc::add_rows`]).
+    pub(super) rows: Vec<f64>,
     /// Tracked nodes' QoI values, by node index.
     pub(super) qoi: Vec<(usize, Vec<f64>)>,
     pub(super) failures: Vec<Failure>,
-    peak: Vec<f64>,
+    pub(super) peak: Vec<f64>,
 }
 
 /// One node of a box's tensor rule, as its run and the box's sums need it.
@@ -74,11 +78,11 @@ pub(super) struct Node {
     /// The input values there, in the inputs' own units.
     pub(super) values: Vec<f64>,
     /// Its Kronrod weight.
-    wk: f64,
+    pub(super) wk: f64,
     /// Per germ k, its weight with Gauss in germ k and Kronrod in the others.
-    gk: Vec<f64>,
+    pub(super) gk: Vec<f64>,
     /// Whether it lies in the outer band (its deviations bound the tail).
-    outer: bool,
+    pub(super) outer: bool,
 }
 
 /// Nodes of a box integrated together: one batch of the kernel, whose steppers and models are held at once.
@@ -158,6 +162,36 @@ pub(super) fn node(rules: &[IntervalRule], index: usize) -> (Vec<f64>, f64, Vec<
     (xi, wk, gk)
 }
 
+thread_local! {
+    /// Sums of boxes this thread has finished, kept for the next box: a box's sums are a few megabytes (four
+    /// per germ and entry), which fresh from the allocator cost a page fault per page on every box.
+    static SPARE_SUMS: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Most spare sums a thread keeps (two per germ and two more: a box of up to three germs).
+const SPARE: usize = 8;
+
+/// `entries` zeros, in spare sums if this thread has some.
+fn zeroed(entries: usize) -> Vec<f64> {
+    match SPARE_SUMS.with_borrow_mut(Vec::pop) {
+        Some(mut v) => {
+            v.clear();
+            v.resize(entries, 0.0);
+            v
+        }
+        None => vec![0.0; entries],
+    }
+}
+
+/// Keeps `sums` for this thread's next box.
+fn give_back(sums: Vec<f64>) {
+    SPARE_SUMS.with_borrow_mut(|spare| {
+        if spare.len() < SPARE {
+            spare.push(sums);
+        }
+    });
+}
+
 /// Why a node's run failed, for messages.
 pub(super) fn node_failure(e: DynamicsError) -> String {
     match e {
@@ -170,13 +204,14 @@ pub(super) fn node_failure(e: DynamicsError) -> String {
 
 impl Acc {
     /// Empty sums for `entries` values (`columns` a point) and `dim` germs.
-    fn new(entries: usize, dim: usize, groups: usize, columns: usize) -> Self {
+    pub(super) fn new(entries: usize, dim: usize, groups: usize, columns: usize) -> Self {
         Acc {
-            k1: vec![0.0; entries],
-            k2: vec![0.0; entries],
-            g1: vec![vec![0.0; entries]; dim],
-            g2: vec![vec![0.0; entries]; dim],
+            k1: zeroed(entries),
+            k2: zeroed(entries),
+            g1: (0..dim).map(|_| zeroed(entries)).collect(),
+            g2: (0..dim).map(|_| zeroed(entries)).collect(),
             row: vec![0.0; columns],
+            rows: vec![0.0; crate::dynamics::batch::LANES * columns],
             qoi: Vec::new(),
             failures: Vec::new(),
             peak: vec![0.0; groups],
@@ -225,6 +260,9 @@ impl Acc {
         if !self.failures.is_empty() {
             let mut failures = self.failures;
             failures.sort_by_key(|f| f.index);
+            for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
+                give_back(sums);
+            }
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
         let (entries, dim) = (self.k1.len(), self.g1.len());
@@ -234,26 +272,34 @@ impl Acc {
         let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
         for m in 0..dim {
             let (mut n1, mut n2) = (0.0, 0.0);
-            for e in 0..entries {
-                let a = (self.k1[e] - self.g1[m][e]).abs();
-                let b = (self.k2[e] - self.g2[m][e]).abs();
-                d1[e] += a as f32;
-                d2[e] += b as f32;
-                if governed[e % ctx.columns] {
-                    n1 += a * a;
-                    n2 += b * b;
+            // Point after point, the columns inside: the norms take the entries in order.
+            for e in (0..entries).step_by(ctx.columns.max(1)) {
+                for (c, &governed) in governed.iter().enumerate() {
+                    let e = e + c;
+                    let a = (self.k1[e] - self.g1[m][e]).abs();
+                    let b = (self.k2[e] - self.g2[m][e]).abs();
+                    d1[e] += a as f32;
+                    d2[e] += b as f32;
+                    if governed {
+                        n1 += a * a;
+                        n2 += b * b;
+                    }
                 }
             }
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
         let mut qoi = self.qoi;
         qoi.sort_by_key(|(index, _)| *index);
+        let (k1, k2) = (self.k1.iter().map(|&x| x as f32).collect(), self.k2.iter().map(|&x| x as f32).collect());
+        for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
+            give_back(sums);
+        }
         Evaluated::Leaf(Leaf {
             qoi_values: qoi.into_iter().flat_map(|(_, v)| v).collect(),
             germ: germ.clone(),
             probability,
-            k1: self.k1.iter().map(|&x| x as f32).collect(),
-            k2: self.k2.iter().map(|&x| x as f32).collect(),
+            k1,
+            k2,
             d1,
             d2,
             per_germ,

@@ -48,6 +48,7 @@ mod batch_tests;
 mod evaluate;
 mod qoi_error;
 mod quantities;
+mod reduce;
 mod refine;
 mod report;
 mod runs;

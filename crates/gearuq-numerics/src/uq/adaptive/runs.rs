@@ -12,8 +12,9 @@
 use std::cell::RefCell;
 
 use super::evaluate::{node_failure, Acc, Node};
+use super::reduce::{gather_rows, GroupWeights};
 use super::Context;
-use crate::dynamics::batch::{accumulate_batch_observed, Observed, Stepper};
+use crate::dynamics::batch::{accumulate_batch_observed, Observed, Stepper, LANES};
 use crate::uq::qoi::{evaluate, Mesh, Tracker, Tracking};
 use crate::uq::sampling::{model_at, record, Failure, Model};
 
@@ -96,20 +97,26 @@ impl Context<'_> {
         let weights = vec![0.0; steppers.len()];
         let mut tracker = (!self.qois.is_empty()).then(|| Tracker::new(tracking, schedule, meshes.clone(), &weights));
         let derived = !self.request.outputs.is_empty();
+        let columns = self.columns;
+        let groups: Vec<GroupWeights> = kept
+            .chunks(LANES)
+            .map(|lanes| GroupWeights::new(&lanes.iter().map(|&k| &nodes[k]).collect::<Vec<_>>()))
+            .collect();
+        let mut rows = std::mem::take(&mut acc.rows);
         let mut observe = |seen: Observed<'_, N>| {
-            let level = schedule.level(seen.point);
-            for l in 0..seen.used {
-                let b = seen.first + l;
+            // No assessed column (QoIs only): nothing to add.
+            if columns > 0 {
                 if derived {
-                    let q: [f64; N] = std::array::from_fn(|i| seen.lanes[i][l]);
-                    self.fill_row(&q, meshes[b].as_ref(), level, &mut acc.row);
+                    let level = schedule.level(seen.point);
+                    for (l, row) in rows.chunks_exact_mut(columns).take(seen.used).enumerate() {
+                        let q: [f64; N] = std::array::from_fn(|i| seen.lanes[i][l]);
+                        self.fill_row(&q, meshes[seen.first + l].as_ref(), level, row);
+                    }
                 } else {
                     // Coordinates only: straight from the lanes.
-                    for (x, &i) in acc.row.iter_mut().zip(self.problem.outputs) {
-                        *x = seen.lanes[i][l];
-                    }
+                    gather_rows(seen.lanes, self.problem.outputs, seen.used, &mut rows);
                 }
-                acc.add_point(self, seen.point, &nodes[kept[b]]);
+                acc.add_rows(self, seen.point, &groups[seen.first / LANES], &mut rows);
             }
             if let Some(t) = tracker.as_mut() {
                 t.observe_lanes(seen, &lanes);
@@ -120,6 +127,7 @@ impl Context<'_> {
             let observer = (0..=schedule.steps, &mut observe as &mut dyn FnMut(Observed<'_, N>));
             accumulate_batch_observed(&steppers, &weights, &self.plan, &self.nominal_path, sums, observer)
         });
+        acc.rows = rows;
         for (b, outcome) in outcomes.into_iter().enumerate() {
             let node = &nodes[kept[b]];
             match outcome {
