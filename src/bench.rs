@@ -148,8 +148,8 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             });
         }
     }
-    // The Monte Carlo QoI row: mc-N with a job's usual QoIs and its contact check (the QoIs' overhead is this
-    // row's time over mc-N's).
+    // The Monte Carlo QoI rows: mc-N with the contact check alone (what a job without quantities runs), and with
+    // a job's usual QoIs and its contact check; their cost over bare mc-N is printed below the table.
     let window = Window::default_for(spec.time.mesh_periods, spec.time.steps_per_period);
     let statistic = |output, statistic| Quantity::Statistic { output, statistic };
     let qois = [
@@ -158,35 +158,52 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
         Quantity::ContactLoss,
         statistic(Output::MeshForce, Statistic::MaxAbs),
     ];
-    let mc_request = Request {
+    let contact_request = Request { contact_window: Some(window), ..Request::default() };
+    let qoi_request = Request {
         quantities: qois
             .iter()
             .map(|&quantity| Wanted { qoi: Qoi { quantity, window }, thresholds: Vec::new() })
             .collect(),
-        contact_window: Some(window),
-        ..Request::default()
+        ..contact_request.clone()
     };
+    let bare_label = format!("mc-{}", args.samples);
+    let contact_label = format!("mc-{} + contact check", args.samples);
+    let qoi_label = format!("mc-{} + QoIs", args.samples);
     for &threads in &thread_counts {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
-        let method = uq::Method::MonteCarlo { samples: args.samples, seed: 2015 };
-        let (best, out) = best_of(args.repeat, &pool, || uq::solve_with(&problem, &method, &mc_request, &Unattended));
-        let runs = match out {
-            Ok(o) => o.runs as f64,
-            Err(e) => {
-                eprintln!("mc-{} + QoIs: {e}", args.samples);
-                return std::process::ExitCode::from(1);
-            }
-        };
-        let ss = runs * steps;
-        rows.push(Row {
-            method: format!("mc-{} + QoIs", args.samples),
-            size: format!("{runs} runs x {steps} steps"),
-            seconds: best,
-            sample_steps: ss,
-            flops: ss * FLOPS_PER_SAMPLE_STEP,
-            threads,
-        });
+        for (label, request) in [(&contact_label, &contact_request), (&qoi_label, &qoi_request)] {
+            let method = uq::Method::MonteCarlo { samples: args.samples, seed: 2015 };
+            let (best, out) = best_of(args.repeat, &pool, || uq::solve_with(&problem, &method, request, &Unattended));
+            let runs = match out {
+                Ok(o) => o.runs as f64,
+                Err(e) => {
+                    eprintln!("{label}: {e}");
+                    return std::process::ExitCode::from(1);
+                }
+            };
+            let ss = runs * steps;
+            rows.push(Row {
+                method: label.clone(),
+                size: format!("{runs} runs x {steps} steps"),
+                seconds: best,
+                sample_steps: ss,
+                flops: ss * FLOPS_PER_SAMPLE_STEP,
+                threads,
+            });
+        }
     }
+    let seconds_of = |rows: &[Row], label: &str, threads: usize| {
+        rows.iter().find(|r| r.threads == threads && r.method == label).map(|r| r.seconds)
+    };
+    let qoi_ratios: Vec<(usize, f64, f64)> = thread_counts
+        .iter()
+        .filter_map(|&threads| {
+            let qoi = seconds_of(&rows, &qoi_label, threads)?;
+            let bare = seconds_of(&rows, &bare_label, threads)?;
+            let contact = seconds_of(&rows, &contact_label, threads)?;
+            Some((threads, qoi / bare, qoi / contact))
+        })
+        .collect();
     // The backlash row: the same Monte Carlo samples with `model.mesh_contact = "backlash"` (b = 1e-4 m), and
     // its cost over the linear row's.
     let mut ratios = Vec::new();
@@ -203,9 +220,7 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
             eprintln!("mc-{} backlash: {e}", args.samples);
             return std::process::ExitCode::from(1);
         }
-        let linear_label = format!("mc-{}", args.samples);
-        let linear = rows.iter().find(|r| r.threads == threads && r.method == linear_label).map(|r| r.seconds);
-        if let Some(linear) = linear {
+        if let Some(linear) = seconds_of(&rows, &bare_label, threads) {
             ratios.push((threads, best / linear));
         }
         let ss = args.samples as f64 * steps;
@@ -276,18 +291,24 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
     println!("case: paper-sigma10 (wheel_radius ~ Normal(1, 0.1), 100 mesh periods, 10,001 points, 8 outputs); {cores} cores");
     println!("batch kernel: {} (GEARUQ_SIMD={})", active_isa().describe(), Isa::CHOICES.replace(", ", "|"));
     println!(
-        "{:<22} {:<32} {:>10} {:>16} {:>10} {:>8}",
+        "{:<26} {:<32} {:>10} {:>16} {:>10} {:>8}",
         "method", "size", "wall s", "sample-steps/s", "GFLOP/s", "threads"
     );
     for r in rows {
         println!(
-            "{:<22} {:<32} {:>10.4} {:>16.3e} {:>10.2} {:>8}",
+            "{:<26} {:<32} {:>10.4} {:>16.3e} {:>10.2} {:>8}",
             r.method,
             r.size,
             r.seconds,
             r.sample_steps / r.seconds,
             r.flops / r.seconds / 1e9,
             r.threads
+        );
+    }
+    for (threads, over_bare, over_contact) in qoi_ratios {
+        println!(
+            "QoIs / bare Monte Carlo wall time, {threads} threads: {over_bare:.2}; QoIs / contact check alone: \
+             {over_contact:.2} (aim: at most 1.10)"
         );
     }
     for (threads, ratio) in ratios {

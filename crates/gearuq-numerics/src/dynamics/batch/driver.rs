@@ -107,24 +107,45 @@ pub fn accumulate_batch<const N: usize>(
     accumulate_batch_with(steppers, weights, plan, reference, sums, kernel, Form::Best)
 }
 
-/// One group's state at one grid point, as a traced batch reports it to its observer.
+/// One group's states at consecutive grid points, as a traced batch reports them: one call per group and time
+/// tile (not per point), so an observer pays its per-call work once for the tile's points.
 pub struct Observed<'a, const N: usize> {
     /// The index in the batch of the group's first system: lane l is system `first + l`.
     pub first: usize,
     /// How many lanes hold a system.
     pub used: usize,
-    /// The grid point.
-    pub point: usize,
-    /// The dynamic component q: `lanes[i][l]` is coordinate i of lane l's system.
-    pub lanes: &'a [[f64; LANES]; N],
+    /// The first grid point: row k is point `start + k`.
+    pub start: usize,
+    /// The dynamic component q at each point: `rows[k][i][l]` is coordinate i of lane l's system.
+    rows: &'a [Coords<N>],
+}
+
+impl<'a, const N: usize> Observed<'a, N> {
+    /// The grid points reported (at least one).
+    pub fn points(&self) -> Range<usize> {
+        self.start..self.start + self.rows.len()
+    }
+
+    /// The state at point `point` (one of [`Observed::points`]): `[i][l]` is coordinate i of lane l.
+    #[inline(always)]
+    pub fn lanes(&self, point: usize) -> &'a [[f64; LANES]; N] {
+        &self.rows[point - self.start].0
+    }
+
+    /// Each point reported, in order, with its state.
+    pub fn iter(&self) -> impl Iterator<Item = (usize, &'a [[f64; LANES]; N])> + 'a {
+        let start = self.start;
+        self.rows.iter().enumerate().map(move |(k, row)| (start + k, &row.0))
+    }
 }
 
 /// An observer of a traced batch, and the grid points it wants to see.
 pub type Observer<'a, const N: usize> = (RangeInclusive<usize>, &'a mut dyn FnMut(Observed<'_, N>));
 
 /// [`accumulate_batch`], also handing each group's state at every point of `observer.0` to `observer.1`
-/// (derived outputs, quantities of interest). The power sums and outcomes are bit for bit those of
-/// [`accumulate_batch`]: tiles with a wanted point run the same kernels with one extra store per step.
+/// (derived outputs, quantities of interest), a tile's wanted points of one group in one call. The power sums
+/// and outcomes are bit for bit those of [`accumulate_batch`]: tiles with a wanted point run the same kernels
+/// with one extra store per step.
 pub fn accumulate_batch_observed<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
@@ -194,7 +215,8 @@ fn run_batch<const N: usize>(
     if let Some((wanted, observe)) = observer.as_mut() {
         if wanted.contains(&0) {
             for (g, group) in groups.iter().enumerate() {
-                observe(Observed { first: g * LANES, used: group.used, point: 0, lanes: &group.state.u.0 });
+                let rows = std::slice::from_ref(&group.state.u);
+                observe(Observed { first: g * LANES, used: group.used, start: 0, rows });
             }
         }
     }
@@ -211,19 +233,18 @@ fn run_batch<const N: usize>(
         }
         // Points tile_start + 1 ..= tile_end are this tile's; it is traced if the observer wants one of them.
         let traced = match &observer {
-            Some((wanted, _)) => *wanted.start() <= tile_end && *wanted.end() > tile_start,
+            Some((wanted, _)) => !wanted.is_empty() && *wanted.start() <= tile_end && *wanted.end() > tile_start,
             None => false,
         };
         for (g, group) in groups.iter_mut().enumerate() {
             if traced {
                 group_tile(group, tile, &mut lane_sums, &mut trace, kernel);
                 let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
-                for (offset, row) in trace[..tile_end - tile_start].iter().enumerate() {
-                    let point = tile_start + 1 + offset;
-                    if wanted.contains(&point) {
-                        observe(Observed { first: g * LANES, used: group.used, point, lanes: &row.0 });
-                    }
-                }
+                // The tile's wanted points, one call for all: row k of the trace is point tile_start + 1 + k.
+                let start = (*wanted.start()).max(tile_start + 1);
+                let last = (*wanted.end()).min(tile_end);
+                let rows = &trace[start - tile_start - 1..last - tile_start];
+                observe(Observed { first: g * LANES, used: group.used, start, rows });
             } else {
                 group_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
             }

@@ -97,19 +97,21 @@ impl Context<'_> {
         let mut tracker = (!self.qois.is_empty()).then(|| Tracker::new(tracking, schedule, meshes.clone(), &weights));
         let derived = !self.request.outputs.is_empty();
         let mut observe = |seen: Observed<'_, N>| {
-            let level = schedule.level(seen.point);
-            for l in 0..seen.used {
-                let b = seen.first + l;
-                if derived {
-                    let q: [f64; N] = std::array::from_fn(|i| seen.lanes[i][l]);
-                    self.fill_row(&q, meshes[b].as_ref(), level, &mut acc.row);
-                } else {
-                    // Coordinates only: straight from the lanes.
-                    for (x, &i) in acc.row.iter_mut().zip(self.problem.outputs) {
-                        *x = seen.lanes[i][l];
+            for (point, lanes) in seen.iter() {
+                let level = schedule.level(point);
+                for l in 0..seen.used {
+                    let b = seen.first + l;
+                    if derived {
+                        let q: [f64; N] = std::array::from_fn(|i| lanes[i][l]);
+                        self.fill_row(&q, meshes[b].as_ref(), level, &mut acc.row);
+                    } else {
+                        // Coordinates only: straight from the lanes.
+                        for (x, &i) in acc.row.iter_mut().zip(self.problem.outputs) {
+                            *x = lanes[i][l];
+                        }
                     }
+                    acc.add_point(self, point, &nodes[kept[b]]);
                 }
-                acc.add_point(self, seen.point, &nodes[kept[b]]);
             }
             if let Some(t) = tracker.as_mut() {
                 t.observe_lanes(seen, &lanes);

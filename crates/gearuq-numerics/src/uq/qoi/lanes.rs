@@ -7,7 +7,8 @@
 use multiversion::multiversion;
 
 use super::{Mesh, Output, Qoi, Quantity, Statistic};
-use crate::dynamics::batch::LANES;
+use crate::dynamics::batch::{Observed, LANES};
+use crate::dynamics::Schedule;
 
 /// One value per lane.
 type Lanes = [f64; LANES];
@@ -44,6 +45,43 @@ impl LaneMesh {
             backlash,
         })
     }
+
+    /// `dte = L^T q` lane by lane, summed in [`Mesh::dte`]'s order with plain multiply-adds, and the deflection
+    /// and force of [`Mesh::deflection`] and [`Mesh::force`] where `needs` asks for them. Always inlined, so
+    /// that in [`observe_group`] it is compiled for the instruction set of each of its builds.
+    #[inline(always)]
+    fn derived<const N: usize>(&self, level: usize, q: &[Lanes; N], needs: Needs) -> Derived {
+        let mesh = self;
+        let mut dte = [0.0; LANES];
+        for (row, x) in mesh.line.iter().zip(q) {
+            for l in 0..LANES {
+                dte[l] += row[l] * x[l];
+            }
+        }
+        let mut deflection = [0.0; LANES];
+        let mut force = [0.0; LANES];
+        if needs.deflection {
+            for l in 0..LANES {
+                deflection[l] = dte[l] + mesh.static_deflection[l];
+            }
+        }
+        if needs.force {
+            let k = &mesh.stiffness[level];
+            match mesh.backlash {
+                None => {
+                    for l in 0..LANES {
+                        force[l] = k[l] * deflection[l];
+                    }
+                }
+                Some(_) => {
+                    for l in 0..LANES {
+                        force[l] = super::force_of(k[l], deflection[l], mesh.backlash);
+                    }
+                }
+            }
+        }
+        Derived { dte, deflection, force }
+    }
 }
 
 /// One QoI's running statistics over the eight lanes of a group. Only the fields the QoI's value reads are
@@ -71,6 +109,7 @@ impl LaneStats {
 }
 
 /// The derived quantities of one point that the group's QoIs need, each formed only if one needs it.
+#[derive(Clone, Copy)]
 struct Derived {
     dte: Lanes,
     deflection: Lanes,
@@ -118,6 +157,14 @@ pub(super) struct LaneGroup {
     stats: Vec<LaneStats>,
     steps: Vec<usize>,
     needs: Needs,
+    /// `alias[c]`: the first QoI equal to QoI c, whose statistics c reads (a job's `contact_loss` over the
+    /// default window and the contact check are one QoI: it is accumulated once).
+    alias: Vec<usize>,
+    /// The points some QoI's window holds lie in `span` (empty without QoIs).
+    span: std::ops::Range<usize>,
+    /// The derived quantities of [`observe_group`]'s block of points (kept here: zeroing a fresh block per call
+    /// cost as much as filling it).
+    block: [Derived; BLOCK],
 }
 
 impl LaneGroup {
@@ -130,64 +177,35 @@ impl LaneGroup {
             || qois.iter().any(|q| {
                 matches!(q.quantity, Quantity::ContactLoss | Quantity::Statistic { output: Output::Separated, .. })
             });
+        let alias = qois.iter().enumerate().map(|(c, q)| qois[..c].iter().position(|p| p == q).unwrap_or(c)).collect();
+        let first = qois.iter().map(|q| q.window.first).min().unwrap_or(0);
+        let end = qois.iter().map(|q| q.window.last + 1).max().unwrap_or(0);
         LaneGroup {
             mesh,
             stats: vec![LaneStats::new(); qois.len()],
             steps: vec![0; qois.len()],
             needs: Needs { deflection, force },
+            alias,
+            span: first..end,
+            block: [Derived { dte: [0.0; LANES], deflection: [0.0; LANES], force: [0.0; LANES] }; BLOCK],
         }
     }
 
-    /// Adds grid point `point` (stiffness level `level`, dynamic component `q`, coordinate-major) to every QoI
-    /// whose window holds it ([`observe_group`]).
+    /// Adds the reported points (dynamic component q, coordinate-major, at each) to every QoI whose window
+    /// holds them ([`observe_group`]).
     #[inline]
-    pub(super) fn observe<const N: usize>(&mut self, qois: &[Qoi], point: usize, level: usize, q: &[Lanes; N]) {
-        observe_group(self, qois, point, level, q);
-    }
-
-    /// `dte = L^T q` lane by lane, summed in [`Mesh::dte`]'s order with plain multiply-adds, and the deflection
-    /// and force of [`Mesh::deflection`] and [`Mesh::force`] where `needs` asks for them.
-    #[inline]
-    fn derived<const N: usize>(&self, level: usize, q: &[Lanes; N], needs: Needs) -> Derived {
-        let mesh = &self.mesh;
-        let mut dte = [0.0; LANES];
-        for (row, x) in mesh.line.iter().zip(q) {
-            for l in 0..LANES {
-                dte[l] += row[l] * x[l];
-            }
-        }
-        let mut deflection = [0.0; LANES];
-        let mut force = [0.0; LANES];
-        if needs.deflection {
-            for l in 0..LANES {
-                deflection[l] = dte[l] + mesh.static_deflection[l];
-            }
-        }
-        if needs.force {
-            let k = &mesh.stiffness[level];
-            match mesh.backlash {
-                None => {
-                    for l in 0..LANES {
-                        force[l] = k[l] * deflection[l];
-                    }
-                }
-                Some(_) => {
-                    for l in 0..LANES {
-                        force[l] = super::force_of(k[l], deflection[l], mesh.backlash);
-                    }
-                }
-            }
-        }
-        Derived { dte, deflection, force }
+    pub(super) fn observe<const N: usize>(&mut self, qois: &[Qoi], seen: &Observed<'_, N>, schedule: &Schedule) {
+        observe_group(self, qois, seen, schedule);
     }
 
     /// The derived outputs at a point, every lane's, for the derived series' power sums.
     pub(super) fn series<'q, const N: usize>(&self, level: usize, q: &'q [Lanes; N]) -> SeriesPoint<'q, N> {
-        SeriesPoint { derived: self.derived(level, q, Needs { deflection: true, force: true }), q }
+        SeriesPoint { derived: self.mesh.derived(level, q, Needs { deflection: true, force: true }), q }
     }
 
     /// QoI `c`'s value in lane `lane`, as [`Accumulator::value`](super::Accumulator::value) computes it.
     pub(super) fn value(&self, qois: &[Qoi], c: usize, lane: usize) -> f64 {
+        let c = self.alias[c];
         let steps = self.steps[c];
         if steps == 0 {
             return 0.0;
@@ -209,7 +227,7 @@ impl LaneGroup {
 
 /// Adds one point's values `y` to the statistic's running fields (the [`Accumulator::add`](super::Accumulator::add)
 /// updates the statistic's value reads).
-#[inline]
+#[inline(always)]
 fn add(stats: &mut LaneStats, statistic: Statistic, y: &Lanes) {
     match statistic {
         Statistic::Rms => {
@@ -241,44 +259,67 @@ fn add(stats: &mut LaneStats, statistic: Statistic, y: &Lanes) {
     }
 }
 
+/// Points whose derived quantities [`observe_group`] forms before it updates the QoIs: a time tile's (the
+/// batch kernel reports at most 16 points a call), any longer run being taken in blocks.
+const BLOCK: usize = 16;
+
 /// [`LaneGroup::observe`]: the loops over the lanes, compiled for AVX-512 and AVX2 as well as the baseline (whose
 /// SSE2 vectors hold two lanes of the eight). Plain multiplies, adds, compares and `max`/`min`, so every build
 /// gives the same bits (`qoi::track_tests` pins them to the per-run definition).
+///
+/// Block by block: the derived quantities of the block's points first (`dte = L^T q` once per point, whatever
+/// number of QoIs read it), then each QoI over its window's points of the block (its statistics can stay in
+/// registers). Each lane of each QoI still takes its points in increasing order, so the order of its operations
+/// is [`Accumulator::observe`](super::Accumulator::observe)'s.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
-fn observe_group<const N: usize>(group: &mut LaneGroup, qois: &[Qoi], point: usize, level: usize, q: &[Lanes; N]) {
-    if !qois.iter().any(|qoi| (qoi.window.first..=qoi.window.last).contains(&point)) {
-        return;
-    }
-    let derived = group.derived(level, q, group.needs);
-    for (c, qoi) in qois.iter().enumerate() {
-        if point < qoi.window.first || point > qoi.window.last {
-            continue;
+fn observe_group<const N: usize>(group: &mut LaneGroup, qois: &[Qoi], seen: &Observed<'_, N>, schedule: &Schedule) {
+    let points = seen.points();
+    let (from, to) = (points.start.max(group.span.start), points.end.min(group.span.end));
+    let mut block = from;
+    while block < to {
+        let end = (block + BLOCK).min(to);
+        for (d, point) in group.block.iter_mut().zip(block..end) {
+            *d = group.mesh.derived(schedule.level(point), seen.lanes(point), group.needs);
         }
-        group.steps[c] += 1;
-        let stats = &mut group.stats[c];
-        match qoi.quantity {
-            Quantity::Statistic { output, statistic } => {
-                let indicator: Lanes;
-                let y: &Lanes = match output {
-                    Output::Coordinate(i) => &q[i],
-                    Output::Dte => &derived.dte,
-                    Output::MeshForce => &derived.force,
-                    Output::Separated => {
-                        indicator = std::array::from_fn(|l| derived.separated(l));
-                        &indicator
+        for (c, qoi) in qois.iter().enumerate() {
+            let (lo, hi) = (block.max(qoi.window.first), end.min(qoi.window.last + 1));
+            if group.alias[c] != c || lo >= hi {
+                continue;
+            }
+            group.steps[c] += hi - lo;
+            let rows = &group.block[lo - block..hi - block];
+            let stats = &mut group.stats[c];
+            match qoi.quantity {
+                Quantity::Statistic { output, statistic } => {
+                    for (d, point) in rows.iter().zip(lo..hi) {
+                        let indicator: Lanes;
+                        let y: &Lanes = match output {
+                            Output::Coordinate(i) => &seen.lanes(point)[i],
+                            Output::Dte => &d.dte,
+                            Output::MeshForce => &d.force,
+                            Output::Separated => {
+                                indicator = std::array::from_fn(|l| d.separated(l));
+                                &indicator
+                            }
+                        };
+                        add(stats, statistic, y);
                     }
-                };
-                add(stats, statistic, y);
-            }
-            Quantity::DynamicFactor => {
-                let factor: Lanes = std::array::from_fn(|l| derived.force[l] / group.mesh.static_force[l]);
-                add(stats, Statistic::Max, &factor);
-            }
-            Quantity::ContactLoss => {
-                for l in 0..LANES {
-                    stats.lost[l] += if derived.deflection[l] < 0.0 { 1.0 } else { 0.0 };
+                }
+                Quantity::DynamicFactor => {
+                    for d in rows {
+                        let factor: Lanes = std::array::from_fn(|l| d.force[l] / group.mesh.static_force[l]);
+                        add(stats, Statistic::Max, &factor);
+                    }
+                }
+                Quantity::ContactLoss => {
+                    for d in rows {
+                        for l in 0..LANES {
+                            stats.lost[l] += if d.deflection[l] < 0.0 { 1.0 } else { 0.0 };
+                        }
+                    }
                 }
             }
         }
+        block = end;
     }
 }

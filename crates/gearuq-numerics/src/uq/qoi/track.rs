@@ -108,7 +108,7 @@ impl<'a> Tracker<'a> {
         }
     }
 
-    /// Adds one group's lanes at a point, as the batch stepper reports them; `runs[b]` maps the batch's
+    /// Adds one group's lanes at a run of points, as the batch stepper reports them; `runs[b]` maps the batch's
     /// system b to this tracker's run. The group's QoIs are kept in lane form ([`LaneGroup`]), whose values
     /// equal [`Tracker::observe`]'s bit for bit; a group with a run without a mesh goes run by run.
     pub(crate) fn observe_lanes<const N: usize>(&mut self, seen: Observed<'_, N>, runs: &[usize]) {
@@ -130,29 +130,32 @@ impl<'a> Tracker<'a> {
                 None => GroupState::PerRun,
             };
         }
-        let level = self.schedule.level(seen.point);
         match &mut self.groups[g] {
             GroupState::Lanes(lanes) => {
                 let o = self.what.outputs.len();
                 if o > 0 {
-                    let at = lanes.series(level, seen.lanes);
-                    let reference = &self.what.reference[seen.point * o..(seen.point + 1) * o];
-                    for (l, &run) in group.iter().enumerate() {
-                        for (y, &output) in self.values.iter_mut().zip(self.what.outputs) {
-                            *y = at.value(output, l);
+                    for (point, q) in seen.iter() {
+                        let at = lanes.series(self.schedule.level(point), q);
+                        let reference = &self.what.reference[point * o..(point + 1) * o];
+                        for (l, &run) in group.iter().enumerate() {
+                            for (y, &output) in self.values.iter_mut().zip(self.what.outputs) {
+                                *y = at.value(output, l);
+                            }
+                            self.sums.add_point(point, &self.values, reference, self.weights[run]);
                         }
-                        self.sums.add_point(seen.point, &self.values, reference, self.weights[run]);
                     }
                 }
-                lanes.observe(self.what.qois, seen.point, level, seen.lanes);
+                lanes.observe(self.what.qois, &seen, self.schedule);
             }
             GroupState::PerRun => {
                 let mut q = [0.0; N];
-                for (l, &run) in group.iter().enumerate() {
-                    for (i, x) in q.iter_mut().enumerate() {
-                        *x = seen.lanes[i][l];
+                for (point, lanes) in seen.iter() {
+                    for (l, &run) in group.iter().enumerate() {
+                        for (i, x) in q.iter_mut().enumerate() {
+                            *x = lanes[i][l];
+                        }
+                        self.observe(run, point, &q);
                     }
-                    self.observe(run, seen.point, &q);
                 }
             }
             GroupState::Unseen => unreachable!("set above"),

@@ -10,7 +10,8 @@ use crate::uq::ParametricSystem;
 
 /// Every statistic of a coordinate, `dte`, `mesh_force` and `separated` (which the API refuses as a quantity's
 /// output, but the numerics define), the dynamic factor and contact loss, over windows that start at point 0,
-/// end at the last point, or lie inside.
+/// end at the last point, or lie inside; then two QoIs again, as a job's contact check repeats its
+/// `contact_loss` (the lane form accumulates a repeated QoI once and both read it).
 fn every_qoi(steps: usize) -> Vec<Qoi> {
     let windows = [Window { first: 0, last: steps / 3 }, Window { first: steps / 2, last: steps }];
     let mut qois = Vec::new();
@@ -26,6 +27,8 @@ fn every_qoi(steps: usize) -> Vec<Qoi> {
         qois.push(Qoi { quantity: Quantity::DynamicFactor, window });
         qois.push(Qoi { quantity: Quantity::ContactLoss, window });
     }
+    qois.push(qois[2]);
+    qois.push(qois[qois.len() - 2]);
     qois
 }
 
@@ -52,9 +55,11 @@ fn lane_form_qois_and_derived_sums_equal_the_definition_on_the_kernels_own_state
     let mut sums = vec![0.0; points * 4 * 8];
     let reference = vec![0.0; points * 8];
     let mut observe = |seen: Observed<'_, 8>| {
-        for l in 0..seen.used {
-            for i in 0..8 {
-                paths[seen.first + l][seen.point * 8 + i] = seen.lanes[i][l];
+        for (point, lanes) in seen.iter() {
+            for l in 0..seen.used {
+                for i in 0..8 {
+                    paths[seen.first + l][point * 8 + i] = lanes[i][l];
+                }
             }
         }
         lanes.observe_lanes(seen, &runs);
