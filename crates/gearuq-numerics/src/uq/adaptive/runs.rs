@@ -99,8 +99,7 @@ impl Context<'_> {
         let mut observe = |seen: Observed<'_, N>| {
             for (point, lanes) in seen.iter() {
                 let level = schedule.level(point);
-                for l in 0..seen.used {
-                    let b = seen.first + l;
+                for (l, b) in (seen.first..seen.first + seen.used).enumerate() {
                     if derived {
                         let q: [f64; N] = std::array::from_fn(|i| lanes[i][l]);
                         self.fill_row(&q, meshes[b].as_ref(), level, &mut acc.row);
