@@ -26,7 +26,9 @@ fi
 export RUSTC=/usr/bin/rustc
 export CARGO_TARGET_DIR="$PWD/target/aarch64"
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
-export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64-static -L /usr/aarch64-linux-gnu"
+# Linked statically: under QEMU 7.2 a dynamically linked test binary hangs in its first thread spawn.
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUSTFLAGS="-C target-feature=+crt-static"
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=qemu-aarch64-static
 filters=("$@")
 [ ${#filters[@]} -gt 0 ] || filters=(dynamics::batch:: uq::adaptive::batch_tests::)
 echo "== the numerics' tests on aarch64 (QEMU): ${filters[*]}"

@@ -106,17 +106,19 @@ impl Context<'_> {
         let mut observe = |seen: Observed<'_, N>| {
             // No assessed column (QoIs only): nothing to add.
             if columns > 0 {
-                if derived {
-                    let level = schedule.level(seen.point);
-                    for (l, row) in rows.chunks_exact_mut(columns).take(seen.used).enumerate() {
-                        let q: [f64; N] = std::array::from_fn(|i| seen.lanes[i][l]);
-                        self.fill_row(&q, meshes[seen.first + l].as_ref(), level, row);
+                for (point, lanes) in seen.iter() {
+                    if derived {
+                        let level = schedule.level(point);
+                        for (l, row) in rows.chunks_exact_mut(columns).take(seen.used).enumerate() {
+                            let q: [f64; N] = std::array::from_fn(|i| lanes[i][l]);
+                            self.fill_row(&q, meshes[seen.first + l].as_ref(), level, row);
+                        }
+                    } else {
+                        // Coordinates only: straight from the lanes.
+                        gather_rows(lanes, self.problem.outputs, seen.used, &mut rows);
                     }
-                } else {
-                    // Coordinates only: straight from the lanes.
-                    gather_rows(seen.lanes, self.problem.outputs, seen.used, &mut rows);
+                    acc.add_rows(self, point, &groups[seen.first / LANES], &mut rows);
                 }
-                acc.add_rows(self, seen.point, &groups[seen.first / LANES], &mut rows);
             }
             if let Some(t) = tracker.as_mut() {
                 t.observe_lanes(seen, &lanes);
