@@ -65,6 +65,19 @@ where
 }
 
 /// Runs the benchmarks and prints the table.
+/// The row of a method that runs `runs` systems of `steps` steps each through the batch kernel.
+fn runs_row(method: String, runs: f64, steps: f64, seconds: f64, threads: usize) -> Row {
+    let sample_steps = runs * steps;
+    Row {
+        method,
+        size: format!("{runs} runs x {steps} steps"),
+        seconds,
+        sample_steps,
+        flops: sample_steps * FLOPS_PER_SAMPLE_STEP,
+        threads,
+    }
+}
+
 pub fn run(args: BenchArgs) -> std::process::ExitCode {
     let spec_json = include_str!("../examples/paper-sigma10.json");
     let mut spec = jobs::parse_spec(spec_json.as_bytes(), &Limits::default()).expect("the paper spec is valid");
@@ -137,15 +150,7 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
                     return std::process::ExitCode::from(1);
                 }
             };
-            let ss = runs * steps;
-            rows.push(Row {
-                method: label.into(),
-                size: format!("{runs} runs x {steps} steps"),
-                seconds: best,
-                sample_steps: ss,
-                flops: ss * FLOPS_PER_SAMPLE_STEP,
-                threads,
-            });
+            rows.push(runs_row(label.into(), runs, steps, best, threads));
         }
     }
     // The Monte Carlo QoI rows: mc-N with the contact check alone (what a job without quantities runs), and with
@@ -181,15 +186,7 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
                     return std::process::ExitCode::from(1);
                 }
             };
-            let ss = runs * steps;
-            rows.push(Row {
-                method: label.clone(),
-                size: format!("{runs} runs x {steps} steps"),
-                seconds: best,
-                sample_steps: ss,
-                flops: ss * FLOPS_PER_SAMPLE_STEP,
-                threads,
-            });
+            rows.push(runs_row(label.clone(), runs, steps, best, threads));
         }
     }
     let seconds_of = |rows: &[Row], label: &str, threads: usize| {
@@ -223,15 +220,7 @@ pub fn run(args: BenchArgs) -> std::process::ExitCode {
         if let Some(linear) = seconds_of(&rows, &bare_label, threads) {
             ratios.push((threads, best / linear));
         }
-        let ss = args.samples as f64 * steps;
-        rows.push(Row {
-            method: format!("mc-{} backlash", args.samples),
-            size: format!("{} runs x {} steps", args.samples, steps),
-            seconds: best,
-            sample_steps: ss,
-            flops: ss * FLOPS_PER_SAMPLE_STEP,
-            threads,
-        });
+        rows.push(runs_row(format!("mc-{} backlash", args.samples), args.samples as f64, steps, best, threads));
     }
     // The QoI row: pc-8 with 20,000 draws of its expansion's rms(dte) over the default window (the solve
     // included: the draws are what it adds).
