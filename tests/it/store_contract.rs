@@ -334,8 +334,9 @@ async fn purging_removes_only_finished_jobs_that_ended_before_the_cutoff_in_batc
     assert_eq!(store.result(recent).await.unwrap().unwrap(), tiny_result(recent));
 }
 
-/// A job of `owner`, with an idempotency key when given, under a share of `max_active`.
-fn owned(owner: &str, key: Option<&str>, max_active: Option<u64>) -> NewJob {
+/// A job of `owner`, with an idempotency key when given, under a share of `max_active` (also the other store
+/// suites').
+pub(crate) fn owned(owner: &str, key: Option<&str>, max_active: Option<u64>) -> NewJob {
     NewJob {
         id: Uuid::now_v7(),
         spec: spec(),

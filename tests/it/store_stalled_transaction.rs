@@ -8,8 +8,8 @@
 
 use std::time::{Duration, Instant};
 
-use crate::store_contract::spec;
-use gearuq::store::{JobStatus, NewJob, Reclaim};
+use crate::store_contract::owned;
+use gearuq::store::{JobStatus, Reclaim};
 use sqlx::{Connection, Executor, PgConnection};
 use uuid::Uuid;
 
@@ -21,16 +21,8 @@ async fn a_session_stalled_inside_a_transaction_is_ended_and_its_row_locks_freed
     };
     let url = crate::common::fresh_postgres_database(&server, &format!("stalled-{}", Uuid::now_v7()));
     let store = gearuq::store::open(&url).await.unwrap();
-    let id = Uuid::now_v7();
-    let new = NewJob {
-        id,
-        spec: spec(),
-        max_attempts: 3,
-        idempotency: None,
-        max_queue_depth: 100,
-        owner: "a".into(),
-        max_active: None,
-    };
+    let new = owned("a", None, None);
+    let id = new.id;
     store.submit(new).await.unwrap();
     let claim = store.claim("stalled", Duration::from_millis(1)).await.unwrap().unwrap();
     assert_eq!((claim.id, claim.attempt), (id, 1));

@@ -14,7 +14,7 @@
 use multiversion::multiversion;
 use nalgebra::{DMatrix, DVector};
 
-use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
+use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule};
 
 /// `next += P u + R v` for square column-major P and R: for each column k, `next_i = P_ik u_k + next_i`, then
 /// `next_i = R_ik v_k + next_i`, each a fused multiply-add. Written out rather than nalgebra's `gemv` because
@@ -63,13 +63,7 @@ impl Integrator {
     /// Factorises the effective stiffness of every level and builds the step operators.
     pub fn new(system: &LinearSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         system.check()?;
-        let levels = system.stiffness.len();
-        if schedule.levels() > levels {
-            return Err(DynamicsError::Shape(format!(
-                "the schedule uses {} levels, the system has {levels}",
-                schedule.levels()
-            )));
-        }
+        let levels = schedule.check_levels(system)?;
         let c = NewmarkConstants::new(schedule.dt);
         let inertial = &system.mass * c.a0 + &system.damping * c.a1;
         let loads: Vec<DVector<f64>> = (0..levels).map(|l| system.dynamic_load(l)).collect();
@@ -100,7 +94,7 @@ impl Integrator {
             initial_displacement: system.initial_displacement.clone(),
             initial_velocity: system.initial_velocity.clone(),
             half_a2: 0.5 * c.a2,
-            bound: DIVERGENCE_FACTOR * system.scale(schedule.steps as f64 * schedule.dt),
+            bound: schedule.divergence_bound(system),
         })
     }
 

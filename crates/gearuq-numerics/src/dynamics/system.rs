@@ -109,4 +109,23 @@ impl Schedule {
     pub fn points(&self) -> usize {
         self.steps + 1
     }
+
+    /// That `system` has every stiffness level this schedule steps through (the first check of each
+    /// integrator); the system's number of levels.
+    pub(crate) fn check_levels(&self, system: &LinearSystem) -> Result<usize, DynamicsError> {
+        let levels = system.stiffness.len();
+        if self.levels() > levels {
+            return Err(DynamicsError::Shape(format!(
+                "the schedule uses {} levels, the system has {levels}",
+                self.levels()
+            )));
+        }
+        Ok(levels)
+    }
+
+    /// The |u| past which a run of `system` over this schedule counts as diverged
+    /// ([`super::DIVERGENCE_FACTOR`] times the system's scale over the run).
+    pub(crate) fn divergence_bound(&self, system: &LinearSystem) -> f64 {
+        super::DIVERGENCE_FACTOR * system.scale(self.steps as f64 * self.dt)
+    }
 }

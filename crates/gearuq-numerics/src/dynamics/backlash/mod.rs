@@ -12,7 +12,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::newmark::step_products;
-use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
+use super::{DynamicsError, LinearSystem, NewmarkConstants, Schedule};
 
 #[cfg(test)]
 pub(crate) mod tests;
@@ -206,13 +206,7 @@ impl BacklashIntegrator {
     pub fn new(system: &BacklashSystem, schedule: &Schedule) -> Result<Self, DynamicsError> {
         system.check()?;
         let linear = &system.linear;
-        let levels = linear.stiffness.len();
-        if schedule.levels() > levels {
-            return Err(DynamicsError::Shape(format!(
-                "the schedule uses {} levels, the system has {levels}",
-                schedule.levels()
-            )));
-        }
+        let levels = schedule.check_levels(linear)?;
         let c = NewmarkConstants::new(schedule.dt);
         // The same expressions as the linear integrator's, in the same order.
         let inertial = &linear.mass * c.a0 + &linear.damping * c.a1;
@@ -251,7 +245,7 @@ impl BacklashIntegrator {
             initial_displacement: linear.initial_displacement.clone(),
             initial_velocity: linear.initial_velocity.clone(),
             half_a2: 0.5 * c.a2,
-            bound: DIVERGENCE_FACTOR * linear.scale(schedule.steps as f64 * schedule.dt),
+            bound: schedule.divergence_bound(linear),
         })
     }
 

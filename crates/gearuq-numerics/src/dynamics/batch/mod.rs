@@ -70,7 +70,7 @@ pub use lanes::LANES;
 
 use std::sync::OnceLock;
 
-use super::{BacklashSystem, DynamicsError, Integrator, LinearSystem, NewmarkConstants, Schedule, DIVERGENCE_FACTOR};
+use super::{BacklashSystem, DynamicsError, Integrator, LinearSystem, NewmarkConstants, Schedule};
 use split::Fused;
 
 /// What a backlash stepper needs besides its operators to find each step's contact state.
@@ -168,13 +168,7 @@ impl<const N: usize> Stepper<N> {
             return Err(DynamicsError::Shape(format!("a {N}-DOF stepper for a {}-DOF system", system.dof())));
         }
         system.check()?;
-        let levels = system.stiffness.len();
-        if schedule.levels() > levels {
-            return Err(DynamicsError::Shape(format!(
-                "the schedule uses {} levels, the system has {levels}",
-                schedule.levels()
-            )));
-        }
+        schedule.check_levels(system)?;
         Ok(Stepper {
             dense: OnceLock::new(),
             deferred: None,
@@ -184,7 +178,7 @@ impl<const N: usize> Stepper<N> {
             initial_velocity: std::array::from_fn(|i| system.initial_velocity[i]),
             // As the reference integrator computes them, so that both forms give its bits where they did.
             half_a2: 0.5 * NewmarkConstants::new(schedule.dt).a2,
-            bound: DIVERGENCE_FACTOR * system.scale(schedule.steps as f64 * schedule.dt),
+            bound: schedule.divergence_bound(system),
         })
     }
 

@@ -60,7 +60,6 @@ use super::quadrature::KRONROD_NODES;
 use super::sampling::{checked_request, nominal_derived, nominal_reference};
 use super::{system_at, Control, Distribution, Problem, SolveError, SolverOutput};
 use crate::dynamics::batch::StepPlan;
-use crate::dynamics::DIVERGENCE_FACTOR;
 use assess::{assess, indicators, Global};
 use refine::{initial_boxes, initial_cuts, Partition};
 pub use runs::Integration;
@@ -194,7 +193,7 @@ impl<'a> Context<'a> {
             reference.extend(problem.outputs.iter().map(|&i| full[j * n + i]));
             reference.extend_from_slice(&derived[j * nd..(j + 1) * nd]);
         }
-        let bound = DIVERGENCE_FACTOR * nominal.scale(problem.schedule.steps as f64 * problem.schedule.dt);
+        let bound = problem.schedule.divergence_bound(&nominal);
         let nominal_rms = nominal_rms(&reference, outputs, points);
         // A derived column's bound: the coordinates' bound through the line of action (and the stiffness).
         let values = problem.values_at(&problem.nominal_germ());
