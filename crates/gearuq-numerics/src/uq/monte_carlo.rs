@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use super::designs::Design;
 use super::qoi::{summarize, Qoi, Request, Source, Tracker, Tracking};
 use super::sampling::{
-    checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Runner,
+    checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Model, Runner,
 };
 use super::statistics::{Moments, PowerSums, SampleStatistics};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
@@ -65,6 +65,7 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
             Err(e) => failures.push(Failure { index, values, reason: e.to_string() }),
         }
     }
+    in_batch_order(&mut systems, &mut accepted);
     let weights = vec![1.0; systems.len()];
     let tracking = sampler.tracking();
     let mut tracker = (!tracking.is_empty()).then(|| {
@@ -72,8 +73,11 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
         Tracker::new(tracking, problem.schedule, meshes, &weights)
     });
     let outcomes = runner.accumulate_batch_tracked(&systems, &weights, reference, &mut sums, tracker.as_mut());
-    let mut kept = Vec::with_capacity(accepted.len());
-    for (run, ((index, values), outcome)) in accepted.into_iter().zip(outcomes).enumerate() {
+    // The runs back in sample order, so that failures and each quantity's values are listed as drawn.
+    let mut runs: Vec<_> = accepted.into_iter().zip(outcomes).enumerate().collect();
+    runs.sort_by_key(|(_, ((index, _), _))| *index);
+    let mut kept = Vec::with_capacity(runs.len());
+    for (run, ((index, values), outcome)) in runs {
         match outcome {
             Ok(()) => kept.push(run),
             Err(e) => failures.push(Failure { index, values, reason: classify(e) }),
@@ -94,6 +98,22 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
         }
     }
     Ok(Chunk { moments, values, failures })
+}
+
+/// Puts a chunk's samples in the order of their values (lexicographic, the first uncertain parameter first),
+/// so that gears that lose and regain contact at about the same steps share a lane group. A backlash group
+/// solves a step again whenever any of its lanes changes contact state, and steps lanes in two states with
+/// each lane's own rows: with the samples as drawn, almost every group mixes states at every mesh period, and
+/// the run took 1.4 times as long (docs/PERFORMANCE.md). The order changes only the order in which the
+/// chunk's sums are added, so the moments move at round-off and stay independent of the thread count. Linear
+/// samples are ordered the same way, so that a backlash mesh whose teeth never separate keeps the linear
+/// model's bits (`contact_tests`).
+fn in_batch_order(systems: &mut Vec<Model>, accepted: &mut Vec<(u64, Vec<f64>)>) {
+    let mut runs: Vec<_> = systems.drain(..).zip(accepted.drain(..)).collect();
+    runs.sort_by(|(_, (a, x)), (_, (b, y))| {
+        x.iter().zip(y).map(|(p, q)| p.total_cmp(q)).find(|o| o.is_ne()).unwrap_or(a.cmp(b))
+    });
+    (*systems, *accepted) = runs.into_iter().unzip();
 }
 
 /// The moments of the indicator `contact_loss > 0` of each sample: its mean is the share that lost contact.

@@ -169,7 +169,8 @@ pub(super) fn tile(
     let states = c.levels * 3;
     // Rows gathered for lanes in different states (`gathered_for`: the half, its start and assumed states,
     // and the segment's levels they are for).
-    let mut gathered: Option<Gathered> = None;
+    // Zeroed once per tile, in place (see `avx512_contact::tile`).
+    let mut held = Gathered::zero();
     let mut gathered_for = None;
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
@@ -198,13 +199,12 @@ pub(super) fn tile(
                             }
                         }
                         _ => {
-                            let held = gathered.get_or_insert_with(Gathered::zero);
                             let key = (h, contact, assumed, seg.pair);
                             if gathered_for != Some(key) {
                                 let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed.lane(l));
                                 let pair: [usize; 4] =
                                     std::array::from_fn(|l| (from_level * 3 + contact.lane(l)) * states + to[l]);
-                                gather(ops, &pair, &to, h, held);
+                                gather(ops, &pair, &to, h, &mut held);
                                 gathered_for = Some(key);
                             }
                             held.rows()

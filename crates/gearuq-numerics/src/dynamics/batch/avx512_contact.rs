@@ -81,43 +81,67 @@ pub(super) struct Rows<'a> {
     pub(super) correction: &'a Coords<8>,
 }
 
-/// The split step of the portable `split_step` (and `avx512::split`) with the rows `r` in every lane.
+/// Row `a`, or in the lanes of `lanes` row `b` when `BLEND` (a select: the bits are the rows' own).
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn step(
+fn pick<const BLEND: bool>(lanes: __mmask8, a: &Lanes, b: &Lanes) -> __m512d {
+    if BLEND {
+        _mm512_mask_blend_pd(lanes, load8(a), load8(b))
+    } else {
+        load8(a)
+    }
+}
+
+/// The increment `du` of the portable `split_step` (and `avx512::split`) with the rows `r` in every lane, or
+/// with `BLEND` the rows `other` in the lanes of `lanes` (lanes in two states, each pair's rows read in place:
+/// a step of lanes in two states costs two loads and a select per row instead of a gather into a buffer).
+/// Only the increment: the state moves (`advance`) once the contact state it was solved in is confirmed, so
+/// that a re-solve starts from `u` and `v` still in registers, with no second copy of the state to spill.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn increment<const BLEND: bool>(
     ops: &SplitLanes<8>,
-    r: &Rows<'_>,
+    (r, other, lanes): (&Rows<'_>, &Rows<'_>, __mmask8),
     u: &[__m512d; 8],
     v: &[__m512d; 8],
-    h2: __m512d,
-) -> ([__m512d; 8], [__m512d; 8]) {
+) -> [__m512d; 8] {
+    macro_rules! row {
+        ($field:ident, $i:expr) => {
+            pick::<BLEND>(lanes, &r.$field[$i], &other.$field[$i])
+        };
+    }
     let s = dot(&ops.line, u);
     let mut part = [_mm512_setzero_pd(); 4];
     for (m, x) in part.iter_mut().enumerate() {
         let (a, b) = (2 * m, 2 * m + 1);
-        *x = _mm512_mul_pd(load8(&r.position_dot[a]), u[a]);
-        *x = _mm512_fmadd_pd(load8(&r.position_dot[b]), u[b], *x);
+        *x = _mm512_mul_pd(row!(position_dot, a), u[a]);
+        *x = _mm512_fmadd_pd(row!(position_dot, b), u[b], *x);
         *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[a]), v[a], *x);
         *x = _mm512_fmadd_pd(load8(&ops.velocity_dot[b]), v[b], *x);
     }
     let t = _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]));
-    let t = _mm512_add_pd(t, load8(r.offset));
+    let t = _mm512_add_pd(t, pick::<BLEND>(lanes, r.offset, other.offset));
     // Rows read the partner's old state: the state is updated once every increment is known.
     let mut increment = [_mm512_setzero_pd(); 8];
     for (i, x) in increment.iter_mut().enumerate() {
-        let mut du = _mm512_fmadd_pd(load8(&ops.position_diag[i]), u[i], load8(&r.shift[i]));
+        let mut du = _mm512_fmadd_pd(load8(&ops.position_diag[i]), u[i], row!(shift, i));
         du = _mm512_fmadd_pd(load8(&ops.position_pair[i]), u[i ^ 1], du);
         du = _mm512_fmadd_pd(load8(&ops.velocity_diag[i]), v[i], du);
         du = _mm512_fmadd_pd(load8(&ops.velocity_pair[i]), v[i ^ 1], du);
-        du = _mm512_fmadd_pd(load8(&r.mesh[i]), s, du);
-        *x = _mm512_fnmadd_pd(load8(&r.correction[i]), t, du);
+        du = _mm512_fmadd_pd(row!(mesh, i), s, du);
+        *x = _mm512_fnmadd_pd(row!(correction, i), t, du);
     }
-    let (mut next_u, mut next_v) = (*u, *v);
+    increment
+}
+
+/// The state after a step of increment `du`: the portable `split_step`'s update.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn advance(u: &mut [__m512d; 8], v: &mut [__m512d; 8], du: &[__m512d; 8], h2: __m512d) {
     for i in 0..8 {
-        next_v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
-        next_u[i] = _mm512_add_pd(u[i], increment[i]);
+        v[i] = _mm512_fmsub_pd(h2, du[i], v[i]);
+        u[i] = _mm512_add_pd(u[i], du[i]);
     }
-    (next_u, next_v)
 }
 
 /// Which table entries a step reads, lane by lane: entry `index[0]` for every lane, overwritten by entry
@@ -155,7 +179,7 @@ fn picks(from_level: usize, to_level: usize, states: usize, contact: States, ass
 }
 
 /// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
-/// states: [`step`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
+/// states: [`increment`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
 pub(super) struct Gathered {
     pub(super) shift: Coords<8>,
     pub(super) mesh: Coords<8>,
@@ -215,15 +239,16 @@ fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered) {
     store8(&mut out.offset, offset);
 }
 
-/// The contact state of each lane at `u`, as `contact::classify_lanes` finds it: the deflection summed with
-/// plain multiplies and adds in coordinate order, `>= 0` drive, else `<= -b` back, else apart (NaN included,
-/// as there: it fails both ordered compares).
+/// The contact state of each lane at `u + du` (the state a step of increment `du` reaches), as
+/// `contact::classify_lanes` finds it: the deflection summed with plain multiplies and adds in coordinate
+/// order, `>= 0` drive, else `<= -b` back, else apart (NaN included, as there: it fails both ordered
+/// compares). `u + du` is formed here as [`advance`] forms it, so the bits are those of the moved state.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn classify(c: &ContactLanes<8>, u: &[__m512d; 8]) -> States {
+fn classify(c: &ContactLanes<8>, u: &[__m512d; 8], du: &[__m512d; 8]) -> States {
     let mut sum = _mm512_setzero_pd();
-    for (i, x) in u.iter().enumerate() {
-        sum = _mm512_add_pd(sum, _mm512_mul_pd(load8(&c.line[i]), *x));
+    for i in 0..8 {
+        sum = _mm512_add_pd(sum, _mm512_mul_pd(load8(&c.line[i]), _mm512_add_pd(u[i], du[i])));
     }
     let delta = _mm512_add_pd(sum, load8(&c.static_deflection));
     // `0 - b` is `-b` exactly, except that b = 0 gives +0 where `-b` is -0: the same compare either way.
@@ -231,6 +256,167 @@ fn classify(c: &ContactLanes<8>, u: &[__m512d; 8]) -> States {
     let drive = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(delta, _mm512_setzero_pd());
     let back = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(delta, minus_b) & !drive;
     States { drive, back }
+}
+
+/// Where a tile's steps run: the group's state in registers, its weights and the step's constant, and
+/// where each step's point goes.
+struct Walk<'t, 's> {
+    u: [__m512d; 8],
+    v: [__m512d; 8],
+    w: __m512d,
+    h2: __m512d,
+    start: usize,
+    reference: &'t [[f64; 8]],
+    lane_sums: &'s mut [Aligned<[[Lanes; 8]; 4]>],
+    trace: &'s mut [Coords<8>],
+}
+
+impl Walk<'_, '_> {
+    /// Takes step `j` with the increment `du`: the state moves, its point goes into the sums (and the trace).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn take(&mut self, j: usize, du: &[__m512d; 8]) {
+        advance(&mut self.u, &mut self.v, du, self.h2);
+        add_powers!(&self.u, self.w, &self.reference[j + 1], &mut self.lane_sums[j - self.start]);
+        if !self.trace.is_empty() {
+            for i in 0..8 {
+                store8(&mut self.trace[j - self.start][i], self.u[i]);
+            }
+        }
+    }
+}
+
+/// The operator rows of one segment's steps: its levels, and the rows gathered for lanes in different states
+/// with the (start, assumed) states they were gathered for, kept while those stay as they are (lanes stay
+/// apart for many steps, and a step's re-solves are few).
+struct SegmentRows {
+    from_level: usize,
+    to_level: usize,
+    states: usize,
+    gathered_for: Option<(States, States)>,
+}
+
+impl SegmentRows {
+    /// The rows of a step that leaves every lane in the state it starts in, when the lanes are in exactly two
+    /// states: the rows of the first lanes' level pair, those of the others', and the others' lanes.
+    fn two_states<'g>(&self, ops: &'g SplitLanes<8>, contact: States) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
+        // The states present, in index order (as `picks` lists them).
+        let present = (0..3).filter(|&s| contact.lanes(s) != 0);
+        let (mut first, mut second, mut more) = (None, None, false);
+        for s in present {
+            match (first, second) {
+                (None, _) => first = Some(s),
+                (Some(_), None) => second = Some(s),
+                _ => more = true,
+            }
+        }
+        let (Some(a), Some(b), false) = (first, second, more) else {
+            return None;
+        };
+        let SegmentRows { from_level, to_level, states, .. } = *self;
+        let rows = |s: usize| {
+            let (pair, to) = ((from_level * 3 + s) * states + to_level * 3 + s, to_level * 3 + s);
+            Rows {
+                shift: &ops.shift[pair],
+                mesh: &ops.mesh[pair],
+                position_dot: &ops.position_dot[pair],
+                offset: &ops.offset[pair],
+                correction: &ops.correction[to],
+            }
+        };
+        Some((rows(a), rows(b), contact.lanes(b)))
+    }
+
+    /// The rows of a step whose lanes start in `contact` and are solved in `assumed`, when the lanes read
+    /// exactly two level pairs: the first pair's rows, the second's, and the second's lanes. A re-solve
+    /// where lanes of one state move to another (almost every re-solve) is one of these, as is a step of lanes
+    /// in two states that stay in them.
+    fn two_pairs<'g>(
+        &self,
+        ops: &'g SplitLanes<8>,
+        contact: States,
+        assumed: States,
+    ) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
+        if contact == assumed {
+            return self.two_states(ops, contact);
+        }
+        let (pairs, _) = picks(self.from_level, self.to_level, self.states, contact, assumed);
+        if pairs.count != 2 {
+            return None;
+        }
+        // A pair `(from_level * 3 + c) * states + to_level * 3 + a` ends in state a of level to_level: its
+        // destination's index is the pair's remainder by `states`.
+        let rows = |pair: usize| Rows {
+            shift: &ops.shift[pair],
+            mesh: &ops.mesh[pair],
+            position_dot: &ops.position_dot[pair],
+            offset: &ops.offset[pair],
+            correction: &ops.correction[pair % self.states],
+        };
+        Some((rows(pairs.index[0]), rows(pairs.index[1]), pairs.mask[1]))
+    }
+
+    /// The rows of a step whose lanes start in `contact` and are solved in `assumed`: one level pair's own rows
+    /// where every lane shares both, else each lane's gathered into `held`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn rows<'g>(
+        &mut self,
+        ops: &'g SplitLanes<8>,
+        held: &'g mut Gathered,
+        contact: States,
+        assumed: States,
+    ) -> Rows<'g> {
+        let SegmentRows { from_level, to_level, states, .. } = *self;
+        match (contact.common(), assumed.common()) {
+            (Some(from), Some(to)) => {
+                let pair = (from_level * 3 + from) * states + to_level * 3 + to;
+                Rows {
+                    shift: &ops.shift[pair],
+                    mesh: &ops.mesh[pair],
+                    position_dot: &ops.position_dot[pair],
+                    offset: &ops.offset[pair],
+                    correction: &ops.correction[to_level * 3 + to],
+                }
+            }
+            _ => {
+                if self.gathered_for != Some((contact, assumed)) {
+                    let (pairs, to) = picks(from_level, to_level, states, contact, assumed);
+                    gather(ops, &pairs, &to, held);
+                    self.gathered_for = Some((contact, assumed));
+                }
+                held.rows()
+            }
+        }
+    }
+}
+
+/// Takes the steps `steps` while every lane's step ends in the state `contact` it started in (solved with
+/// `rows`, that state's), and returns the first step that does not, untaken, with the states its solve
+/// found. The loop of almost every step: nothing in it is a call, so the state stays in registers (a call,
+/// like [`gather`]'s, would have every vector register saved around it).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn steady<const BLEND: bool>(
+    walk: &mut Walk<'_, '_>,
+    ops: &SplitLanes<8>,
+    c: &ContactLanes<8>,
+    rows: (&Rows<'_>, &Rows<'_>, __mmask8),
+    contact: States,
+    steps: std::ops::Range<usize>,
+) -> Option<(usize, States)> {
+    for j in steps {
+        // Opaque per step, so LLVM cannot hoist the ~60 invariant operator rows out of the loop into registers
+        // it does not have (see `avx512::split`): they stay memory operands.
+        let (ops, c, rows) = std::hint::black_box((ops, c, rows));
+        let du = increment::<BLEND>(ops, rows, &walk.u, &walk.v);
+        let class = classify(c, &walk.u, &du);
+        if class != contact {
+            return Some((j, class));
+        }
+        walk.take(j, &du);
+    }
+    None
 }
 
 /// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
@@ -244,76 +430,61 @@ pub(super) fn tile(
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
-    let traced = !trace.is_empty();
-    let states = c.levels * 3;
-    let (mut u, mut v) = load_state(state);
-    let w = load8(&state.weight);
+    let (u, v) = load_state(state);
     let Tile { start, reference, half_a2, .. } = tile;
-    let h2 = _mm512_set1_pd(half_a2);
+    let (w, h2) = (load8(&state.weight), _mm512_set1_pd(half_a2));
+    let mut walk = Walk { u, v, w, h2, start, reference, lane_sums, trace };
     let mut contact = States::from_indices(&state.contact);
-    // Rows gathered for lanes in different states (`gathered_for`: the start and assumed states, in this
-    // segment's levels, they are for).
-    let mut gathered: Option<Gathered> = None;
+    // Zeroed once per tile, in place (an `Option` filled on first use was a 2 KB copy into the option's
+    // unaligned payload, a fifth of a backlash run in perf).
+    let mut held = Gathered::zero();
     for (seg, steps) in tile.runs() {
         let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
-        let mut gathered_for = None;
-        for j in steps {
-            let mut assumed = contact;
-            let mut solves = 0;
-            let (next_u, next_v) = loop {
+        let mut segment = SegmentRows { from_level, to_level, states: c.levels * 3, gathered_for: None };
+        let mut j = steps.start;
+        while j < steps.end {
+            let found = match segment.two_pairs(ops, contact, contact) {
+                Some((a, b, lanes)) => steady::<true>(&mut walk, ops, c, (&a, &b, lanes), contact, j..steps.end),
+                None => {
+                    let rows = segment.rows(ops, &mut held, contact, contact);
+                    steady::<false>(&mut walk, ops, c, (&rows, &rows, 0), contact, j..steps.end)
+                }
+            };
+            let Some((k, found)) = found else {
+                break;
+            };
+            // Step k's solve left some lane's state: solve it again in the states found, until they agree.
+            let (mut assumed, mut solves) = (found, 1);
+            let du = loop {
                 solves += 1;
-                // Opaque per solve, so LLVM cannot hoist the ~60 invariant operator rows out of the loop into
-                // registers it does not have (see `avx512::split`): they stay memory operands.
                 let (ops, c) = std::hint::black_box((ops, c));
-                let rows = match (contact.common(), assumed.common()) {
-                    (Some(from), Some(to)) => {
-                        let pair = (from_level * 3 + from) * states + to_level * 3 + to;
-                        Rows {
-                            shift: &ops.shift[pair],
-                            mesh: &ops.mesh[pair],
-                            position_dot: &ops.position_dot[pair],
-                            offset: &ops.offset[pair],
-                            correction: &ops.correction[to_level * 3 + to],
-                        }
-                    }
-                    _ => {
-                        // Gathered again only when some lane's state has changed: lanes stay apart for many
-                        // steps, and a step's re-solves are few.
-                        let held = gathered.get_or_insert_with(Gathered::zero);
-                        if gathered_for != Some((contact, assumed)) {
-                            let (pairs, to) = picks(from_level, to_level, states, contact, assumed);
-                            gather(ops, &pairs, &to, held);
-                            gathered_for = Some((contact, assumed));
-                        }
-                        held.rows()
+                let du = match segment.two_pairs(ops, contact, assumed) {
+                    Some((a, b, lanes)) => increment::<true>(ops, (&a, &b, lanes), &walk.u, &walk.v),
+                    None => {
+                        let rows = segment.rows(ops, &mut held, contact, assumed);
+                        increment::<false>(ops, (&rows, &rows, 0), &walk.u, &walk.v)
                     }
                 };
-                let (nu, nv) = step(ops, &rows, &u, &v, h2);
-                let class = classify(c, &nu);
+                let class = classify(c, &walk.u, &du);
                 if class == assumed {
-                    break (nu, nv);
+                    break du;
                 }
                 if solves == MAX_CONTACT_SOLVES {
                     let changed = class.differ(assumed);
                     for l in 0..LANES {
                         if changed >> l & 1 == 1 && state.unsettled[l] == 0 {
-                            state.unsettled[l] = j + 1;
+                            state.unsettled[l] = k + 1;
                         }
                     }
-                    break (nu, nv);
+                    break du;
                 }
                 assumed = class;
             };
             contact = assumed;
-            (u, v) = (next_u, next_v);
-            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
-            if traced {
-                for i in 0..8 {
-                    store8(&mut trace[j - start][i], u[i]);
-                }
-            }
+            walk.take(k, &du);
+            j = k + 1;
         }
     }
     state.contact = contact.indices();
-    finish(state, &u, &v);
+    finish(state, &walk.u, &walk.v);
 }
