@@ -4,6 +4,7 @@
 //! rule it bounds the error of the coarser one, so it overstates the error of the finer one rather than hides it.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, PoisonError};
 
 use rayon::prelude::*;
 
@@ -14,7 +15,7 @@ use super::quadrature::{gauss, TensorRule};
 use super::sampling::{
     checked_request, describe_failures, model_at, nominal_derived, nominal_reference, Failure, Runner,
 };
-use super::statistics::{Moments, PowerSums};
+use super::statistics::{quadrature_mean_std, PowerSums};
 use super::{system_at, Control, Problem, Series, SolveError, SolverOutput};
 
 /// Total probability weight below which runs that grew past the divergence bound (but stayed finite) are
@@ -72,6 +73,45 @@ impl Nominal {
     }
 }
 
+/// Power-sum buffers of finished rules, for the next rule's blocks: a fresh 2.5 MB buffer (the paper's grid)
+/// costs a page fault per page, a kept one only its zeroing. At most [`SPARE_BYTES`] are kept.
+static SPARE_SUMS: Mutex<Vec<Vec<f64>>> = Mutex::new(Vec::new());
+
+/// The most memory [`SPARE_SUMS`] keeps: the four blocks of collocation-64 on the paper's grid, and more.
+const SPARE_BYTES: usize = 32 << 20;
+
+/// Empty power sums for a block, in a kept buffer if there is one.
+fn block_sums(points: usize, coords: usize) -> PowerSums {
+    let spare = SPARE_SUMS.lock().unwrap_or_else(PoisonError::into_inner).pop();
+    match spare {
+        Some(buffer) => PowerSums::reusing(buffer, points, coords),
+        None => PowerSums::new(points, coords),
+    }
+}
+
+/// Keeps the blocks' buffers for later rules, within [`SPARE_BYTES`].
+fn keep_spare(blocks: Vec<PowerSums>) {
+    let mut spare = SPARE_SUMS.lock().unwrap_or_else(PoisonError::into_inner);
+    let mut bytes: usize = spare.iter().map(|b| b.capacity() * 8).sum();
+    for block in blocks {
+        let size = block.sums.capacity() * 8;
+        if bytes + size <= SPARE_BYTES {
+            bytes += size;
+            spare.push(block.sums);
+        }
+    }
+}
+
+/// What one block of a rule's nodes hands back: the power sums of its runs (coordinates, and the derived
+/// outputs when tracked), each tracked node's QoI values, and its failures (with the magnitude of a
+/// divergence, NaN for other failures).
+struct Block {
+    sums: PowerSums,
+    derived: Option<PowerSums>,
+    node_values: Vec<(usize, Vec<f64>)>,
+    failures: Vec<(Failure, f64)>,
+}
+
 /// [`rule_statistics_with`] about the `nominal` trajectory.
 fn rule_statistics_about(
     problem: &Problem,
@@ -92,11 +132,10 @@ fn rule_statistics_about(
     let nd = request.outputs.len();
     let blocks: Vec<(usize, usize)> = (0..rule.len()).step_by(32).map(|s| (s, (s + 32).min(rule.len()))).collect();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    type Block = (Moments, Option<Moments>, Vec<(usize, Vec<f64>)>, Vec<(Failure, f64)>);
     let results: Vec<Result<Block, SolveError>> = blocks
         .par_iter()
         .map(|&(s, e)| {
-            let mut sums = PowerSums::new(points, n);
+            let mut sums = block_sums(points, n);
             let mut failures = Vec::new();
             let (mut systems, mut weights, mut kept) = (Vec::new(), Vec::new(), Vec::new());
             for q in s..e {
@@ -134,24 +173,19 @@ fn rule_statistics_about(
             }
             let finished = done.fetch_add(e - s, std::sync::atomic::Ordering::Relaxed) + (e - s);
             control.report(progress.0 + progress.1 * finished as f64 / rule.len() as f64);
-            let derived = tracker.map(|t| Moments::from_power_sums(&t.sums, &derived_reference));
-            Ok((Moments::from_power_sums(&sums, reference), derived, node_values, failures))
+            Ok(Block { sums, derived: tracker.map(|t| t.sums), node_values, failures })
         })
         .collect();
-    let mut total = Moments::empty(points * n);
-    let mut total_derived = Moments::empty(points * nd);
-    let mut failures = Vec::new();
+    let (mut sums, mut derived_sums, mut failures) = (Vec::new(), Vec::new(), Vec::new());
     let mut node_values = vec![None; rule.len()];
     for r in results {
-        let (m, d, v, f) = r?;
-        total.merge(&m);
-        if let Some(d) = d {
-            total_derived.merge(&d);
-        }
-        for (q, values) in v {
+        let block = r?;
+        sums.push(block.sums);
+        derived_sums.extend(block.derived);
+        for (q, values) in block.node_values {
             node_values[q] = Some(values);
         }
-        failures.extend(f);
+        failures.extend(block.failures);
     }
     let mut warnings = Vec::new();
     if !failures.is_empty() {
@@ -168,7 +202,9 @@ fn rule_statistics_about(
             return Err(SolveError::Diverged(format!("{message}; their total probability weight is {weight:.1e}")));
         }
     }
-    let (mean, std) = total.quadrature_statistics();
+    // The statistics in one pass over the blocks, their power sums straight to mean and std.
+    let (mean, std) = quadrature_mean_std(&sums.iter().collect::<Vec<_>>(), reference);
+    keep_spare(sums);
     let pick = |v: &[f64], i: usize| -> Vec<f64> { v.iter().skip(i).step_by(n).copied().collect() };
     let series = problem
         .outputs
@@ -178,7 +214,7 @@ fn rule_statistics_about(
     let derived = if nd == 0 {
         Vec::new()
     } else {
-        let (mean, std) = total_derived.quadrature_statistics();
+        let (mean, std) = quadrature_mean_std(&derived_sums.iter().collect::<Vec<_>>(), &derived_reference);
         let pick = |v: &[f64], k: usize| -> Vec<f64> { v.iter().skip(k).step_by(nd).copied().collect() };
         (0..nd).map(|k| Series { mean: pick(&mean, k), std: pick(&std, k), ..Series::default() }).collect()
     };
@@ -234,13 +270,21 @@ pub fn solve_with(
     }
     let families: Vec<_> = problem.inputs.iter().map(|d| d.family()).collect();
     let d = families.len();
-    let rule = TensorRule::gauss(&families, &vec![nodes; d]);
     // The coarse rule only estimates the error of the series: with none asked for (a sweep's points keep QoIs
     // only), it is not run.
     let estimate = nodes > 1 && !(problem.outputs.is_empty() && request.outputs.is_empty());
     let fine_share = if estimate { 0.6 } else { 1.0 };
-    let nominal = Nominal::new(problem)?;
-    let coarse_rule = estimate.then(|| TensorRule::gauss(&families, &vec![nodes - 1; d]));
+    // The nominal run (serial) beside the two rules' eigenproblems.
+    let (nominal, (rule, coarse_rule)) = rayon::join(
+        || Nominal::new(problem),
+        || {
+            rayon::join(
+                || TensorRule::gauss(&families, &vec![nodes; d]),
+                || estimate.then(|| TensorRule::gauss(&families, &vec![nodes - 1; d])),
+            )
+        },
+    );
+    let nominal = nominal?;
     // Both rules at once: each one's serial part (merging its blocks, the statistics) overlaps the other's runs.
     // A rule's blocks and their merge order do not depend on it, so neither do the results.
     let progress =

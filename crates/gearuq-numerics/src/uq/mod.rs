@@ -29,6 +29,8 @@ pub mod tail_mass;
 mod with_indices;
 
 #[cfg(test)]
+mod collocation_tests;
+#[cfg(test)]
 mod contact_tests;
 
 pub use with_indices::solve_with_indices;

@@ -5,6 +5,8 @@
 //! Chan's and Pebay's pairwise formulas in a fixed order. The result therefore depends only on how samples are
 //! cut into chunks, never on how many threads ran them.
 
+use multiversion::multiversion;
+
 /// Weighted power sums `sum w`, `sum w d^k` (k = 1..4) of deviations `d = x - reference`, per (point, coordinate).
 ///
 /// Layout: `sums[(point * 4 + k) * coords + coord]` holds the sum of `w d^(k+1)`, so one point's sums are one
@@ -27,6 +29,14 @@ impl PowerSums {
     /// Empty sums.
     pub fn new(points: usize, coords: usize) -> Self {
         PowerSums { points, coords, weight: 0.0, count: 0, sums: vec![0.0; 4 * points * coords] }
+    }
+
+    /// Empty sums in `buffer`'s memory (its contents are cleared): a buffer kept from earlier sums is already
+    /// mapped, so zeroing it costs no page faults.
+    pub fn reusing(mut buffer: Vec<f64>, points: usize, coords: usize) -> Self {
+        buffer.clear();
+        buffer.resize(4 * points * coords, 0.0);
+        PowerSums { points, coords, weight: 0.0, count: 0, sums: buffer }
     }
 
     /// Adds the values `x` (one per coordinate) of one trajectory at `point`, with weight `w`.
@@ -182,6 +192,83 @@ impl Moments {
     }
 }
 
+/// Grid points per task of [`quadrature_mean_std`]'s pass: enough entries per task to hide the fan-out.
+const POINTS_PER_TASK: usize = 512;
+
+/// The mean and std per entry of a quadrature rule whose runs were summed in `blocks` (power sums about
+/// `reference`, weights summing to one over all blocks): what [`Moments::from_power_sums`] of each block,
+/// [`Moments::merge`]d in block order into [`Moments::empty`], then [`Moments::quadrature_statistics`] give, bit
+/// for bit, in one pass over the blocks with no moments in between. The third and fourth moments are left out:
+/// the statistics do not read them, and a merge's mean and M2 do not depend on them. Each entry is computed on
+/// its own, the blocks in order, so splitting the points between threads does not change a bit.
+pub fn quadrature_mean_std(blocks: &[&PowerSums], reference: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    use rayon::prelude::*;
+    let Some(first) = blocks.first() else { return (Vec::new(), Vec::new()) };
+    let (points, c) = (first.points, first.coords);
+    assert!(blocks.iter().all(|b| b.points == points && b.coords == c), "blocks of different shapes");
+    assert_eq!(reference.len(), points * c, "the reference does not fit the sums");
+    if points * c == 0 {
+        return (Vec::new(), Vec::new());
+    }
+    // Blocks without weight (all their runs failed) are skipped by the merge; the total weight is the
+    // merge's running sum, in block order.
+    let weighted: Vec<&PowerSums> = blocks.iter().copied().filter(|b| b.weight != 0.0).collect();
+    let total = weighted.iter().skip(1).fold(weighted.first().map_or(0.0, |b| b.weight), |na, b| na + b.weight);
+    let (mut mean, mut std) = (vec![0.0; points * c], vec![0.0; points * c]);
+    let chunk = POINTS_PER_TASK * c;
+    mean.par_chunks_mut(chunk).zip(std.par_chunks_mut(chunk)).enumerate().for_each(|(task, (mean, std))| {
+        let entries = task * chunk..task * chunk + mean.len();
+        let mut na = 0.0;
+        for (b, p) in weighted.iter().enumerate() {
+            let first = b == 0;
+            let nb = p.weight;
+            let n = if first { nb } else { na + nb };
+            let sums = &p.sums[entries.start * 4..entries.end * 4];
+            merge_block(first, (na, nb, n), (sums, &reference[entries.clone()]), mean, std, c);
+            na = n;
+        }
+        for m2 in std.iter_mut() {
+            *m2 = (*m2 / total).max(0.0).sqrt();
+        }
+    });
+    (mean, std)
+}
+
+/// One block of [`quadrature_mean_std`] over a run of points: its mean and M2 per entry by the expressions of
+/// [`Moments::from_power_sums`], merged into `mean` and `m2` (the first block: written there) by those of
+/// [`Moments::merge`] with the weights `(na, nb, na + nb)`, term for term. The loop runs across a point's
+/// coordinates, compiled for AVX-512 and AVX2 as well (plain divides, multiplies and adds: the same bits).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn merge_block(
+    first: bool,
+    (na, nb, n): (f64, f64, f64),
+    (sums, reference): (&[f64], &[f64]),
+    mean: &mut [f64],
+    m2: &mut [f64],
+    c: usize,
+) {
+    let points = sums.chunks_exact(4 * c).zip(reference.chunks_exact(c));
+    for (((block, reference), mean), m2) in points.zip(mean.chunks_exact_mut(c)).zip(m2.chunks_exact_mut(c)) {
+        let (s1, s2) = (&block[..c], &block[c..2 * c]);
+        if first {
+            for i in 0..c {
+                let m = s1[i] / nb;
+                mean[i] = reference[i] + m;
+                m2[i] = (s2[i] - m * s1[i]).max(0.0);
+            }
+        } else {
+            for i in 0..c {
+                let m = s1[i] / nb;
+                let (mean_b, m2_b) = (reference[i] + m, (s2[i] - m * s1[i]).max(0.0));
+                let delta = mean_b - mean[i];
+                let d2 = delta * delta;
+                mean[i] += delta * nb / n;
+                m2[i] += m2_b + d2 * na * nb / n;
+            }
+        }
+    }
+}
+
 /// Monte Carlo statistics per entry.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SampleStatistics {
@@ -227,6 +314,47 @@ mod tests {
         assert!((total.m3[0] - m3).abs() <= 1e-8 * m3.abs().max(1e-30));
         assert!((total.m4[0] - m4).abs() <= 1e-8 * m4);
         assert_eq!(total.count, 1000);
+    }
+
+    #[test]
+    fn quadrature_mean_std_is_the_merged_moments_statistics_bit_for_bit_on_any_pool() {
+        // Three blocks of weighted runs (one whose runs all failed: no weight), more points than one task takes
+        // and a part task at the end.
+        let (points, coords) = (POINTS_PER_TASK * 2 + 77, 3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let reference: Vec<f64> = (0..points * coords).map(|e| 1e-3 * (e as f64).sin()).collect();
+        let blocks: Vec<PowerSums> = [5, 0, 7]
+            .iter()
+            .map(|&runs| {
+                let mut p = PowerSums::new(points, coords);
+                for _ in 0..runs {
+                    let w = 0.05 * rng.random::<f64>();
+                    for j in 0..points {
+                        let r = &reference[j * coords..(j + 1) * coords];
+                        let x: Vec<f64> = r.iter().map(|&r| r + 1e-5 * rng.random::<f64>()).collect();
+                        p.add_point(j, &x, r, w);
+                    }
+                    p.finish_trajectory(w);
+                }
+                p
+            })
+            .collect();
+        let mut merged = Moments::empty(points * coords);
+        for b in &blocks {
+            merged.merge(&Moments::from_power_sums(b, &reference));
+        }
+        let expected = merged.quadrature_statistics();
+        let bits = |(m, s): (Vec<f64>, Vec<f64>)| m.iter().chain(&s).map(|x| x.to_bits()).collect::<Vec<_>>();
+        let refs: Vec<&PowerSums> = blocks.iter().collect();
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let got = pool.install(|| quadrature_mean_std(&refs, &reference));
+            assert_eq!(bits(got), bits(expected.clone()), "{threads} threads");
+        }
+        assert!(expected.1.iter().all(|&s| s > 0.0));
+        // No weight at all: the empty moments' zeros.
+        let none = quadrature_mean_std(&[&blocks[1]], &reference);
+        assert!(none.0.iter().chain(&none.1).all(|&x| x == 0.0));
     }
 
     #[test]
