@@ -106,9 +106,10 @@ pub(super) fn finish(state: &mut State<8>, u: &[__m256d; 8], v: &[__m256d; 8], h
 }
 
 /// The dense step (the portable `dense_step`, tile by tile), one half of the lanes after the other; with
-/// a non-empty `trace`, each step's state also goes there, an extra store that changes no arithmetic.
+/// a non-empty `trace`, each step's state also goes there, an extra store that changes no arithmetic; without
+/// `SUMS` no power sums (`lane_sums` may be empty).
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn dense(
+pub(super) fn dense<const SUMS: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -149,7 +150,9 @@ pub(super) fn dense(
                     v[i] = _mm256_sub_pd(_mm256_mul_pd(h2, _mm256_sub_pd(next[i], u[i])), v[i]);
                 }
                 u = next;
-                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if SUMS {
+                    add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                }
                 if traced {
                     for i in 0..8 {
                         store4(half_mut(&mut trace[j - start][i], h), u[i]);
@@ -173,9 +176,10 @@ pub(super) fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m256d; 8], h: usize) -> __m
     _mm256_add_pd(_mm256_add_pd(part[0], part[1]), _mm256_add_pd(part[2], part[3]))
 }
 
-/// The split step (the portable `split_step`, tile by tile), one half of the lanes after the other.
+/// The split step (the portable `split_step`, tile by tile), one half of the lanes after the other; `trace`
+/// and `SUMS` as for [`dense`].
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn split(
+pub(super) fn split<const SUMS: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -225,7 +229,9 @@ pub(super) fn split(
                         u[i] = _mm256_add_pd(u[i], x);
                     }
                 }
-                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if SUMS {
+                    add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                }
                 if traced {
                     for i in 0..8 {
                         store4(half_mut(&mut trace[j - start][i], h), u[i]);

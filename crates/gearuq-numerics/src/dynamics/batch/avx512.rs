@@ -87,9 +87,10 @@ pub(super) fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
 }
 
 /// The dense step (the portable `dense_step`, tile by tile); with a non-empty `trace`, each step's state also goes to
-/// `trace` (one row per step of the tile), an extra store that changes no arithmetic.
+/// `trace` (one row per step of the tile), an extra store that changes no arithmetic. Without `SUMS` the power
+/// sums are skipped (`lane_sums` may be empty): the same states, without the 32 stores of each step's sums.
 #[target_feature(enable = "avx512f")]
-pub(super) fn dense(
+pub(super) fn dense<const SUMS: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -129,7 +130,9 @@ pub(super) fn dense(
                 v[i] = _mm512_sub_pd(_mm512_mul_pd(h2, _mm512_sub_pd(next[i], u[i])), v[i]);
             }
             u = next;
-            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if SUMS {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);
@@ -151,9 +154,9 @@ pub(super) fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
     _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]))
 }
 
-/// The split step (the portable `split_step`, tile by tile).
+/// The split step (the portable `split_step`, tile by tile); `trace` and `SUMS` as for [`dense`].
 #[target_feature(enable = "avx512f")]
-pub(super) fn split(
+pub(super) fn split<const SUMS: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -201,7 +204,9 @@ pub(super) fn split(
                 v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
                 u[i] = _mm512_add_pd(u[i], increment[i]);
             }
-            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if SUMS {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);

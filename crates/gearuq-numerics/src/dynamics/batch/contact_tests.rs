@@ -261,3 +261,36 @@ fn a_lane_whose_contact_cannot_settle_fails_alone_under_every_instruction_set() 
         }
     }
 }
+
+#[test]
+fn backlash_batches_without_sums_keep_the_states_under_every_instruction_set() {
+    // A backlash batch run for its states alone keeps its kernels' sums (zero weights, dropped): the states
+    // and outcomes are those of the summing path, lane for lane, whatever the kernel.
+    use super::tests::traced_bits;
+    let systems: Vec<(BacklashSystem, Schedule)> = (0..11)
+        .map(|k| {
+            let mut p = ParameterSet::guerine2015();
+            p.set(Parameter::WheelRadius, 0.85 + 0.03 * k as f64);
+            gear(&p, 4)
+        })
+        .collect();
+    let (_, sched) = gear(&ParameterSet::guerine2015(), 4);
+    let steppers: Vec<Stepper<8>> =
+        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let portable = traced_bits(&steppers, &sched, Kernel::Portable, Form::Best, true);
+    assert!(portable.1.iter().all(Result::is_ok));
+    for (kernel, missing) in [
+        (Kernel::Portable, ""),
+        (Kernel::Avx512, "AVX-512F"),
+        (Kernel::Avx2, "AVX2/FMA"),
+        (Kernel::PortableFma, "FMA (or is not x86-64)"),
+    ] {
+        if !kernel.supported() {
+            eprintln!("skipped {kernel:?}: this CPU has no {missing}");
+            continue;
+        }
+        let (bits, out) = traced_bits(&steppers, &sched, kernel, Form::Best, false);
+        assert!(bits == portable.0, "{kernel:?}: the states differ without the sums");
+        assert_eq!(format!("{out:?}"), format!("{:?}", portable.1), "{kernel:?}");
+    }
+}

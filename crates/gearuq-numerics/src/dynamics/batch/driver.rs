@@ -1,9 +1,10 @@
 //! The accumulation driver: the stepping plan of a schedule ([`StepPlan`]), the time tiles, the groups of a
 //! batch, and the kernel that runs each tile (the instruction set chosen for the batch: see [`super::isa`]).
 
+use super::dispatch::group_tile;
 use super::isa::{active_isa, Kernel};
-use super::lanes::{Aligned, Coords, Group, Lanes, LANES};
-use super::{portable, Stepper};
+use super::lanes::{Aligned, Coords, Group, LANES};
+use super::Stepper;
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use crate::dynamics::{DynamicsError, Schedule};
 use std::ops::{Range, RangeInclusive};
@@ -155,7 +156,37 @@ pub fn accumulate_batch_observed<const N: usize>(
     observer: Observer<'_, N>,
 ) -> Vec<Result<(), DynamicsError>> {
     let kernel = Kernel::for_isa(active_isa()).expect("the active instruction set runs on this CPU");
-    run_batch(steppers, weights, plan, reference, sums, kernel, Form::Best, Some(observer))
+    run_batch(steppers, weights, plan, reference, Some(sums), kernel, Form::Best, Some(observer))
+}
+
+/// Integrates every system of a batch, handing each group's states to `observer` as
+/// [`accumulate_batch_observed`] does, without power sums: for a caller that reduces the observed states
+/// itself (adaptive collocation). The states and outcomes are bit for bit those of
+/// [`accumulate_batch_observed`] (the sums never feed back into the step); a linear batch's kernels skip the
+/// sums' four multiply-adds and stores per coordinate and step, and the driver their per-lane buffer and its
+/// reduction. A backlash batch keeps them internally, with zero weights, and drops them.
+pub fn trace_batch<const N: usize>(
+    steppers: &[Stepper<N>],
+    plan: &StepPlan,
+    observer: Observer<'_, N>,
+) -> Vec<Result<(), DynamicsError>> {
+    let kernel = Kernel::for_isa(active_isa()).expect("the active instruction set runs on this CPU");
+    trace_batch_with(steppers, plan, observer, kernel, Form::Best)
+}
+
+/// [`trace_batch`] with the kernel and the form chosen (tests compare it with the summing path).
+pub(super) fn trace_batch_with<const N: usize>(
+    steppers: &[Stepper<N>],
+    plan: &StepPlan,
+    observer: Observer<'_, N>,
+    kernel: Kernel,
+    form: Form,
+) -> Vec<Result<(), DynamicsError>> {
+    let weights = vec![0.0; steppers.len()];
+    // Read only by a backlash batch's sums (zero-filled allocations are pages mapped on first touch, so a
+    // linear batch, which never reads it, costs no memory traffic for it).
+    let reference = vec![0.0; (plan.steps() + 1) * N];
+    run_batch(steppers, &weights, plan, &reference, None, kernel, form, Some(observer))
 }
 
 /// [`accumulate_batch`] with the kernel and the form chosen (tests compare them). A kernel this CPU cannot run
@@ -169,24 +200,26 @@ pub(super) fn accumulate_batch_with<const N: usize>(
     kernel: Kernel,
     form: Form,
 ) -> Vec<Result<(), DynamicsError>> {
-    run_batch(steppers, weights, plan, reference, sums, kernel, form, None)
+    run_batch(steppers, weights, plan, reference, Some(sums), kernel, form, None)
 }
 
-/// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one.
+/// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one; without `sums`, a
+/// linear batch runs the kernels that skip the power sums.
 #[allow(clippy::too_many_arguments)]
-fn run_batch<const N: usize>(
+pub(super) fn run_batch<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
     plan: &StepPlan,
     reference: &[f64],
-    sums: &mut [f64],
+    mut sums: Option<&mut [f64]>,
     kernel: Kernel,
     form: Form,
     mut observer: Option<Observer<'_, N>>,
 ) -> Vec<Result<(), DynamicsError>> {
     let steps = plan.steps();
     let points = steps + 1;
-    assert!(reference.len() == points * N && sums.len() == points * 4 * N, "buffers do not fit the schedule");
+    assert!(reference.len() == points * N, "the reference does not fit the schedule");
+    assert!(sums.as_ref().is_none_or(|s| s.len() == points * 4 * N), "the sums do not fit the schedule");
     assert_eq!(steppers.len(), weights.len());
     if steppers.is_empty() {
         return Vec::new();
@@ -219,17 +252,19 @@ fn run_batch<const N: usize>(
         }
     }
     let (reference, _) = reference.as_chunks::<N>();
-    let (rows, _) = sums.as_chunks_mut::<N>();
+    let mut rows = sums.as_deref_mut().map(|s| s.as_chunks_mut::<N>().0);
     let mut groups: Vec<Group<N>> =
         steppers.chunks(LANES).zip(weights.chunks(LANES)).map(|(s, w)| Group::new(s, w, split, contact)).collect();
-    for (s, &w) in steppers.iter().zip(weights) {
-        let block: &mut [[f64; N]] = &mut rows[..4];
-        for i in 0..N {
-            let d = s.initial_displacement[i] - reference[0][i];
-            block[0][i] += w * d;
-            block[1][i] += w * d * d;
-            block[2][i] += w * d * d * d;
-            block[3][i] += w * d * d * d * d;
+    if let Some(rows) = rows.as_deref_mut() {
+        for (s, &w) in steppers.iter().zip(weights) {
+            let block: &mut [[f64; N]] = &mut rows[..4];
+            for i in 0..N {
+                let d = s.initial_displacement[i] - reference[0][i];
+                block[0][i] += w * d;
+                block[1][i] += w * d * d;
+                block[2][i] += w * d * d * d;
+                block[3][i] += w * d * d * d * d;
+            }
         }
     }
     if let Some((wanted, observe)) = observer.as_mut() {
@@ -240,7 +275,11 @@ fn run_batch<const N: usize>(
             }
         }
     }
-    let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); TILE_STEPS];
+    // The kernels' per-lane sums: none for a linear batch without sums; a backlash batch's kernels always add
+    // them (without sums they are dropped unread, so never zeroed).
+    let summed = rows.is_some() || contact;
+    let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); if summed { TILE_STEPS } else { 0 }];
+    let step_tile = if summed { group_tile::<N, true> } else { group_tile::<N, false> };
     let mut trace = vec![Aligned([[0.0; LANES]; N]); if observer.is_some() { TILE_STEPS } else { 0 }];
     let mut tile_start = 0;
     while tile_start < steps {
@@ -248,8 +287,10 @@ fn run_batch<const N: usize>(
         let first = plan.segments.partition_point(|seg| seg.end <= tile_start);
         let segments = &plan.segments[first..];
         let tile = Tile { segments, start: tile_start, end: tile_end, reference, half_a2 };
-        for block in lane_sums.iter_mut() {
-            **block = [[[0.0; LANES]; N]; 4];
+        if rows.is_some() {
+            for block in lane_sums.iter_mut() {
+                **block = [[[0.0; LANES]; N]; 4];
+            }
         }
         // Points tile_start + 1 ..= tile_end are this tile's; it is traced if the observer wants one of them.
         let traced = match &observer {
@@ -258,7 +299,7 @@ fn run_batch<const N: usize>(
         };
         for (g, group) in groups.iter_mut().enumerate() {
             if traced {
-                group_tile(group, tile, &mut lane_sums, &mut trace, kernel);
+                step_tile(group, tile, &mut lane_sums, &mut trace, kernel);
                 let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
                 // The tile's wanted points, one call for all: row k of the trace is point tile_start + 1 + k.
                 let start = (*wanted.start()).max(tile_start + 1);
@@ -266,15 +307,17 @@ fn run_batch<const N: usize>(
                 let rows = &trace[start - tile_start - 1..last - tile_start];
                 observe(Observed { first: g * LANES, used: group.used, start, rows });
             } else {
-                group_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
+                step_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
             }
         }
-        for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
-            let point = tile_start + 1 + offset;
-            for (power, row) in block.iter().enumerate() {
-                let target = &mut rows[4 * point + power];
-                for i in 0..N {
-                    target[i] += row[i].iter().sum::<f64>();
+        if let Some(rows) = rows.as_deref_mut() {
+            for (offset, block) in lane_sums[..tile_end - tile_start].iter().enumerate() {
+                let point = tile_start + 1 + offset;
+                for (power, row) in block.iter().enumerate() {
+                    let target = &mut rows[4 * point + power];
+                    for i in 0..N {
+                        target[i] += row[i].iter().sum::<f64>();
+                    }
                 }
             }
         }
@@ -300,108 +343,4 @@ fn run_batch<const N: usize>(
         }
     }
     outcomes
-}
-
-/// One tile of one group in `kernel`: the gear's size gets the hot loop compiled per instruction set, other
-/// sizes the portable build. With a non-empty `trace` each step's state also goes there.
-#[inline(always)]
-fn group_tile<const N: usize>(
-    group: &mut Group<N>,
-    tile: Tile<'_, N>,
-    lane_sums: &mut Vec<Aligned<[[Lanes; N]; 4]>>,
-    trace: &mut Vec<Coords<N>>,
-    kernel: Kernel,
-) {
-    match (group as &mut dyn std::any::Any).downcast_mut::<Group<8>>() {
-        Some(eight) => {
-            let (ref8, _) = tile.reference.as_flattened().as_chunks::<8>();
-            let lanes8 =
-                (lane_sums as &mut dyn std::any::Any).downcast_mut::<Vec<Aligned<[[Lanes; 8]; 4]>>>().expect("same N");
-            let trace8 = (trace as &mut dyn std::any::Any).downcast_mut::<Vec<Coords<8>>>().expect("same N");
-            let Tile { segments, start, end, half_a2, .. } = tile;
-            let tile8 = Tile { segments, start, end, reference: ref8, half_a2 };
-            tile_eight(eight, tile8, lanes8, trace8, kernel)
-        }
-        None => portable_tile::<N>(group, tile, lane_sums, trace, kernel),
-    }
-}
-
-/// [`portable::tile`] for N = 8, in the vector kernel of `kernel` if this CPU has it.
-fn tile_eight(
-    g: &mut Group<8>,
-    tile: Tile<'_, 8>,
-    lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
-    trace: &mut [Coords<8>],
-    kernel: Kernel,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use super::{avx2, avx2_contact, avx512, avx512_contact, lanes::Ops};
-        // A backlash group: its own kernels, on the CPU checked here as for the linear ones below.
-        if let (Kernel::Avx512 | Kernel::Avx2, Group { ops: Ops::Contact(s, c), state, .. }) = (kernel, &mut *g) {
-            if kernel.supported() {
-                match kernel {
-                    // SAFETY: `avx512_contact::tile` needs nothing but AVX-512F, which `supported` has just found.
-                    Kernel::Avx512 => unsafe { avx512_contact::tile(s, c, state, tile, lane_sums, trace) },
-                    // SAFETY: `avx2_contact::tile` needs nothing but AVX2 and FMA, which `supported` has just found.
-                    _ => unsafe { avx2_contact::tile(s, c, state, tile, lane_sums, trace) },
-                }
-                return;
-            }
-        }
-        // Checked here, not only when the kernel was chosen: it is what makes the calls below sound.
-        let vector = !matches!(g.ops, Ops::Contact(..));
-        if vector && matches!(kernel, Kernel::Avx512 | Kernel::Avx2) && kernel.supported() {
-            let Group { ops, state, .. } = g;
-            match (kernel, ops) {
-                // SAFETY: `avx512::dense` needs nothing but AVX-512F, which `supported` has found on this CPU.
-                (Kernel::Avx512, Ops::Dense(d)) => unsafe { avx512::dense(d, state, tile, lane_sums, trace) },
-                // SAFETY: `avx512::split` needs nothing but AVX-512F, found on this CPU just above.
-                (Kernel::Avx512, Ops::Split(s)) => unsafe { avx512::split(s, state, tile, lane_sums, trace) },
-                // SAFETY: `avx2::dense` needs nothing but AVX2 and FMA, which `supported` has found on this CPU.
-                (Kernel::Avx2, Ops::Dense(d)) => unsafe { avx2::dense(d, state, tile, lane_sums, trace) },
-                // SAFETY: `avx2::split` needs nothing but AVX2 and FMA, found on this CPU just above.
-                (Kernel::Avx2, Ops::Split(s)) => unsafe { avx2::split(s, state, tile, lane_sums, trace) },
-                (Kernel::Neon | Kernel::PortableFma | Kernel::Portable, _) | (_, Ops::Contact(..)) => {
-                    unreachable!("an x86-64 vector kernel")
-                }
-            }
-            return;
-        }
-    }
-    #[cfg(target_arch = "aarch64")]
-    {
-        use super::{lanes::Ops, neon};
-        // The backlash groups run the portable contact kernel here (there is no NEON one yet).
-        if kernel == Kernel::Neon && kernel.supported() {
-            let Group { ops, state, .. } = &mut *g;
-            match ops {
-                // SAFETY: `neon::dense` needs nothing but NEON, which every aarch64 target has (`supported`).
-                Ops::Dense(d) => return unsafe { neon::dense(d, state, tile, lane_sums, trace) },
-                // SAFETY: `neon::split` needs nothing but NEON, which every aarch64 target has.
-                Ops::Split(s) => return unsafe { neon::split(s, state, tile, lane_sums, trace) },
-                Ops::Contact(..) => {}
-            }
-        }
-    }
-    portable_tile::<8>(g, tile, lane_sums, trace, kernel)
-}
-
-/// [`portable::tile`], in its FMA build when `kernel` asks for it (or a vector kernel was asked for: they all
-/// need FMA) and this CPU has FMA.
-fn portable_tile<const N: usize>(
-    g: &mut Group<N>,
-    tile: Tile<'_, N>,
-    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
-    trace: &mut [Coords<N>],
-    kernel: Kernel,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if kernel != Kernel::Portable && Kernel::PortableFma.supported() {
-        // SAFETY: `portable::tile_fma` needs nothing but FMA, which `supported` has just found on this CPU.
-        unsafe { portable::tile_fma::<N>(g, tile, lane_sums, trace) };
-        return;
-    }
-    let _ = kernel; // (only x86-64 has two builds)
-    portable::tile::<N>(g, tile, lane_sums, trace)
 }

@@ -32,8 +32,9 @@
 //!   solve, the Sherman-Morrison correction) and folding it; `split_check.rs`: checking the result by its
 //!   residual in the effective-stiffness equations it solves;
 //! - `lanes.rs`: the lane layout, eight systems side by side in cache-line-aligned structure-of-arrays form;
-//! - `driver.rs`: the stepping plan, the time tiles, the accumulation of the power sums, and the dispatch of
-//!   each tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
+//! - `driver.rs`: the stepping plan, the time tiles and the accumulation of the power sums (or, for a caller
+//!   that reduces the observed states itself, none: [`trace_batch`]); `dispatch.rs`: the dispatch of each
+//!   tile to its kernel (a vector kernel only where the CPU has it, checked at run time);
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
 //! - `avx512.rs`, `avx2.rs`, `neon.rs` and `portable.rs`: the kernels, one tile of one group, giving the same
 //!   bits;
@@ -53,6 +54,7 @@ mod avx512_contact;
 mod contact;
 #[cfg(test)]
 mod contact_tests;
+mod dispatch;
 mod driver;
 mod isa;
 mod lanes;
@@ -64,7 +66,7 @@ mod split_check;
 #[cfg(test)]
 pub(crate) mod tests;
 
-pub use driver::{accumulate_batch, accumulate_batch_observed, Observed, Observer, StepPlan};
+pub use driver::{accumulate_batch, accumulate_batch_observed, trace_batch, Observed, Observer, StepPlan};
 pub use isa::{active_isa, set_isa, Isa, IsaError};
 pub use lanes::LANES;
 

@@ -113,9 +113,10 @@ pub(super) fn finish(state: &mut State<8>, u: &[float64x2_t; 8], v: &[float64x2_
 }
 
 /// The dense step (the portable `dense_step`, tile by tile), one quarter of the lanes after the other; with
-/// a non-empty `trace`, each step's state also goes there, an extra store that changes no arithmetic.
+/// a non-empty `trace`, each step's state also goes there, an extra store that changes no arithmetic; without
+/// `SUMS` no power sums (`lane_sums` may be empty).
 #[target_feature(enable = "neon")]
-pub(super) fn dense(
+pub(super) fn dense<const SUMS: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -154,7 +155,9 @@ pub(super) fn dense(
                     v[i] = vsubq_f64(vmulq_f64(h2, vsubq_f64(next[i], u[i])), v[i]);
                 }
                 u = next;
-                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], q);
+                if SUMS {
+                    add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], q);
+                }
                 if traced {
                     for i in 0..8 {
                         store2(quarter_mut(&mut trace[j - start][i], q), u[i]);
@@ -245,9 +248,10 @@ pub(super) fn update_pair(
     }
 }
 
-/// The split step (the portable `split_step`, tile by tile), one quarter of the lanes after the other.
+/// The split step (the portable `split_step`, tile by tile), one quarter of the lanes after the other; `trace`
+/// and `SUMS` as for [`dense`].
 #[target_feature(enable = "neon")]
-pub(super) fn split(
+pub(super) fn split<const SUMS: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -272,7 +276,9 @@ pub(super) fn split(
                     let increment = pair_increments(ops, shift, mesh, correction, &u, &v, s, t, m, q);
                     update_pair(&mut u, &mut v, increment, h2, m);
                 }
-                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], q);
+                if SUMS {
+                    add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], q);
+                }
                 if traced {
                     for i in 0..8 {
                         store2(quarter_mut(&mut trace[j - start][i], q), u[i]);

@@ -11,9 +11,10 @@ use super::driver::{Segment, Tile};
 use super::lanes::{Aligned, Coords, Dense, Group, Lanes, Ops, SplitLanes, LANES};
 
 /// One tile of one group, segment by segment; with a non-empty `trace`, each step's state also goes to `trace` (one row
-/// per step of the tile), a copy that changes no arithmetic.
+/// per step of the tile), a copy that changes no arithmetic. Without `SUMS` a linear group adds no power sums
+/// (`lane_sums` may be empty); a backlash group always does (its kernel keeps them: the caller gives it the buffer).
 #[inline(always)]
-pub(super) fn tile<const N: usize>(
+pub(super) fn tile<const N: usize, const SUMS: bool>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
@@ -28,17 +29,17 @@ pub(super) fn tile<const N: usize>(
     let w = state.weight.0;
     let Tile { start, reference, half_a2, .. } = tile;
     for (seg, steps) in tile.runs() {
-        let refs = &reference[steps.start + 1..steps.end + 1];
-        let acc = &mut lane_sums[steps.start - start..steps.end - start];
-        for (k, (rf, block)) in refs.iter().zip(acc.iter_mut()).enumerate() {
+        for j in steps {
             match ops {
                 Ops::Dense(d) => dense_step(d, seg, &mut u, &mut v, half_a2),
                 Ops::Split(s) => split_step(s, seg, &mut u, &mut v, half_a2),
                 Ops::Contact(..) => unreachable!("run by `contact::tile`"),
             }
-            add_powers(&u, &w, rf, block);
+            if SUMS {
+                add_powers(&u, &w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
-                trace[steps.start - start + k].0 = u;
+                trace[j - start].0 = u;
             }
         }
     }
@@ -57,13 +58,13 @@ pub(super) fn tile<const N: usize>(
 /// `vfmadd`. Callers check the CPU first (`portable_tile` in [`super::driver`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
-pub(super) fn tile_fma<const N: usize>(
+pub(super) fn tile_fma<const N: usize, const SUMS: bool>(
     g: &mut Group<N>,
     tile: Tile<'_, N>,
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
     trace: &mut [Coords<N>],
 ) {
-    self::tile::<N>(g, tile, lane_sums, trace)
+    self::tile::<N, SUMS>(g, tile, lane_sums, trace)
 }
 
 /// Adds one point's weighted powers of `u - reference` into its block of the tile.

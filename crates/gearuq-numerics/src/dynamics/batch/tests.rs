@@ -1,10 +1,10 @@
 //! The batch kernel against the reference integrator and textbook Newmark, its instruction-set paths against
 //! each other, and the choice of instruction set.
 
-use super::driver::{accumulate_batch_with, Form};
+use super::driver::{accumulate_batch_with, run_batch, trace_batch_with, Form};
 use super::isa::Kernel;
-use super::{active_isa, set_isa, Isa, IsaError, StepPlan, Stepper};
-use crate::dynamics::{LinearSystem, Schedule};
+use super::{active_isa, set_isa, Isa, IsaError, Observed, StepPlan, Stepper};
+use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
 use crate::model::{gear_system, schedule, Parameter, ParameterSet, TimeGrid};
 use nalgebra::DVector;
 
@@ -121,6 +121,90 @@ fn neon_and_portable_paths_give_the_same_bits() {
 #[test]
 fn the_portable_fma_build_and_the_baseline_build_give_the_same_bits() {
     assert_same_bits_as_portable(Kernel::PortableFma, "FMA (or is not x86-64: the FMA build is x86-64's)");
+}
+
+/// Every lane's state at every point of a batch, as bits (`[point][system][coordinate]`), and the outcomes: from
+/// the summing path (unit-ish weights, a nonzero reference, sums kept) when `sums`, else from [`trace_batch_with`].
+pub(super) fn traced_bits(
+    steppers: &[Stepper<8>],
+    sched: &Schedule,
+    kernel: Kernel,
+    form: Form,
+    sums: bool,
+) -> (Vec<u64>, Vec<Result<(), DynamicsError>>) {
+    let count = steppers.len();
+    let plan = StepPlan::new(sched, 2);
+    let mut bits = vec![u64::MAX; sched.points() * count * 8];
+    let mut seen = 0;
+    let mut observe = |o: Observed<'_, 8>| {
+        for (point, lanes) in o.iter() {
+            for l in 0..o.used {
+                for (i, row) in lanes.iter().enumerate() {
+                    bits[(point * count + o.first + l) * 8 + i] = row[l].to_bits();
+                }
+            }
+            seen += o.used;
+        }
+    };
+    let observer = (0..=sched.steps, &mut observe as &mut dyn FnMut(Observed<'_, 8>));
+    let out = if sums {
+        let weights: Vec<f64> = (0..count).map(|k| 1.0 + k as f64 / 7.0).collect();
+        let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64).sin()).collect();
+        let mut sums = vec![0.0; sched.points() * 32];
+        run_batch(steppers, &weights, &plan, &reference, Some(&mut sums), kernel, form, Some(observer))
+    } else {
+        trace_batch_with(steppers, &plan, observer, kernel, form)
+    };
+    assert_eq!(seen, sched.points() * count, "every system seen once at every point");
+    (bits, out)
+}
+
+/// Asserts that a batch of 61 gears without power sums ([`trace_batch_with`]) passes through the summing
+/// path's states bit for bit, in both forms, with `kernel` (and that the states are those of the portable
+/// kernel's), or says the test skipped if this CPU lacks `missing`.
+fn assert_no_sums_path_keeps_the_states(kernel: Kernel, missing: &str) {
+    if !kernel.supported() {
+        eprintln!("skipped: this CPU has no {missing}");
+        return;
+    }
+    let count = 61;
+    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + 0.004 * k as f64)).collect();
+    let sched = &systems[0].1;
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|(s, _)| Stepper::new(s, sched).unwrap()).collect();
+    for form in [Form::Best, Form::Dense] {
+        let (with_sums, out_sums) = traced_bits(&steppers, sched, kernel, form, true);
+        let (without, out) = traced_bits(&steppers, sched, kernel, form, false);
+        assert!(out_sums.iter().chain(&out).all(Result::is_ok), "{kernel:?}, {form:?}");
+        assert!(with_sums == without, "{kernel:?}, {form:?}: the states differ without the sums");
+        // The states move (not a path stuck at its start), and every kernel gives the portable one's.
+        assert_ne!(without[..8], without[without.len() - 8..]);
+        assert!(without == traced_bits(&steppers, sched, Kernel::Portable, form, false).0, "{kernel:?}, {form:?}");
+    }
+}
+
+#[test]
+fn the_portable_path_without_sums_keeps_the_states() {
+    assert_no_sums_path_keeps_the_states(Kernel::Portable, "(the portable kernel runs everywhere)");
+}
+
+#[test]
+fn the_portable_fma_path_without_sums_keeps_the_states() {
+    assert_no_sums_path_keeps_the_states(Kernel::PortableFma, "FMA (or is not x86-64)");
+}
+
+#[test]
+fn the_avx512_path_without_sums_keeps_the_states() {
+    assert_no_sums_path_keeps_the_states(Kernel::Avx512, "AVX-512");
+}
+
+#[test]
+fn the_avx2_path_without_sums_keeps_the_states() {
+    assert_no_sums_path_keeps_the_states(Kernel::Avx2, "AVX2/FMA");
+}
+
+#[test]
+fn the_neon_path_without_sums_keeps_the_states() {
+    assert_no_sums_path_keeps_the_states(Kernel::Neon, "NEON (it is not aarch64)");
 }
 
 /// Serialises the tests that change the process-wide instruction set (the others only read it, and every

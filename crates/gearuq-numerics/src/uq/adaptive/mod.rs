@@ -141,8 +141,6 @@ struct Context<'a> {
     plan: StepPlan,
     /// How the nodes are integrated.
     integration: Integration,
-    /// Nominal trajectory, every coordinate, point-major: the batch kernel's reference.
-    nominal_path: Vec<f64>,
     /// Nominal trajectory, the assessed columns only, point-major.
     reference: Vec<f64>,
     entries: usize,
@@ -227,7 +225,6 @@ impl<'a> Context<'a> {
             settings,
             plan: StepPlan::new(problem.schedule, nominal.stiffness.len()),
             integration,
-            nominal_path: full,
             reference,
             entries: points * outputs,
             columns: outputs,

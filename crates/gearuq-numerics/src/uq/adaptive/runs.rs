@@ -9,12 +9,10 @@
 //! step loop's dense form), the same bits under every instruction set; a box's batch depends on the box
 //! alone, so neither does the thread count change them.
 
-use std::cell::RefCell;
-
 use super::evaluate::{node_failure, Acc, Node};
 use super::reduce::{gather_rows, GroupWeights};
 use super::Context;
-use crate::dynamics::batch::{accumulate_batch_observed, Observed, Stepper, LANES};
+use crate::dynamics::batch::{trace_batch, Observed, Stepper, LANES};
 use crate::uq::qoi::{evaluate, Mesh, Tracker, Tracking};
 use crate::uq::sampling::{model_at, record, Failure, Model};
 
@@ -26,12 +24,6 @@ pub enum Integration {
     /// Each node on its own with the reference step loop (the path before the batch kernel: benchmarks and
     /// tests compare the two).
     PerNode,
-}
-
-thread_local! {
-    /// The batch kernel's power sums, which the solver does not use (it reduces the observed states itself):
-    /// one buffer per thread, reused rather than allocated and zeroed for every box.
-    static UNUSED_SUMS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
 
 impl Context<'_> {
@@ -93,7 +85,8 @@ impl Context<'_> {
         }
         let lanes: Vec<usize> = (0..steppers.len()).collect();
         let tracking = Tracking { outputs: &[], reference: &[], qois: &self.qois };
-        // The kernel's own power sums are not used: zero weights keep the reused buffer at zero.
+        // The solver reduces the observed states itself, so the batch runs without the kernel's power sums, and
+        // takes each node's QoI values from the tracker, not its weighted moments: zero weights there.
         let weights = vec![0.0; steppers.len()];
         let mut tracker = (!self.qois.is_empty()).then(|| Tracker::new(tracking, schedule, meshes.clone(), &weights));
         let derived = !self.request.outputs.is_empty();
@@ -124,11 +117,8 @@ impl Context<'_> {
                 t.observe_lanes(seen, &lanes);
             }
         };
-        let outcomes = UNUSED_SUMS.with_borrow_mut(|sums| {
-            sums.resize(schedule.points() * 4 * N, 0.0);
-            let observer = (0..=schedule.steps, &mut observe as &mut dyn FnMut(Observed<'_, N>));
-            accumulate_batch_observed(&steppers, &weights, &self.plan, &self.nominal_path, sums, observer)
-        });
+        let observer = (0..=schedule.steps, &mut observe as &mut dyn FnMut(Observed<'_, N>));
+        let outcomes = trace_batch(&steppers, &self.plan, observer);
         acc.rows = rows;
         for (b, outcome) in outcomes.into_iter().enumerate() {
             let node = &nodes[kept[b]];
