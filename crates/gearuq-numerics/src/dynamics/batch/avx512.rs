@@ -60,6 +60,40 @@ macro_rules! add_powers {
 
 pub(super) use add_powers;
 
+/// The 8 x 8 transposition of [`super::transpose::lanes_to_rows`]: row l of `rows` (at most eight) is lane l's
+/// coordinates. Three rounds of two-source shuffles (pairs of elements, of pairs, of quads), 24 shuffles in
+/// registers instead of the eight gathers the compiler makes of the loop.
+#[target_feature(enable = "avx512f")]
+pub(super) fn transpose(lanes: &[Lanes; 8], rows: &mut [[f64; 8]]) {
+    let r: [__m512d; 8] = std::array::from_fn(|i| load8(&lanes[i]));
+    // Round 1: rows 2m and 2m+1 swap their off-diagonal elements of each 2 x 2 block.
+    let a: [__m512d; 8] = std::array::from_fn(|i| {
+        let (p, q) = (r[i & !1], r[i | 1]);
+        if i & 1 == 0 {
+            _mm512_unpacklo_pd(p, q)
+        } else {
+            _mm512_unpackhi_pd(p, q)
+        }
+    });
+    // Round 2: rows i and i+2 swap their off-diagonal pairs of each 4 x 4 block.
+    let low = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+    let high = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+    let b: [__m512d; 8] = std::array::from_fn(|i| {
+        let (p, q) = (a[i & !2], a[i | 2]);
+        _mm512_permutex2var_pd(p, if i & 2 == 0 { low } else { high }, q)
+    });
+    // Round 3: rows i and i+4 swap their off-diagonal quads.
+    for (i, row) in rows.iter_mut().take(8).enumerate() {
+        let (p, q) = (b[i & !4], b[i | 4]);
+        let t = if i & 4 == 0 {
+            _mm512_shuffle_f64x2::<0b01_00_01_00>(p, q)
+        } else {
+            _mm512_shuffle_f64x2::<0b11_10_11_10>(p, q)
+        };
+        store8(row, t);
+    }
+}
+
 /// The state of a group into registers: displacements, velocities.
 #[target_feature(enable = "avx512f")]
 #[inline]

@@ -38,6 +38,8 @@
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;
 //! - `avx512.rs`, `avx2.rs`, `neon.rs` and `portable.rs`: the kernels, one tile of one group, giving the same
 //!   bits;
+//! - `transpose.rs`: a group's state as one row per lane ([`lanes_to_rows`]), for callers that sum lanes in
+//!   order;
 //! - `contact.rs` (portable), `avx512_contact.rs` and `avx2_contact.rs`: the same for a backlash mesh, each
 //!   lane finding its contact state step by step;
 //! - this file: [`Stepper`], a system's operators in both forms; `tests.rs` and `contact_tests.rs`: the tests of
@@ -65,10 +67,12 @@ mod split;
 mod split_check;
 #[cfg(test)]
 pub(crate) mod tests;
+mod transpose;
 
 pub use driver::{accumulate_batch, accumulate_batch_observed, trace_batch, Observed, Observer, StepPlan};
 pub use isa::{active_isa, set_isa, Isa, IsaError};
 pub use lanes::LANES;
+pub use transpose::lanes_to_rows;
 
 use std::sync::OnceLock;
 

@@ -207,6 +207,35 @@ fn the_neon_path_without_sums_keeps_the_states() {
     assert_no_sums_path_keeps_the_states(Kernel::Neon, "NEON (it is not aarch64)");
 }
 
+#[test]
+fn lanes_to_rows_transposes_under_every_instruction_set() {
+    let _guard = ISA_CHOICE.lock().unwrap_or_else(|e| e.into_inner());
+    // Distinct values, NaN and signed zeros among them: the moves keep every bit.
+    let mut lanes: [[f64; 8]; 8] = std::array::from_fn(|i| std::array::from_fn(|l| (10 * i + l) as f64 + 0.25));
+    (lanes[2][5], lanes[7][0], lanes[0][3]) = (f64::NAN, -0.0, f64::NEG_INFINITY);
+    let want: [[u64; 8]; 8] = std::array::from_fn(|l| std::array::from_fn(|i| lanes[i][l].to_bits()));
+    let mut plain = [[0.0; 8]; 8];
+    super::transpose::portable(&lanes, &mut plain);
+    assert_eq!(plain.map(|r| r.map(f64::to_bits)), want);
+    let before = active_isa();
+    for isa in [Isa::Avx512, Isa::Avx2, Isa::Portable] {
+        if !isa.supported() {
+            eprintln!("skipped {isa}: this CPU cannot run it");
+            continue;
+        }
+        set_isa(isa).unwrap();
+        let mut rows = [[1.0; 8]; 8];
+        super::lanes_to_rows(&lanes, &mut rows);
+        assert_eq!(rows.map(|r| r.map(f64::to_bits)), want, "{isa}");
+        // A part-filled group: its lanes' rows only, the rest of the buffer untouched.
+        let mut rows = [[1.0; 8]; 9];
+        super::lanes_to_rows(&lanes, &mut rows[..5]);
+        assert_eq!(rows[..5].iter().map(|r| r.map(f64::to_bits)).collect::<Vec<_>>(), want[..5], "{isa}");
+        assert!(rows[5..].iter().flatten().all(|&x| x == 1.0), "{isa}");
+    }
+    set_isa(before).unwrap();
+}
+
 /// Serialises the tests that change the process-wide instruction set (the others only read it, and every
 /// choice gives them the same bits).
 pub(crate) static ISA_CHOICE: std::sync::Mutex<()> = std::sync::Mutex::new(());

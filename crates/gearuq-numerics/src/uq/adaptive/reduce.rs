@@ -12,7 +12,7 @@ use multiversion::multiversion;
 
 use super::evaluate::{Acc, Node};
 use super::Context;
-use crate::dynamics::batch::LANES;
+use crate::dynamics::batch::{lanes_to_rows, LANES};
 
 /// The weights of a lane group's nodes, lane by lane, as its sums take them.
 pub(super) struct GroupWeights {
@@ -64,10 +64,14 @@ impl Acc {
 
 /// Gathers the `outputs` coordinates of a group's first `used` lanes into `rows`, one row per lane (the kernel
 /// hands the state coordinate by coordinate): all of them in order, the common case, as a fixed-size
-/// transposition the compiler vectorises.
+/// transposition (the gear's in [`lanes_to_rows`], in shuffles; other sizes as the compiler vectorises it).
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 pub(super) fn gather_rows<const N: usize>(lanes: &[[f64; LANES]; N], outputs: &[usize], used: usize, rows: &mut [f64]) {
-    if outputs.len() == N && outputs.iter().enumerate().all(|(c, &i)| c == i) {
+    let all = outputs.len() == N && outputs.iter().enumerate().all(|(c, &i)| c == i);
+    if let (true, Some(eight)) = (all, (lanes as &dyn std::any::Any).downcast_ref::<[[f64; LANES]; 8]>()) {
+        let (whole, _) = rows.as_chunks_mut::<8>();
+        lanes_to_rows(eight, &mut whole[..used]);
+    } else if all {
         for (l, row) in rows.as_chunks_mut::<N>().0.iter_mut().take(used).enumerate() {
             for c in 0..N {
                 row[c] = lanes[c][l];
