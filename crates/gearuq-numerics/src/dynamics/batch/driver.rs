@@ -211,7 +211,7 @@ pub(super) fn run_batch<const N: usize>(
     weights: &[f64],
     plan: &StepPlan,
     reference: &[f64],
-    mut sums: Option<&mut [f64]>,
+    sums: Option<&mut [f64]>,
     kernel: Kernel,
     form: Form,
     mut observer: Option<Observer<'_, N>>,
@@ -252,7 +252,7 @@ pub(super) fn run_batch<const N: usize>(
         }
     }
     let (reference, _) = reference.as_chunks::<N>();
-    let mut rows = sums.as_deref_mut().map(|s| s.as_chunks_mut::<N>().0);
+    let mut rows = sums.map(|s| s.as_chunks_mut::<N>().0);
     let mut groups: Vec<Group<N>> =
         steppers.chunks(LANES).zip(weights.chunks(LANES)).map(|(s, w)| Group::new(s, w, split, contact)).collect();
     if let Some(rows) = rows.as_deref_mut() {
