@@ -60,6 +60,40 @@ macro_rules! add_powers {
 
 pub(super) use add_powers;
 
+/// The 8 x 8 transposition of [`super::transpose::lanes_to_rows`]: row l of `rows` (at most eight) is lane l's
+/// coordinates. Three rounds of two-source shuffles (pairs of elements, of pairs, of quads), 24 shuffles in
+/// registers instead of the eight gathers the compiler makes of the loop.
+#[target_feature(enable = "avx512f")]
+pub(super) fn transpose(lanes: &[Lanes; 8], rows: &mut [[f64; 8]]) {
+    let r: [__m512d; 8] = std::array::from_fn(|i| load8(&lanes[i]));
+    // Round 1: rows 2m and 2m+1 swap their off-diagonal elements of each 2 x 2 block.
+    let a: [__m512d; 8] = std::array::from_fn(|i| {
+        let (p, q) = (r[i & !1], r[i | 1]);
+        if i & 1 == 0 {
+            _mm512_unpacklo_pd(p, q)
+        } else {
+            _mm512_unpackhi_pd(p, q)
+        }
+    });
+    // Round 2: rows i and i+2 swap their off-diagonal pairs of each 4 x 4 block.
+    let low = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+    let high = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+    let b: [__m512d; 8] = std::array::from_fn(|i| {
+        let (p, q) = (a[i & !2], a[i | 2]);
+        _mm512_permutex2var_pd(p, if i & 2 == 0 { low } else { high }, q)
+    });
+    // Round 3: rows i and i+4 swap their off-diagonal quads.
+    for (i, row) in rows.iter_mut().take(8).enumerate() {
+        let (p, q) = (b[i & !4], b[i | 4]);
+        let t = if i & 4 == 0 {
+            _mm512_shuffle_f64x2::<0b01_00_01_00>(p, q)
+        } else {
+            _mm512_shuffle_f64x2::<0b11_10_11_10>(p, q)
+        };
+        store8(row, t);
+    }
+}
+
 /// The state of a group into registers: displacements, velocities.
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -87,9 +121,10 @@ pub(super) fn finish(state: &mut State<8>, u: &[__m512d; 8], v: &[__m512d; 8]) {
 }
 
 /// The dense step (the portable `dense_step`, tile by tile); with a non-empty `trace`, each step's state also goes to
-/// `trace` (one row per step of the tile), an extra store that changes no arithmetic.
+/// `trace` (one row per step of the tile), an extra store that changes no arithmetic. Without `SUMS` the power
+/// sums are skipped (`lane_sums` may be empty): the same states, without the 32 stores of each step's sums.
 #[target_feature(enable = "avx512f")]
-pub(super) fn dense(
+pub(super) fn dense<const SUMS: bool>(
     ops: &Dense<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -129,7 +164,9 @@ pub(super) fn dense(
                 v[i] = _mm512_sub_pd(_mm512_mul_pd(h2, _mm512_sub_pd(next[i], u[i])), v[i]);
             }
             u = next;
-            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if SUMS {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);
@@ -151,9 +188,9 @@ pub(super) fn dot(line: &Aligned<[Lanes; 8]>, x: &[__m512d; 8]) -> __m512d {
     _mm512_add_pd(_mm512_add_pd(part[0], part[1]), _mm512_add_pd(part[2], part[3]))
 }
 
-/// The split step (the portable `split_step`, tile by tile).
+/// The split step (the portable `split_step`, tile by tile); `trace` and `SUMS` as for [`dense`].
 #[target_feature(enable = "avx512f")]
-pub(super) fn split(
+pub(super) fn split<const SUMS: bool>(
     ops: &SplitLanes<8>,
     state: &mut State<8>,
     tile: Tile<'_, 8>,
@@ -201,7 +238,9 @@ pub(super) fn split(
                 v[i] = _mm512_fmsub_pd(h2, increment[i], v[i]);
                 u[i] = _mm512_add_pd(u[i], increment[i]);
             }
-            add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            if SUMS {
+                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
                 for i in 0..8 {
                     store8(&mut trace[j - start][i], u[i]);
