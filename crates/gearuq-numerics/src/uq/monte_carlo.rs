@@ -2,8 +2,9 @@
 //!
 //! Sample i draws its germs from ChaCha8 seeded with the job's seed, on stream i: a sample's values do not
 //! depend on which thread runs it or how samples are batched. Samples are cut into fixed chunks of
-//! [`CHUNK`]; each chunk accumulates on its own, and chunks are merged in index order. The result is therefore
-//! bitwise the same for a seed whatever the number of threads.
+//! [`CHUNK`]; each chunk accumulates on its own (its samples in the order of their values: [`in_batch_order`]),
+//! and chunks are merged in index order. The result is therefore bitwise the same for a seed whatever the
+//! number of threads.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -6,7 +6,7 @@
 //!
 //! Like [`super::avx512`]: every function here is a safe `#[target_feature(enable = "avx2,fma")]` function,
 //! callable from the rest of the crate only inside an `unsafe` block that has checked the CPU at run time
-//! (`tile_eight` in [`super::driver`]); the only raw pointers are in [`load4`] and [`store4`], over
+//! (`tile_eight` in `dispatch.rs`); the only raw pointers are in [`load4`] and [`store4`], over
 //! `&[f64; 4]` and `&mut [f64; 4]`, with the unaligned instructions (each half of a 64-byte-aligned row is
 //! 32-byte aligned, so no access splits a cache line).
 //!

@@ -9,7 +9,7 @@
 //! rows of every other pair the half's lanes take: a select, no arithmetic) into a buffer, kept while the
 //! states stay as they are. Like [`super::avx2`], every function is a safe
 //! `#[target_feature(enable = "avx2,fma")]` function, entered only where the CPU has been checked
-//! (`tile_eight` in [`super::driver`]); the raw pointers are in `avx2`'s load and store helpers.
+//! (`tile_eight` in `dispatch.rs`); the raw pointers are in `avx2`'s load and store helpers.
 
 use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
 use super::avx512_contact::{Gathered, Rows};

@@ -6,7 +6,7 @@
 //!
 //! Every function here is a safe `#[target_feature(enable = "avx512f")]` function: they call one another
 //! (and the value intrinsics) without `unsafe`, and the rest of the crate may call them only inside an
-//! `unsafe` block that has checked the CPU at run time (`tile_eight` in [`super::driver`]). The only raw
+//! `unsafe` block that has checked the CPU at run time (`tile_eight` in `dispatch.rs`). The only raw
 //! pointers are in [`load8`] and [`store8`], over `&[f64; 8]` and `&mut [f64; 8]`.
 //!
 //! Alignment: every row the kernels load or store belongs to an [`Aligned`] (64-byte) value of the lane

@@ -4,17 +4,23 @@
 //! the state it was solved in is a comparison of two bytes.
 //!
 //! A step's operator rows are each lane's own level pair's. The step loop is [`super::avx512::split`]'s
-//! with a classification after each solve. While every lane is in one state and is solved in one (almost
-//! every step), the rows are that level pair's, memory operands of the multiply-adds. Otherwise each lane's
-//! rows are gathered into a buffer ([`gather`]: the first pair's rows with every other pair's blended in
-//! over its lanes, `vblendmpd` with a lane mask, a select: no arithmetic), and the buffer is kept while the
-//! lanes' states stay as they are (lanes stay apart for many steps), so the stack round trip is once per
-//! change of states, not once per step. Either way each lane sees the portable kernel's operations in its
-//! order, so the bits are the portable kernel's; lanes never meet, so re-solving the group for the lanes that
-//! changed class gives the others their first solve's bits again.
+//! with a classification after each solve. While every lane is in one state and is solved in one, the rows
+//! are that level pair's, memory operands of the multiply-adds. Where the lanes read two level pairs (lanes
+//! in two states that stay in them, and almost every re-solve: some lanes moving to another state), each
+//! row is both pairs' rows read in place and a select over the second pair's lanes (`vblendmpd` with a lane
+//! mask: no arithmetic). Lanes in two states keep them for a step or two on average between changes, so
+//! gathering them into a buffer first (what three or more pairs still do, [`gather`], kept while the states
+//! stay as they are) cost more than it saved. Either way each lane sees the portable kernel's operations in
+//! its order, so the bits are the portable kernel's; lanes never meet, so re-solving the group for the lanes
+//! that changed class gives the others their first solve's bits again.
+//!
+//! The steps that keep every lane's state run in [`steady`], a loop with no call in it: the state stays in
+//! its 16 registers, and a step only computes its increment until its class is confirmed, so a re-solve
+//! starts from the old state without a second copy of it (with both copies live, and [`gather`]'s call in
+//! the loop, LLVM kept the state on the stack).
 //!
 //! Like [`super::avx512`], every function here is a safe `#[target_feature(enable = "avx512f")]` function,
-//! entered only where the CPU has been checked (`tile_eight` in [`super::driver`]); the raw pointers are in
+//! entered only where the CPU has been checked (`tile_eight` in `dispatch.rs`); the raw pointers are in
 //! `avx512`'s `load8` and `store8`.
 
 use super::avx512::{add_powers, dot, finish, load8, load_state, store8};

@@ -6,7 +6,7 @@
 //!
 //! Every function here is a safe `#[target_feature(enable = "neon")]` function (as `avx2`'s are for AVX2),
 //! callable from the rest of the crate only inside an `unsafe` block; NEON is in the baseline of every aarch64
-//! target, so `tile_eight` in [`super::driver`] has nothing to check at run time. The only raw pointers are in [`load2`] and [`store2`], over `&[f64; 2]` and `&mut [f64; 2]`. Thirty-two
+//! target, so `tile_eight` in `dispatch.rs` has nothing to check at run time. The only raw pointers are in [`load2`] and [`store2`], over `&[f64; 2]` and `&mut [f64; 2]`. Thirty-two
 //! vector registers hold a quarter's state (u and v, eight each) with room for the operators, so the split
 //! step keeps the AVX2 kernel's order: both increments of a coordinate pair, then its update.
 

@@ -55,7 +55,7 @@ pub(super) fn tile<const N: usize, const SUMS: bool>(
 }
 
 /// [`tile`] compiled with the FMA instruction (and the AVX it implies): every `mul_add` inlined as a
-/// `vfmadd`. Callers check the CPU first (`portable_tile` in [`super::driver`]).
+/// `vfmadd`. Callers check the CPU first (`portable_tile` in `dispatch.rs`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
 pub(super) fn tile_fma<const N: usize, const SUMS: bool>(
