@@ -136,3 +136,28 @@ fn pc_and_stability_are_refused_for_a_backlash_mesh_naming_the_methods_that_appl
         }
     }
 }
+
+#[test]
+fn monte_carlo_runs_a_chunk_in_the_order_of_its_values_and_lists_them_as_drawn() {
+    // A chunk runs its samples sorted by their values, so one more sample lands somewhere in the middle of
+    // the sorted batch and moves the lanes of those after it. Each sample's QoI values must still come back
+    // at its own index: the first 16 of a 17-sample run are the 16-sample run's, bit for bit, and they are
+    // not in the order of the radius (the draws are not sorted, so the test sees the order restored).
+    let (backlash, sched) = gear(ParameterSet::guerine2015(), MeshContact::Backlash(1e-4), 10);
+    let outputs: Vec<usize> = (0..8).collect();
+    let problem = Problem { system: &backlash, inputs: &INPUTS, schedule: &sched, outputs: &outputs };
+    let values = |samples| {
+        let (_, values) =
+            crate::uq::monte_carlo::moments_with(&problem, &request(10), samples, 7, &Unattended).unwrap();
+        values
+    };
+    let (sixteen, seventeen) = (values(16), values(17));
+    assert_eq!(sixteen.len(), 5, "the four QoIs and the contact check");
+    let rms = &seventeen[1];
+    assert_eq!(rms.len(), 17);
+    assert!(rms.windows(2).any(|w| w[0] > w[1]) && rms.windows(2).any(|w| w[0] < w[1]), "{rms:?}");
+    for (a, b) in sixteen.iter().zip(&seventeen) {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(a), bits(&b[..16]));
+    }
+}

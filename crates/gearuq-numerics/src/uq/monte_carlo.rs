@@ -105,7 +105,7 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
 /// so that gears that lose and regain contact at about the same steps share a lane group. A backlash group
 /// solves a step again whenever any of its lanes changes contact state, and steps lanes in two states with
 /// each lane's own rows: with the samples as drawn, almost every group mixes states at every mesh period, and
-/// the run took 1.4 times as long (docs/PERFORMANCE.md). The order changes only the order in which the
+/// a backlash run took 1.25 times as long (docs/PERFORMANCE.md). The order changes only the order in which the
 /// chunk's sums are added, so the moments move at round-off and stay independent of the thread count. Linear
 /// samples are ordered the same way, so that a backlash mesh whose teeth never separate keeps the linear
 /// model's bits (`contact_tests`).
