@@ -61,19 +61,15 @@ impl Global {
         for (p, l) in self.peak.iter_mut().zip(&leaf.peak) {
             *p = p.max(*l);
         }
-        for e in 0..self.s1.len() {
-            self.s1[e] += leaf.probability * leaf.k1[e] as f64;
-            self.s2[e] += leaf.probability * leaf.k2[e] as f64;
-        }
+        add_weighted(&mut self.s1, leaf.probability, &leaf.k1, false);
+        add_weighted(&mut self.s2, leaf.probability, &leaf.k2, false);
     }
 
     /// Takes a leaf that is being split out of the sums (its outer-band deviation stays in the peak).
     pub(super) fn remove(&mut self, leaf: &Leaf) {
         self.qoi.add(&leaf.qoi, leaf.probability, -1.0);
-        for e in 0..self.s1.len() {
-            self.s1[e] -= leaf.probability * leaf.k1[e] as f64;
-            self.s2[e] -= leaf.probability * leaf.k2[e] as f64;
-        }
+        add_weighted(&mut self.s1, leaf.probability, &leaf.k1, true);
+        add_weighted(&mut self.s2, leaf.probability, &leaf.k2, true);
     }
 
     /// Pointwise bounds the unresolved mass adds to E1 and E2.
@@ -81,6 +77,18 @@ impl Global {
         let t = TAIL_FACTOR * self.peak[group];
         let bound = self.bounds[group];
         (self.tail * t + self.excluded * bound, self.tail * t * t + self.excluded * bound * bound)
+    }
+}
+
+/// `sums[e] += p * moments[e]` (`-=` when `subtract`), entry by entry: compiled for AVX-512 and AVX2 as
+/// well (a multiply and an add or subtract per entry, so the same bits).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn add_weighted(sums: &mut [f64], p: f64, moments: &[f32], subtract: bool) {
+    let pairs = sums.iter_mut().zip(moments);
+    if subtract {
+        pairs.for_each(|(s, &m)| *s -= p * m as f64);
+    } else {
+        pairs.for_each(|(s, &m)| *s += p * m as f64);
     }
 }
 
@@ -101,14 +109,24 @@ pub(super) struct Assessment {
     pub(super) qoi: QoiAssessment,
 }
 
+impl Assessment {
+    /// Hands this pass's point-sized buffers to the next pass's assessment.
+    pub(super) fn give_back(self, ctx: &Context) {
+        for v in [self.mean, self.std, self.std_weight] {
+            ctx.spare_assessment.give(v);
+        }
+    }
+}
+
 /// The statistics of the global sums and the error bound, the unresolved mass included.
 pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessment {
     let entries = ctx.entries;
     let outputs = ctx.columns;
     // What the unresolved mass adds to E1 and E2, per column.
     let unresolved: Vec<(f64, f64)> = (0..outputs).map(|o| global.unresolved(ctx.group(o))).collect();
-    let mut e1: Vec<f64> = unresolved.iter().map(|u| u.0).cycle().take(entries).collect();
-    let mut e2: Vec<f64> = unresolved.iter().map(|u| u.1).cycle().take(entries).collect();
+    let spare = &ctx.spare_assessment;
+    let mut e1 = spare.filled(unresolved.iter().map(|u| u.0).cycle().take(entries));
+    let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
     const CHUNK: usize = 8192;
     e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
         let offset = c * CHUNK;
@@ -120,15 +138,15 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
             }
         }
     });
-    let mut mean = vec![0.0; entries];
-    let mut std = vec![0.0; entries];
+    let mut mean = spare.zeros(entries);
+    let mut std = spare.zeros(entries);
     let mut dmean2 = vec![0.0; outputs];
     let mut dstd2 = vec![0.0; outputs];
     let mut fmean2 = vec![0.0; outputs];
     let mut fstd2 = vec![0.0; outputs];
     let mut mean2 = vec![0.0; outputs];
     let mut std2 = vec![0.0; outputs];
-    let mut std_weight = vec![0.0; entries];
+    let mut std_weight = spare.zeros(entries);
     // Point after point, the outputs inside (so every output's sums take the points in order).
     for e in (0..entries).step_by(outputs.max(1)) {
         for (o, &(u1, u2)) in unresolved.iter().enumerate() {
@@ -151,6 +169,8 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
             std2[o] += var;
         }
     }
+    spare.give(e1);
+    spare.give(e2);
     let rel = |d: f64, n: f64| {
         if n > 0.0 {
             (d / n).sqrt()

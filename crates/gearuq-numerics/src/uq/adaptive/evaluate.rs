@@ -4,6 +4,8 @@
 
 use std::cell::RefCell;
 
+use multiversion::multiversion;
+
 use super::qoi_error::LeafQoi;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::DynamicsError;
@@ -179,7 +181,13 @@ fn zeroed(entries: usize) -> Vec<f64> {
             v.resize(entries, 0.0);
             v
         }
-        None => vec![0.0; entries],
+        None => {
+            // Zeros written, not `vec![0.0; entries]`: calloc's fresh pages would be read first by the sums
+            // (the zero page mapped) and fault again when written.
+            let mut v = Vec::with_capacity(entries);
+            v.resize(entries, 0.0);
+            v
+        }
     }
 }
 
@@ -190,6 +198,40 @@ fn give_back(sums: Vec<f64>) {
             spare.push(sums);
         }
     });
+}
+
+/// Adds one germ's Gauss-Kronrod differences `|K1 - G1|`, `|K2 - G2|` to `d1`, `d2` and returns their squared
+/// norms over the `governed` columns (`governed.len()` columns a point). Point after point, the columns
+/// inside: the norms take the entries in order, as a loop over the entries would; compiled for AVX-512 and
+/// AVX2 as well (the same operations per entry, so the same bits).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn add_differences(
+    (k1, k2): (&[f64], &[f64]),
+    (g1, g2): (&[f64], &[f64]),
+    governed: &[bool],
+    (d1, d2): (&mut [f32], &mut [f32]),
+) -> (f64, f64) {
+    let columns = governed.len();
+    let (mut n1, mut n2) = (0.0, 0.0);
+    if columns == 0 {
+        return (n1, n2);
+    }
+    let moments = k1.chunks_exact(columns).zip(k2.chunks_exact(columns));
+    let gauss = g1.chunks_exact(columns).zip(g2.chunks_exact(columns));
+    let differences = d1.chunks_exact_mut(columns).zip(d2.chunks_exact_mut(columns));
+    for (((k1, k2), (g1, g2)), (d1, d2)) in moments.zip(gauss).zip(differences) {
+        for c in 0..columns {
+            let a = (k1[c] - g1[c]).abs();
+            let b = (k2[c] - g2[c]).abs();
+            d1[c] += a as f32;
+            d2[c] += b as f32;
+            if governed[c] {
+                n1 += a * a;
+                n2 += b * b;
+            }
+        }
+    }
+    (n1, n2)
 }
 
 /// Why a node's run failed, for messages.
@@ -266,31 +308,19 @@ impl Acc {
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
         let (entries, dim) = (self.k1.len(), self.g1.len());
-        let mut d1 = vec![0.0_f32; entries];
-        let mut d2 = vec![0.0_f32; entries];
+        let mut d1 = ctx.spare_leaf.zeros(entries);
+        let mut d2 = ctx.spare_leaf.zeros(entries);
         let mut per_germ = Vec::with_capacity(dim);
         let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
         for m in 0..dim {
-            let (mut n1, mut n2) = (0.0, 0.0);
-            // Point after point, the columns inside: the norms take the entries in order.
-            for e in (0..entries).step_by(ctx.columns.max(1)) {
-                for (c, &governed) in governed.iter().enumerate() {
-                    let e = e + c;
-                    let a = (self.k1[e] - self.g1[m][e]).abs();
-                    let b = (self.k2[e] - self.g2[m][e]).abs();
-                    d1[e] += a as f32;
-                    d2[e] += b as f32;
-                    if governed {
-                        n1 += a * a;
-                        n2 += b * b;
-                    }
-                }
-            }
+            let (n1, n2) =
+                add_differences((&self.k1, &self.k2), (&self.g1[m], &self.g2[m]), &governed, (&mut d1, &mut d2));
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
         let mut qoi = self.qoi;
         qoi.sort_by_key(|(index, _)| *index);
-        let (k1, k2) = (self.k1.iter().map(|&x| x as f32).collect(), self.k2.iter().map(|&x| x as f32).collect());
+        let k1 = ctx.spare_leaf.filled(self.k1.iter().map(|&x| x as f32));
+        let k2 = ctx.spare_leaf.filled(self.k2.iter().map(|&x| x as f32));
         for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
             give_back(sums);
         }

@@ -52,6 +52,7 @@ mod reduce;
 mod refine;
 mod report;
 mod runs;
+mod spare;
 
 use rayon::prelude::*;
 
@@ -63,6 +64,7 @@ use crate::dynamics::batch::StepPlan;
 use assess::{assess, indicators, Global};
 use refine::{initial_boxes, initial_cuts, Partition};
 pub use runs::Integration;
+use spare::Spare;
 
 /// Where a Gaussian germ is truncated: the mass beyond `|xi| = 8` is 1.2e-15.
 pub const TRUNCATION: f64 = 8.0;
@@ -166,6 +168,10 @@ struct Context<'a> {
     /// The nominal response's RMS, the smallest over the outputs: the scale that makes B and second-moment
     /// differences comparable with the response.
     nominal_rms: f64,
+    /// Split leaves' f32 vectors, for the next pass's leaves.
+    spare_leaf: Spare<f32>,
+    /// A pass's assessment buffers, for the next pass's.
+    spare_assessment: Spare<f64>,
 }
 
 impl<'a> Context<'a> {
@@ -234,6 +240,8 @@ impl<'a> Context<'a> {
             per_box: NODES.pow(dim as u32) as u64,
             bound,
             nominal_rms,
+            spare_leaf: Spare::new(),
+            spare_assessment: Spare::new(),
         })
     }
 
@@ -390,6 +398,7 @@ pub fn solve_integrated(
             break (a, false);
         }
         partition.refine(marked, &ctx, &mut global);
+        a.give_back(&ctx);
     };
     Ok(report::output(&ctx, &global, partition, assessment, converged))
 }

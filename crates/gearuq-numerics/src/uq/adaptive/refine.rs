@@ -186,6 +186,9 @@ impl Partition {
             global.remove(&leaf);
             let k = split_germ(&leaf, ctx.nominal_rms);
             self.pending.extend(bisect(leaf.germ, k));
+            for v in [leaf.k1, leaf.k2, leaf.d1, leaf.d2] {
+                ctx.spare_leaf.give(v);
+            }
         }
     }
 }
