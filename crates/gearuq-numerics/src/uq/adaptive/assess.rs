@@ -242,3 +242,38 @@ fn leaf_norms(p: f64, (d1, d2): (&[f32], &[f32]), s1: &[f64], weight: &[f64], (m
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_compiled_global_sums_give_the_entry_loops_bits() {
+        let n = 1001;
+        let start: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 7.0 - 70.0).collect();
+        let moments: Vec<f32> = (0..n).map(|i| ((i * 104_729) % 997) as f32 / 3.0 - 150.0).collect();
+        let p = 0.037_431_9;
+        for subtract in [false, true] {
+            let mut sums = start.clone();
+            add_weighted(&mut sums, p, &moments, subtract);
+            let mut expected = start.clone();
+            for e in 0..n {
+                if subtract {
+                    expected[e] -= p * moments[e] as f64;
+                } else {
+                    expected[e] += p * moments[e] as f64;
+                }
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&sums), bits(&expected), "subtract {subtract}");
+            assert_ne!(sums, start);
+        }
+        // Adding and then taking out a leaf brings the sums back to within round-off.
+        let mut sums = start.clone();
+        add_weighted(&mut sums, p, &moments, false);
+        add_weighted(&mut sums, p, &moments, true);
+        for (s, t) in sums.iter().zip(&start) {
+            assert!((s - t).abs() <= 1e-13 * t.abs().max(1.0));
+        }
+    }
+}
