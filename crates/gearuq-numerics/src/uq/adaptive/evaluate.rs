@@ -4,6 +4,8 @@
 
 use std::cell::RefCell;
 
+use multiversion::multiversion;
+
 use super::qoi_error::LeafQoi;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::DynamicsError;
@@ -179,7 +181,13 @@ fn zeroed(entries: usize) -> Vec<f64> {
             v.resize(entries, 0.0);
             v
         }
-        None => vec![0.0; entries],
+        None => {
+            // Zeros written, not `vec![0.0; entries]`: calloc's fresh pages would be read first by the sums
+            // (the zero page mapped) and fault again when written.
+            let mut v = Vec::with_capacity(entries);
+            v.resize(entries, 0.0);
+            v
+        }
     }
 }
 
@@ -190,6 +198,40 @@ fn give_back(sums: Vec<f64>) {
             spare.push(sums);
         }
     });
+}
+
+/// Adds one germ's Gauss-Kronrod differences `|K1 - G1|`, `|K2 - G2|` to `d1`, `d2` and returns their squared
+/// norms over the `governed` columns (`governed.len()` columns a point). Point after point, the columns
+/// inside: the norms take the entries in order, as a loop over the entries would; compiled for AVX-512 and
+/// AVX2 as well (the same operations per entry, so the same bits).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+fn add_differences(
+    (k1, k2): (&[f64], &[f64]),
+    (g1, g2): (&[f64], &[f64]),
+    governed: &[bool],
+    (d1, d2): (&mut [f32], &mut [f32]),
+) -> (f64, f64) {
+    let columns = governed.len();
+    let (mut n1, mut n2) = (0.0, 0.0);
+    if columns == 0 {
+        return (n1, n2);
+    }
+    let moments = k1.chunks_exact(columns).zip(k2.chunks_exact(columns));
+    let gauss = g1.chunks_exact(columns).zip(g2.chunks_exact(columns));
+    let differences = d1.chunks_exact_mut(columns).zip(d2.chunks_exact_mut(columns));
+    for (((k1, k2), (g1, g2)), (d1, d2)) in moments.zip(gauss).zip(differences) {
+        for c in 0..columns {
+            let a = (k1[c] - g1[c]).abs();
+            let b = (k2[c] - g2[c]).abs();
+            d1[c] += a as f32;
+            d2[c] += b as f32;
+            if governed[c] {
+                n1 += a * a;
+                n2 += b * b;
+            }
+        }
+    }
+    (n1, n2)
 }
 
 /// Why a node's run failed, for messages.
@@ -266,31 +308,19 @@ impl Acc {
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
         let (entries, dim) = (self.k1.len(), self.g1.len());
-        let mut d1 = vec![0.0_f32; entries];
-        let mut d2 = vec![0.0_f32; entries];
+        let mut d1 = ctx.spare_leaf.zeros(entries);
+        let mut d2 = ctx.spare_leaf.zeros(entries);
         let mut per_germ = Vec::with_capacity(dim);
         let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
         for m in 0..dim {
-            let (mut n1, mut n2) = (0.0, 0.0);
-            // Point after point, the columns inside: the norms take the entries in order.
-            for e in (0..entries).step_by(ctx.columns.max(1)) {
-                for (c, &governed) in governed.iter().enumerate() {
-                    let e = e + c;
-                    let a = (self.k1[e] - self.g1[m][e]).abs();
-                    let b = (self.k2[e] - self.g2[m][e]).abs();
-                    d1[e] += a as f32;
-                    d2[e] += b as f32;
-                    if governed {
-                        n1 += a * a;
-                        n2 += b * b;
-                    }
-                }
-            }
+            let (n1, n2) =
+                add_differences((&self.k1, &self.k2), (&self.g1[m], &self.g2[m]), &governed, (&mut d1, &mut d2));
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
         let mut qoi = self.qoi;
         qoi.sort_by_key(|(index, _)| *index);
-        let (k1, k2) = (self.k1.iter().map(|&x| x as f32).collect(), self.k2.iter().map(|&x| x as f32).collect());
+        let k1 = ctx.spare_leaf.filled(self.k1.iter().map(|&x| x as f32));
+        let k2 = ctx.spare_leaf.filled(self.k2.iter().map(|&x| x as f32));
         for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
             give_back(sums);
         }
@@ -308,5 +338,56 @@ impl Acc {
             qoi: Box::default(),
             split_by_qoi: false,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values of both signs, zeros of both signs, and a NaN among them.
+    fn values(n: usize, seed: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| match (i * 7 + seed) % 23 {
+                0 => 0.0,
+                1 => -0.0,
+                2 if i > 40 => f64::NAN,
+                k => ((i * 7919 + seed * 104_729) % 1000) as f64 / 37.0 - 13.0 + 1e-9 * k as f64,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_compiled_differences_give_the_entry_loops_bits() {
+        let (columns, points) = (5, 61);
+        let n = columns * points;
+        let (k1, k2, g1, g2) = (values(n, 1), values(n, 2), values(n, 3), values(n, 4));
+        let governed = [true, false, true, true, false];
+        let start: Vec<f32> = values(n, 5).iter().map(|&x| x.abs() as f32).collect();
+        let (mut d1, mut d2) = (start.clone(), start.clone());
+        let (n1, n2) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2));
+        // The loop it replaced: entry by entry, point-major.
+        let (mut e1, mut e2) = (start.clone(), start);
+        let (mut m1, mut m2) = (0.0_f64, 0.0_f64);
+        for e in 0..n {
+            let a = (k1[e] - g1[e]).abs();
+            let b = (k2[e] - g2[e]).abs();
+            e1[e] += a as f32;
+            e2[e] += b as f32;
+            if governed[e % columns] {
+                m1 += a * a;
+                m2 += b * b;
+            }
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&d1), bits(&e1));
+        assert_eq!(bits(&d2), bits(&e2));
+        assert_eq!((n1.to_bits(), n2.to_bits()), (m1.to_bits(), m2.to_bits()));
+        assert!(n1.is_nan(), "a NaN difference in a governed column reaches the norm");
+        // Without the NaNs the norms are finite and positive.
+        let clean = |v: Vec<f64>| v.into_iter().map(|x| if x.is_nan() { 1.5 } else { x }).collect::<Vec<_>>();
+        let (k1, g1) = (clean(k1), clean(g1));
+        let (n1, _) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2));
+        assert!(n1.is_finite() && n1 > 0.0);
     }
 }
