@@ -189,14 +189,7 @@ pub(super) fn tile(
                     let (ops, c) = std::hint::black_box((ops, c));
                     let rows = match (contact.common(), assumed.common()) {
                         (Some(from), Some(to)) => {
-                            let pair = (from_level * 3 + from) * states + to_level * 3 + to;
-                            Rows {
-                                shift: &ops.shift[pair],
-                                mesh: &ops.mesh[pair],
-                                position_dot: &ops.position_dot[pair],
-                                offset: &ops.offset[pair],
-                                correction: &ops.correction[to_level * 3 + to],
-                            }
+                            Rows::of(ops, (from_level * 3 + from) * states + to_level * 3 + to, to_level * 3 + to)
                         }
                         _ => {
                             let key = (h, contact, assumed, seg.pair);

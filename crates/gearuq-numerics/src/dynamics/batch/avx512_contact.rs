@@ -87,6 +87,19 @@ pub(super) struct Rows<'a> {
     pub(super) correction: &'a Coords<8>,
 }
 
+impl<'a> Rows<'a> {
+    /// The rows of level pair `pair`, with those of its destination level `to`.
+    pub(super) fn of(ops: &'a SplitLanes<8>, pair: usize, to: usize) -> Rows<'a> {
+        Rows {
+            shift: &ops.shift[pair],
+            mesh: &ops.mesh[pair],
+            position_dot: &ops.position_dot[pair],
+            offset: &ops.offset[pair],
+            correction: &ops.correction[to],
+        }
+    }
+}
+
 /// Row `a`, or in the lanes of `lanes` row `b` when `BLEND` (a select: the bits are the rows' own).
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -320,16 +333,7 @@ impl SegmentRows {
             return None;
         };
         let SegmentRows { from_level, to_level, states, .. } = *self;
-        let rows = |s: usize| {
-            let (pair, to) = ((from_level * 3 + s) * states + to_level * 3 + s, to_level * 3 + s);
-            Rows {
-                shift: &ops.shift[pair],
-                mesh: &ops.mesh[pair],
-                position_dot: &ops.position_dot[pair],
-                offset: &ops.offset[pair],
-                correction: &ops.correction[to],
-            }
-        };
+        let rows = |s: usize| Rows::of(ops, (from_level * 3 + s) * states + to_level * 3 + s, to_level * 3 + s);
         Some((rows(a), rows(b), contact.lanes(b)))
     }
 
@@ -352,13 +356,7 @@ impl SegmentRows {
         }
         // A pair `(from_level * 3 + c) * states + to_level * 3 + a` ends in state a of level to_level: its
         // destination's index is the pair's remainder by `states`.
-        let rows = |pair: usize| Rows {
-            shift: &ops.shift[pair],
-            mesh: &ops.mesh[pair],
-            position_dot: &ops.position_dot[pair],
-            offset: &ops.offset[pair],
-            correction: &ops.correction[pair % self.states],
-        };
+        let rows = |pair: usize| Rows::of(ops, pair, pair % self.states);
         Some((rows(pairs.index[0]), rows(pairs.index[1]), pairs.mask[1]))
     }
 
@@ -376,14 +374,7 @@ impl SegmentRows {
         let SegmentRows { from_level, to_level, states, .. } = *self;
         match (contact.common(), assumed.common()) {
             (Some(from), Some(to)) => {
-                let pair = (from_level * 3 + from) * states + to_level * 3 + to;
-                Rows {
-                    shift: &ops.shift[pair],
-                    mesh: &ops.mesh[pair],
-                    position_dot: &ops.position_dot[pair],
-                    offset: &ops.offset[pair],
-                    correction: &ops.correction[to_level * 3 + to],
-                }
+                Rows::of(ops, (from_level * 3 + from) * states + to_level * 3 + to, to_level * 3 + to)
             }
             _ => {
                 if self.gathered_for != Some((contact, assumed)) {
