@@ -7,6 +7,7 @@
 
 pub mod adaptive;
 pub mod basis;
+mod chunk_memory;
 pub mod collocation;
 pub mod copula;
 pub mod designs;

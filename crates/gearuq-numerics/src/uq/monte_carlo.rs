@@ -10,6 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use super::chunk_memory::ChunkMemory;
 use super::designs::Design;
 use super::qoi::{summarize, Qoi, Request, Source, Tracker, Tracking};
 use super::sampling::{
@@ -48,8 +49,8 @@ pub(super) struct Chunk {
 /// Runs samples `[start, end)` and returns their moments, QoI values and failures.
 fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> Result<Chunk, SolveError> {
     let Sampler { problem, runner, reference, .. } = sampler;
-    let n = problem.system.dof();
-    let mut sums = PowerSums::new(problem.schedule.points(), n);
+    let (points, n) = (problem.schedule.points(), problem.system.dof());
+    let mut sums = sampler.memory.sums(points, n);
     let mut failures = Vec::new();
     let mut systems = Vec::with_capacity((end - start) as usize);
     let mut accepted = Vec::with_capacity(systems.capacity());
@@ -71,7 +72,8 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
     let tracking = sampler.tracking();
     let mut tracker = (!tracking.is_empty()).then(|| {
         let meshes = accepted.iter().zip(&systems).map(|((_, v), s)| problem.system.mesh(v, s.linear())).collect();
-        Tracker::new(tracking, problem.schedule, meshes, &weights)
+        let derived = sampler.memory.sums(points, sampler.request.outputs.len());
+        Tracker::with_sums(tracking, problem.schedule, meshes, &weights, derived)
     });
     let outcomes = runner.accumulate_batch_tracked(&systems, &weights, reference, &mut sums, tracker.as_mut());
     // The runs back in sample order, so that failures and each quantity's values are listed as drawn.
@@ -84,10 +86,15 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
             Err(e) => failures.push(Failure { index, values, reason: classify(e) }),
         }
     }
-    let mut moments = Moments::from_power_sums(&sums, reference);
+    // Coordinates, then the derived outputs, then the contact indicator, each written in place.
+    let mut moments = sampler.memory.moments(sampler.entries());
+    (moments.weight, moments.count) = (sums.weight, sums.count);
+    moments.write_power_sums(0, &sums, reference);
+    sampler.memory.give_sums(sums);
     let mut values = vec![Vec::with_capacity(kept.len()); sampler.qois.len()];
-    if let Some(t) = &tracker {
-        moments = moments.concat(&Moments::from_power_sums(&t.sums, &sampler.derived));
+    if let Some(t) = tracker {
+        let coordinates = points * n;
+        moments.write_power_sums(coordinates, &t.sums, &sampler.derived);
         for &run in &kept {
             for (column, v) in values.iter_mut().zip(t.qoi_values(run)) {
                 column.push(v);
@@ -95,8 +102,10 @@ fn run_chunk(sampler: &Sampler, start: u64, end: u64, control: &dyn Control) -> 
         }
         if sampler.request.contact_window.is_some() {
             let lost = values.last().expect("the contact QoI is tracked last");
-            moments = moments.concat(&indicator_moments(lost));
+            let indicator = coordinates + points * sampler.request.outputs.len();
+            moments.write_power_sums(indicator, &indicator_sums(lost), &[0.0]);
         }
+        sampler.memory.give_sums(t.sums);
     }
     Ok(Chunk { moments, values, failures })
 }
@@ -117,14 +126,15 @@ fn in_batch_order(systems: &mut Vec<Model>, accepted: &mut Vec<(u64, Vec<f64>)>)
     (*systems, *accepted) = runs.into_iter().unzip();
 }
 
-/// The moments of the indicator `contact_loss > 0` of each sample: its mean is the share that lost contact.
-fn indicator_moments(lost: &[f64]) -> Moments {
+/// The power sums about 0 of the indicator `contact_loss > 0` of each sample: its mean is the share that lost
+/// contact.
+fn indicator_sums(lost: &[f64]) -> PowerSums {
     let mut sums = PowerSums::new(1, 1);
     for &share in lost {
         sums.add_point(0, &[if share > 0.0 { 1.0 } else { 0.0 }], &[0.0], 1.0);
         sums.finish_trajectory(1.0);
     }
-    Moments::from_power_sums(&sums, &[0.0])
+    sums
 }
 
 /// Solves the problem by Monte Carlo with `samples` samples.
@@ -188,13 +198,14 @@ pub fn moments_with(
 ) -> Result<(Moments, Vec<Vec<f64>>), SolveError> {
     let sampler = Sampler::new(problem, request, seed)?;
     let total_chunks = samples.div_ceil(CHUNK);
-    let mut blocks_moments = Vec::new();
+    // Folded as the blocks come, which is `fold_blocks` of them all, bit for bit, without holding them.
+    let mut total = Moments::empty(sampler.entries());
     let mut failures = Vec::new();
     let mut values = vec![Vec::new(); sampler.qois.len()];
     for block in 0..blocks(samples) {
         let (first, end) = block_range(samples, block);
         let chunk = sampler.run(first, end, control, (first / CHUNK, total_chunks))?;
-        blocks_moments.push(chunk.moments);
+        sampler.memory.merge_into(&mut total, chunk.moments);
         failures.extend(chunk.failures);
         for (all, v) in values.iter_mut().zip(chunk.values) {
             all.extend(v);
@@ -203,7 +214,7 @@ pub fn moments_with(
     if !failures.is_empty() {
         return Err(SolveError::Diverged(describe_failures(problem, &failures, samples, "sample")));
     }
-    Ok((fold_blocks(sampler.entries(), &blocks_moments), values))
+    Ok((total, values))
 }
 
 /// The moments of block `block` of a run of `samples`: what one batch of a split run computes. Fails with the
@@ -315,6 +326,8 @@ pub(super) struct Sampler<'a> {
     seed: u64,
     /// A randomised design's points (sample `r M + k` is point k of replicate r); None for the seed's stream.
     design: Option<Design>,
+    /// Buffers finished chunks hand on to the next ones.
+    memory: ChunkMemory,
 }
 
 impl<'a> Sampler<'a> {
@@ -335,7 +348,7 @@ impl<'a> Sampler<'a> {
         let reference = nominal_reference(problem);
         let derived = nominal_derived(problem, &request.outputs, &reference);
         let qois = request.tracked_qois();
-        Ok(Sampler { problem, runner, reference, derived, request, qois, seed, design })
+        Ok(Sampler { problem, runner, reference, derived, request, qois, seed, design, memory: ChunkMemory::default() })
     }
 
     /// The germs of sample `index`.
@@ -368,11 +381,11 @@ impl<'a> Sampler<'a> {
         (done_before, total_chunks): (u64, u64),
     ) -> Result<Chunk, SolveError> {
         let chunks: Vec<(u64, u64)> = (first..end).step_by(CHUNK as usize).map(|s| (s, (s + CHUNK).min(end))).collect();
-        let mut total = Moments::empty(self.entries());
+        let mut total = self.memory.moments(self.entries());
         let mut failures = Vec::new();
         let mut values = vec![Vec::new(); self.qois.len()];
         self.run_each(&chunks, control, (done_before, total_chunks), |_, chunk| {
-            total.merge(&chunk.moments);
+            self.memory.merge_into(&mut total, chunk.moments);
             failures.extend(chunk.failures);
             for (all, v) in values.iter_mut().zip(chunk.values) {
                 all.extend(v);
@@ -481,4 +494,76 @@ pub(super) fn output_from(
     };
     out.warn_contact_loss();
     out
+}
+
+#[cfg(test)]
+mod memory_tests {
+    use super::*;
+    use crate::model::{schedule, GearModel, MeshContact, Parameter, ParameterSet, TimeGrid};
+    use crate::uq::qoi::{Output, Quantity, Statistic, Wanted, Window};
+    use crate::uq::{Distribution, Unattended};
+
+    #[test]
+    fn a_chunk_run_in_memory_left_by_other_chunks_gives_the_bits_of_one_run_in_fresh_memory() {
+        let base = ParameterSet::guerine2015();
+        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
+        let model = GearModel { base, uncertain: vec![Parameter::WheelRadius], contact: MeshContact::Linear };
+        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        let outputs: Vec<usize> = (0..8).collect();
+        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+        let window = Window::default_for(10, 100);
+        let rms = Quantity::Statistic { output: Output::Dte, statistic: Statistic::Rms };
+        let request = Request {
+            outputs: vec![Output::Dte, Output::MeshForce],
+            quantities: vec![Wanted { qoi: Qoi { quantity: rms, window }, thresholds: Vec::new() }],
+            contact_window: Some(window),
+            ..Request::default()
+        };
+        let sampler = Sampler::new(&problem, &request, 11).unwrap();
+        let bits = |c: &Chunk| {
+            let m = &c.moments;
+            let entries = m.mean.iter().chain(&m.m2).chain(&m.m3).chain(&m.m4);
+            let values = c.values.iter().flatten();
+            (m.weight, m.count, entries.chain(values).map(|x| x.to_bits()).collect::<Vec<_>>())
+        };
+        let fresh = run_chunk(&sampler, 0, 40, &Unattended).unwrap();
+        assert_eq!(sampler.memory.held(), (2, 0), "the coordinates' and the derived outputs' sums came back");
+        sampler.memory.give_moments(fresh.moments.clone());
+        // Another chunk's sums and moments left in the buffers, then the first chunk again on top of them.
+        let other = run_chunk(&sampler, 40, 80, &Unattended).unwrap();
+        sampler.memory.give_moments(other.moments.clone());
+        assert_ne!(bits(&other).2, bits(&fresh).2);
+        let again = run_chunk(&sampler, 0, 40, &Unattended).unwrap();
+        assert_eq!(sampler.memory.held(), (2, 0), "every buffer the second run took was a kept one");
+        assert_eq!(bits(&again), bits(&fresh));
+        assert_eq!(fresh.moments.mean.len(), sampler.entries());
+        assert!(fresh.moments.m2.iter().any(|&m| m > 0.0));
+    }
+
+    #[test]
+    fn merging_into_kept_memory_is_the_moments_merge_bit_for_bit() {
+        let memory = ChunkMemory::default();
+        let sums = |shift: f64, runs: u32| {
+            let mut p = PowerSums::new(3, 2);
+            for r in 0..runs {
+                for j in 0..3 {
+                    let x = [shift + f64::from(r) * 0.37 + j as f64, (f64::from(r) - shift).powi(2)];
+                    p.add_point(j, &x, &[0.5, -0.25], 1.0);
+                }
+                p.finish_trajectory(1.0);
+            }
+            Moments::from_power_sums(&p, &[0.5, -0.25, 0.5, -0.25, 0.5, -0.25])
+        };
+        let chunks = [sums(0.0, 0), sums(1.0, 5), sums(-2.0, 0), sums(3.5, 7), sums(0.25, 3)];
+        let mut merged = Moments::empty(6);
+        let mut kept = memory.moments(6);
+        for c in &chunks {
+            merged.merge(c);
+            memory.merge_into(&mut kept, c.clone());
+        }
+        assert_eq!(kept, merged);
+        assert_eq!(kept.count, 15);
+        let reused = memory.moments(6);
+        assert_eq!(reused, Moments::empty(6), "kept memory comes back empty");
+    }
 }

@@ -103,21 +103,23 @@ impl<'a> Runner<'a> {
             sums: &mut PowerSums,
             mut tracker: Option<&mut Tracker>,
         ) -> Vec<Result<(), DynamicsError>> {
-            let built: Vec<Result<Stepper<N>, DynamicsError>> = systems
-                .iter()
-                .map(|s| match s {
-                    Model::Linear(s) => Stepper::<N>::new(s, runner.schedule),
-                    Model::Backlash(b) => Stepper::<N>::with_backlash(b, runner.schedule),
-                })
-                .collect();
+            // The steppers built move into the batch; `built` keeps only whether each one was.
             let (mut steppers, mut kept, mut runs) = (Vec::new(), Vec::new(), Vec::new());
-            for (run, (b, &w)) in built.iter().zip(weights).enumerate() {
-                if let Ok(s) = b {
-                    steppers.push(s.clone());
+            let built: Vec<Result<(), DynamicsError>> = systems
+                .iter()
+                .zip(weights)
+                .enumerate()
+                .map(|(run, (s, &w))| {
+                    let stepper = match s {
+                        Model::Linear(s) => Stepper::<N>::new(s, runner.schedule),
+                        Model::Backlash(b) => Stepper::<N>::with_backlash(b, runner.schedule),
+                    }?;
+                    steppers.push(stepper);
                     kept.push(w);
                     runs.push(run);
-                }
-            }
+                    Ok(())
+                })
+                .collect();
             let wanted = tracker.as_ref().and_then(|t| t.points(runner.schedule));
             let outcomes = match (tracker.as_deref_mut(), wanted) {
                 (Some(t), Some(points)) => {

@@ -93,27 +93,41 @@ impl Moments {
 
     /// Central moments of a chunk from its power sums about `reference` (`points * coords`, point-major).
     pub fn from_power_sums(p: &PowerSums, reference: &[f64]) -> Self {
-        let c = p.coords;
-        let mut out = Moments::empty(p.points * c);
+        let mut out = Moments::empty(p.points * p.coords);
         out.weight = p.weight;
         out.count = p.count;
+        out.write_power_sums(0, p, reference);
+        out
+    }
+
+    /// Writes [`Moments::from_power_sums`]'s entries of `p` into entries `offset..offset + points * coords`,
+    /// the same bits, leaving the weight, the count and the other entries alone: a chunk's moments of several
+    /// kinds of sums (coordinates, derived outputs) laid out one after the other in memory kept from earlier
+    /// chunks, instead of fresh moments joined by [`Moments::concat`].
+    pub fn write_power_sums(&mut self, offset: usize, p: &PowerSums, reference: &[f64]) {
+        let c = p.coords;
+        let entries = offset..offset + p.points * c;
         if p.weight == 0.0 {
-            return out;
+            for v in [&mut self.mean, &mut self.m2, &mut self.m3, &mut self.m4] {
+                v[entries.clone()].fill(0.0);
+            }
+            return;
         }
         let n = p.weight;
+        let (mean, m2) = (&mut self.mean[entries.clone()], &mut self.m2[entries.clone()]);
+        let (m3, m4) = (&mut self.m3[entries.clone()], &mut self.m4[entries]);
         for j in 0..p.points {
             let block = &p.sums[j * 4 * c..(j + 1) * 4 * c];
             for i in 0..c {
                 let e = j * c + i;
                 let (s1, s2, s3, s4) = (block[i], block[c + i], block[2 * c + i], block[3 * c + i]);
                 let m = s1 / n;
-                out.mean[e] = reference[e] + m;
-                out.m2[e] = (s2 - m * s1).max(0.0);
-                out.m3[e] = s3 - 3.0 * m * s2 + 2.0 * n * m * m * m;
-                out.m4[e] = (s4 - 4.0 * m * s3 + 6.0 * m * m * s2 - 3.0 * n * m * m * m * m).max(0.0);
+                mean[e] = reference[e] + m;
+                m2[e] = (s2 - m * s1).max(0.0);
+                m3[e] = s3 - 3.0 * m * s2 + 2.0 * n * m * m * m;
+                m4[e] = (s4 - 4.0 * m * s3 + 6.0 * m * m * s2 - 3.0 * n * m * m * m * m).max(0.0);
             }
         }
-        out
     }
 
     /// `self`'s entries followed by `other`'s, for moments of the same runs (same weight and count).

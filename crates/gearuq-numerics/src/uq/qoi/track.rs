@@ -69,12 +69,27 @@ enum GroupState {
 impl<'a> Tracker<'a> {
     /// A tracker for runs with these meshes and weights (one each, in batch order).
     pub(crate) fn new(what: Tracking<'a>, schedule: &'a Schedule, meshes: Vec<Option<Mesh>>, weights: &[f64]) -> Self {
+        let sums = PowerSums::new(schedule.points(), what.outputs.len());
+        Self::with_sums(what, schedule, meshes, weights, sums)
+    }
+
+    /// [`Tracker::new`] summing the derived outputs into `sums` (empty, of `points x outputs`: memory a caller
+    /// keeps from an earlier batch).
+    pub(crate) fn with_sums(
+        what: Tracking<'a>,
+        schedule: &'a Schedule,
+        meshes: Vec<Option<Mesh>>,
+        weights: &[f64],
+        sums: PowerSums,
+    ) -> Self {
+        assert!(sums.points == schedule.points() && sums.coords == what.outputs.len(), "sums of another shape");
+        debug_assert!(sums.weight == 0.0 && sums.sums.iter().all(|&s| s == 0.0), "the derived sums start empty");
         let accumulators =
             meshes.iter().flat_map(|_| what.qois.iter().map(|q| Accumulator::new(*q))).collect::<Vec<_>>();
         Tracker {
             what,
             schedule,
-            sums: PowerSums::new(schedule.points(), what.outputs.len()),
+            sums,
             weights: weights.to_vec(),
             slots: vec![None; meshes.len()],
             meshes,
