@@ -4,6 +4,7 @@
 use super::dispatch::group_tile;
 use super::isa::{active_isa, Kernel};
 use super::lanes::{Aligned, Coords, Group, LANES};
+use super::powers::add_traced_powers;
 use super::Stepper;
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use crate::dynamics::{DynamicsError, Schedule};
@@ -77,6 +78,13 @@ impl StepPlan {
 /// Steps per time tile: every group of a batch crosses one tile before the next, so the tile's per-lane power
 /// sums (16 points x 4 powers x N x 8 lanes) stay in cache instead of streaming megabytes per system.
 const TILE_STEPS: usize = 16;
+
+/// Linear groups whose power sums are added together from their traces ([`add_traced_powers`]): each tile's
+/// sums are loaded and stored once per bunch instead of once per group. The traces (4 x 16 x 512 bytes for the
+/// gear) and the tile's sums (32 KB) overflow a 32 KB first-level cache into the second, which costs nothing
+/// measurable: with them the pass is bound by its multiplies (docs/PERFORMANCE.md has the bunch and tile sizes
+/// tried, within the noise of one another from 4 groups on).
+const BUNCH: usize = 4;
 
 /// Which form of the step a batch uses.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -204,7 +212,9 @@ pub(super) fn accumulate_batch_with<const N: usize>(
 }
 
 /// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one; without `sums`, a
-/// linear batch runs the kernels that skip the power sums.
+/// linear batch runs the kernels that skip the power sums. With sums, a linear batch's groups run those kernels
+/// too, traced, and their sums are added [`BUNCH`] groups at a time from the traces: the bits of the kernels'
+/// own sums, group by group, which only a backlash batch (and the tests) still runs.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run_batch<const N: usize>(
     steppers: &[Stepper<N>],
@@ -214,7 +224,24 @@ pub(super) fn run_batch<const N: usize>(
     sums: Option<&mut [f64]>,
     kernel: Kernel,
     form: Form,
+    observer: Option<Observer<'_, N>>,
+) -> Vec<Result<(), DynamicsError>> {
+    run_batch_bunched(steppers, weights, plan, reference, sums, kernel, form, observer, BUNCH)
+}
+
+/// [`run_batch`] with a linear batch's power sums added `bunch` groups at a time; 1 leaves them to the kernels,
+/// group by group (tests compare the two: the same bits).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_batch_bunched<const N: usize>(
+    steppers: &[Stepper<N>],
+    weights: &[f64],
+    plan: &StepPlan,
+    reference: &[f64],
+    sums: Option<&mut [f64]>,
+    kernel: Kernel,
+    form: Form,
     mut observer: Option<Observer<'_, N>>,
+    bunch: usize,
 ) -> Vec<Result<(), DynamicsError>> {
     let steps = plan.steps();
     let points = steps + 1;
@@ -244,7 +271,8 @@ pub(super) fn run_batch<const N: usize>(
                     .collect();
                 let kept_weights: Vec<f64> =
                     failed.iter().zip(weights).map(|(f, &w)| if f.is_some() { 0.0 } else { w }).collect();
-                let outcomes = run_batch(&kept, &kept_weights, plan, reference, sums, kernel, form, observer);
+                let outcomes =
+                    run_batch_bunched(&kept, &kept_weights, plan, reference, sums, kernel, form, observer, bunch);
                 return outcomes.into_iter().zip(failed).map(|(o, f)| f.map_or(o, Err)).collect();
             }
         } else {
@@ -276,18 +304,21 @@ pub(super) fn run_batch<const N: usize>(
         }
     }
     // The kernels' per-lane sums: none for a linear batch without sums; a backlash batch's kernels always add
-    // them (without sums they are dropped unread, so never zeroed).
+    // them (without sums they are dropped unread, so never zeroed). A linear batch with sums runs its groups
+    // without them, traced, and adds them a bunch of groups at a time ([`add_traced_powers`]).
     let summed = rows.is_some() || contact;
+    let bunched = bunch > 1 && rows.is_some() && !contact;
     let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); if summed { TILE_STEPS } else { 0 }];
-    let step_tile = if summed { group_tile::<N, true> } else { group_tile::<N, false> };
-    let mut trace = vec![Aligned([[0.0; LANES]; N]); if observer.is_some() { TILE_STEPS } else { 0 }];
+    let step_tile = if summed && !bunched { group_tile::<N, true> } else { group_tile::<N, false> };
+    let traced_groups = if bunched { bunch } else { observer.is_some() as usize };
+    let mut traces = vec![vec![Aligned([[0.0; LANES]; N]); TILE_STEPS]; traced_groups];
     let mut tile_start = 0;
     while tile_start < steps {
         let tile_end = (tile_start + TILE_STEPS).min(steps);
         let first = plan.segments.partition_point(|seg| seg.end <= tile_start);
         let segments = &plan.segments[first..];
         let tile = Tile { segments, start: tile_start, end: tile_end, reference, half_a2 };
-        if rows.is_some() {
+        if rows.is_some() && !bunched {
             for block in lane_sums.iter_mut() {
                 **block = [[[0.0; LANES]; N]; 4];
             }
@@ -297,17 +328,42 @@ pub(super) fn run_batch<const N: usize>(
             Some((wanted, _)) => !wanted.is_empty() && *wanted.start() <= tile_end && *wanted.end() > tile_start,
             None => false,
         };
-        for (g, group) in groups.iter_mut().enumerate() {
-            if traced {
-                step_tile(group, tile, &mut lane_sums, &mut trace, kernel);
-                let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
-                // The tile's wanted points, one call for all: row k of the trace is point tile_start + 1 + k.
-                let start = (*wanted.start()).max(tile_start + 1);
-                let last = (*wanted.end()).min(tile_end);
-                let rows = &trace[start - tile_start - 1..last - tile_start];
-                observe(Observed { first: g * LANES, used: group.used, start, rows });
-            } else {
-                step_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
+        let mut observed = |g: usize, group: &Group<N>, trace: &[Coords<N>]| {
+            let (wanted, observe) = observer.as_mut().expect("a traced tile has an observer");
+            // The tile's wanted points, one call for all: row k of the trace is point tile_start + 1 + k.
+            let start = (*wanted.start()).max(tile_start + 1);
+            let last = (*wanted.end()).min(tile_end);
+            let rows = &trace[start - tile_start - 1..last - tile_start];
+            observe(Observed { first: g * LANES, used: group.used, start, rows });
+        };
+        if bunched {
+            let points = &reference[tile_start + 1..=tile_end];
+            let lane_sums = &mut lane_sums[..tile_end - tile_start];
+            for (b, bunch_groups) in groups.chunks_mut(bunch).enumerate() {
+                for (group, trace) in bunch_groups.iter_mut().zip(traces.iter_mut()) {
+                    step_tile(group, tile, &mut Vec::new(), trace, kernel);
+                }
+                if traced {
+                    // Each group's states as it would have seen them tile by tile: calls in group order.
+                    for (k, (group, trace)) in bunch_groups.iter().zip(&traces).enumerate() {
+                        observed(b * bunch + k, group, trace);
+                    }
+                }
+                let traces = &traces[..bunch_groups.len()];
+                if b == 0 {
+                    add_traced_powers::<N, true>(bunch_groups, traces, points, lane_sums, kernel);
+                } else {
+                    add_traced_powers::<N, false>(bunch_groups, traces, points, lane_sums, kernel);
+                }
+            }
+        } else {
+            for (g, group) in groups.iter_mut().enumerate() {
+                if traced {
+                    step_tile(group, tile, &mut lane_sums, &mut traces[0], kernel);
+                    observed(g, group, &traces[0]);
+                } else {
+                    step_tile(group, tile, &mut lane_sums, &mut Vec::new(), kernel);
+                }
             }
         }
         if let Some(rows) = rows.as_deref_mut() {

@@ -63,6 +63,9 @@ mod lanes;
 #[cfg(target_arch = "aarch64")]
 mod neon;
 mod portable;
+mod powers;
+#[cfg(test)]
+mod powers_tests;
 mod split;
 mod split_check;
 #[cfg(test)]

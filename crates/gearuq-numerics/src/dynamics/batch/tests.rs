@@ -8,7 +8,7 @@ use crate::dynamics::{DynamicsError, LinearSystem, Schedule};
 use crate::model::{gear_system, schedule, Parameter, ParameterSet, TimeGrid};
 use nalgebra::DVector;
 
-fn gear(s: f64) -> (LinearSystem, Schedule) {
+pub(super) fn gear(s: f64) -> (LinearSystem, Schedule) {
     let mut p = ParameterSet::guerine2015();
     p.set(Parameter::WheelRadius, s);
     (gear_system(&p).unwrap(), schedule(&p, TimeGrid { mesh_periods: 5, steps_per_period: 100 }))
