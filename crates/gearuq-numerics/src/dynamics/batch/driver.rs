@@ -154,7 +154,7 @@ pub type Observer<'a, const N: usize> = (RangeInclusive<usize>, &'a mut dyn FnMu
 /// [`accumulate_batch`], also handing each group's state at every point of `observer.0` to `observer.1`
 /// (derived outputs, quantities of interest), a tile's wanted points of one group in one call. The power sums
 /// and outcomes are bit for bit those of [`accumulate_batch`]: tiles with a wanted point run the same kernels
-/// with one extra store per step.
+/// with one extra store per step (none for a linear batch, whose kernels store every step for its sums).
 pub fn accumulate_batch_observed<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
