@@ -3,7 +3,7 @@
 //! group, and the sums are stored once.
 //!
 //! Why: the kernels' own sums read and write the four sums of every coordinate every step, 32 vector loads and
-//! 32 stores per group-step, which made the sums store-bound (docs/PERFORMANCE.md). A group run with a trace
+//! 32 stores per group-step, which docs/PERFORMANCE.md found store-bound. A group run with a trace
 //! instead stores its state once per coordinate and step, and this pass shares the sums' loads and stores among
 //! the bunch's groups.
 //!
