@@ -155,7 +155,7 @@ fn classify(c: &ContactLanes<8>, u: &[__m256d; 8], h: usize) -> HalfStates {
 }
 
 /// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
-/// goes there.
+/// goes there, and with empty `lane_sums` no step adds its power sums.
 #[target_feature(enable = "avx2,fma")]
 pub(super) fn tile(
     ops: &SplitLanes<8>,
@@ -165,7 +165,7 @@ pub(super) fn tile(
     lane_sums: &mut [Aligned<[[Lanes; 8]; 4]>],
     trace: &mut [Coords<8>],
 ) {
-    let traced = !trace.is_empty();
+    let (traced, summed) = (!trace.is_empty(), !lane_sums.is_empty());
     let states = c.levels * 3;
     // Rows gathered for lanes in different states (`gathered_for`: the half, its start and assumed states,
     // and the segment's levels they are for).
@@ -221,7 +221,9 @@ pub(super) fn tile(
                 };
                 contact = assumed;
                 (u, v) = (next_u, next_v);
-                add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                if summed {
+                    add_powers!(&u, w, &reference[j + 1], &mut lane_sums[j - start], h);
+                }
                 if traced {
                     for i in 0..8 {
                         store4(half_mut(&mut trace[j - start][i], h), u[i]);

@@ -291,12 +291,15 @@ struct Walk<'t, 's> {
 }
 
 impl Walk<'_, '_> {
-    /// Takes step `j` with the increment `du`: the state moves, its point goes into the sums (and the trace).
+    /// Takes step `j` with the increment `du`: the state moves, its point goes into the sums (unless there
+    /// are none: the driver adds a bunch of groups' sums from their traces) and the trace.
     #[target_feature(enable = "avx512f")]
     #[inline]
     fn take(&mut self, j: usize, du: &[__m512d; 8]) {
         advance(&mut self.u, &mut self.v, du, self.h2);
-        add_powers!(&self.u, self.w, &self.reference[j + 1], &mut self.lane_sums[j - self.start]);
+        if !self.lane_sums.is_empty() {
+            add_powers!(&self.u, self.w, &self.reference[j + 1], &mut self.lane_sums[j - self.start]);
+        }
         if !self.trace.is_empty() {
             for i in 0..8 {
                 store8(&mut self.trace[j - self.start][i], self.u[i]);
@@ -417,7 +420,7 @@ fn steady<const BLEND: bool>(
 }
 
 /// One tile of one backlash group (see the module doc); with a non-empty `trace`, each step's state also
-/// goes there.
+/// goes there, and with empty `lane_sums` no step adds its power sums.
 #[target_feature(enable = "avx512f")]
 pub(super) fn tile(
     ops: &SplitLanes<8>,

@@ -30,7 +30,8 @@ pub(super) fn classify_lanes<const N: usize>(c: &ContactLanes<N>, u: &[Lanes; N]
     })
 }
 
-/// One tile of one backlash group; with a non-empty `trace`, each step's state also goes there.
+/// One tile of one backlash group; with a non-empty `trace`, each step's state also goes there, and with empty
+/// `lane_sums` no step adds its power sums.
 #[inline(always)]
 pub(super) fn tile<const N: usize>(
     s: &SplitLanes<N>,
@@ -40,7 +41,7 @@ pub(super) fn tile<const N: usize>(
     lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
     trace: &mut [Coords<N>],
 ) {
-    let traced = !trace.is_empty();
+    let (traced, summed) = (!trace.is_empty(), !lane_sums.is_empty());
     let (mut u, mut v) = (state.u.0, state.v.0);
     let w = state.weight.0;
     let Tile { start, reference, half_a2, .. } = tile;
@@ -71,7 +72,9 @@ pub(super) fn tile<const N: usize>(
             };
             state.contact = assumed;
             (u, v) = (next_u, next_v);
-            add_powers(&u, &w, &reference[j + 1], &mut lane_sums[j - start]);
+            if summed {
+                add_powers(&u, &w, &reference[j + 1], &mut lane_sums[j - start]);
+            }
             if traced {
                 trace[j - start].0 = u;
             }

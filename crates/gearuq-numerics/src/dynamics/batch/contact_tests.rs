@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::driver::{accumulate_batch_with, Form};
+use super::driver::{accumulate_batch_with, run_batch_bunched, Form};
 use super::isa::Kernel;
 use super::{StepPlan, Stepper};
 use crate::dynamics::backlash::tests::period_of;
@@ -264,8 +264,8 @@ fn a_lane_whose_contact_cannot_settle_fails_alone_under_every_instruction_set() 
 
 #[test]
 fn backlash_batches_without_sums_keep_the_states_under_every_instruction_set() {
-    // A backlash batch run for its states alone keeps its kernels' sums (zero weights, dropped): the states
-    // and outcomes are those of the summing path, lane for lane, whatever the kernel.
+    // A backlash batch run for its states alone skips its kernels' sums: the states and outcomes are those of
+    // the summing path, lane for lane, whatever the kernel.
     use super::tests::traced_bits;
     let systems: Vec<(BacklashSystem, Schedule)> = (0..11)
         .map(|k| {
@@ -292,5 +292,49 @@ fn backlash_batches_without_sums_keep_the_states_under_every_instruction_set() {
         let (bits, out) = traced_bits(&steppers, &sched, kernel, Form::Best, false);
         assert!(bits == portable.0, "{kernel:?}: the states differ without the sums");
         assert_eq!(format!("{out:?}"), format!("{:?}", portable.1), "{kernel:?}");
+    }
+}
+
+#[test]
+fn backlash_sums_added_a_bunch_of_groups_at_a_time_give_the_kernels_own_bits_under_every_instruction_set() {
+    // The driver runs backlash groups without their kernels' sums, traced, and adds the sums of four groups at
+    // once from the traces (`powers.rs`): against the kernels' own sums, group by group (bunch 1), the same
+    // bits, for gears whose lanes separate on different steps (two full groups and five lanes of a third).
+    let systems: Vec<(BacklashSystem, Schedule)> = (0..21)
+        .map(|k| {
+            let mut p = ParameterSet::guerine2015();
+            p.set(Parameter::WheelRadius, 0.85 + 0.015 * k as f64);
+            gear(&p, 6)
+        })
+        .collect();
+    let (_, sched) = gear(&ParameterSet::guerine2015(), 6);
+    assert!(systems.iter().filter(|(s, _)| !contact_changes(s, &sched).0.is_empty()).count() >= 4);
+    let steppers: Vec<Stepper<8>> =
+        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let plan = StepPlan::new(&sched, 2);
+    let weights: Vec<f64> = (0..21).map(|k| (1.0 + k as f64 / 5.0) * if k % 3 == 2 { -1.0 } else { 1.0 }).collect();
+    let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64 * 0.37).cos()).collect();
+    let run = |kernel: Kernel, bunch: usize| {
+        let mut sums = vec![0.0; sched.points() * 32];
+        let out =
+            run_batch_bunched(&steppers, &weights, &plan, &reference, Some(&mut sums), kernel, Form::Best, None, bunch);
+        assert!(out.iter().all(Result::is_ok), "{kernel:?}, bunch {bunch}");
+        sums.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    };
+    for (kernel, missing) in [
+        (Kernel::Portable, ""),
+        (Kernel::Avx512, "AVX-512F"),
+        (Kernel::Avx2, "AVX2/FMA"),
+        (Kernel::PortableFma, "FMA (or is not x86-64)"),
+    ] {
+        if !kernel.supported() {
+            eprintln!("skipped {kernel:?}: this CPU has no {missing}");
+            continue;
+        }
+        let one = run(kernel, 1);
+        assert!(one.iter().filter(|&&b| b != 0).count() > sched.points() * 30, "{kernel:?}: the sums vary");
+        for bunch in [2, 4] {
+            assert!(run(kernel, bunch) == one, "{kernel:?}, bunch {bunch}");
+        }
     }
 }

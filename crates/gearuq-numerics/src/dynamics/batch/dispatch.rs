@@ -9,7 +9,8 @@ use super::portable;
 
 /// One tile of one group in `kernel`: the gear's size gets the hot loop compiled per instruction set, other
 /// sizes the portable build. With a non-empty `trace` each step's state also goes there. Without `SUMS` a linear
-/// group adds no power sums (`lane_sums` may be empty); a backlash group's kernels add them either way.
+/// group adds no power sums (`lane_sums` may be empty); a backlash group's kernels add them unless `lane_sums` is
+/// empty.
 #[inline(always)]
 pub(super) fn group_tile<const N: usize, const SUMS: bool>(
     group: &mut Group<N>,

@@ -172,7 +172,7 @@ pub fn accumulate_batch_observed<const N: usize>(
 /// itself (adaptive collocation). The states and outcomes are bit for bit those of
 /// [`accumulate_batch_observed`] (the sums never feed back into the step); a linear batch's kernels skip the
 /// sums' four multiply-adds and stores per coordinate and step, and the driver their per-lane buffer and its
-/// reduction. A backlash batch keeps them internally, with zero weights, and drops them.
+/// reduction, for a backlash batch as for a linear one.
 pub fn trace_batch<const N: usize>(
     steppers: &[Stepper<N>],
     plan: &StepPlan,
@@ -191,8 +191,8 @@ pub(super) fn trace_batch_with<const N: usize>(
     form: Form,
 ) -> Vec<Result<(), DynamicsError>> {
     let weights = vec![0.0; steppers.len()];
-    // Read only by a backlash batch's sums (zero-filled allocations are pages mapped on first touch, so a
-    // linear batch, which never reads it, costs no memory traffic for it).
+    // Never read: no power sums are taken (zero-filled allocations are pages mapped on first touch, so it
+    // costs no memory traffic).
     let reference = vec![0.0; (plan.steps() + 1) * N];
     run_batch(steppers, &weights, plan, &reference, None, kernel, form, Some(observer))
 }
@@ -211,10 +211,10 @@ pub(super) fn accumulate_batch_with<const N: usize>(
     run_batch(steppers, weights, plan, reference, Some(sums), kernel, form, None)
 }
 
-/// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one; without `sums`, a
-/// linear batch runs the kernels that skip the power sums. With sums, a linear batch's groups run those kernels
-/// too, traced, and their sums are added [`BUNCH`] groups at a time from the traces: the bits of the kernels'
-/// own sums, group by group, which only a backlash batch (and the tests) still runs.
+/// The batch loop of [`accumulate_batch_with`], traced for an observer when there is one; without `sums`, the
+/// kernels skip the power sums. With sums, the groups run those kernels too, traced, and their sums are added
+/// [`BUNCH`] groups at a time from the traces: the bits of the kernels' own sums, group by group, which only the
+/// tests still run.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run_batch<const N: usize>(
     steppers: &[Stepper<N>],
@@ -303,11 +303,11 @@ pub(super) fn run_batch_bunched<const N: usize>(
             }
         }
     }
-    // The kernels' per-lane sums: none for a linear batch without sums; a backlash batch's kernels always add
-    // them (without sums they are dropped unread, so never zeroed). A linear batch with sums runs its groups
-    // without them, traced, and adds them a bunch of groups at a time ([`add_traced_powers`]).
-    let summed = rows.is_some() || contact;
-    let bunched = bunch > 1 && rows.is_some() && !contact;
+    // The kernels' per-lane sums: none for a batch without sums. A batch with sums runs its groups without
+    // them, traced, and adds them a bunch of groups at a time ([`add_traced_powers`]); a backlash group's
+    // kernels skip them when handed no buffer, as the linear ones do without `SUMS`.
+    let summed = rows.is_some();
+    let bunched = bunch > 1 && rows.is_some();
     let mut lane_sums = vec![Aligned([[[0.0; LANES]; N]; 4]); if summed { TILE_STEPS } else { 0 }];
     let step_tile = if summed && !bunched { group_tile::<N, true> } else { group_tile::<N, false> };
     let traced_groups = if bunched { bunch } else { observer.is_some() as usize };

@@ -12,7 +12,7 @@ use super::lanes::{Aligned, Coords, Dense, Group, Lanes, Ops, SplitLanes, LANES}
 
 /// One tile of one group, segment by segment; with a non-empty `trace`, each step's state also goes to `trace` (one row
 /// per step of the tile), a copy that changes no arithmetic. Without `SUMS` a linear group adds no power sums
-/// (`lane_sums` may be empty); a backlash group always does (its kernel keeps them: the caller gives it the buffer).
+/// (`lane_sums` may be empty); a backlash group adds them unless `lane_sums` is empty.
 #[inline(always)]
 pub(super) fn tile<const N: usize, const SUMS: bool>(
     g: &mut Group<N>,

@@ -1,4 +1,4 @@
-//! The power sums of a bunch of linear groups at once, from their traced tiles: for each point and coordinate
+//! The power sums of a bunch of groups at once (linear or backlash), from their traced tiles: for each point and coordinate
 //! the tile's four per-lane sums are loaded once, every group's contribution is added in registers, group after
 //! group, and the sums are stored once.
 //!
