@@ -112,6 +112,22 @@ fn gear_with_backlash(p: &ParameterSet, periods: u32, backlash: f64) -> (Backlas
     (system, schedule(p, TimeGrid { mesh_periods: periods, steps_per_period: 100 }))
 }
 
+/// `count` gears of `periods` mesh periods over a range of wheel radii from 0.85 by `step`, and their schedule.
+fn radius_range(count: usize, step: f64, periods: u32) -> (Vec<BacklashSystem>, Schedule) {
+    let systems = (0..count)
+        .map(|k| {
+            let mut p = ParameterSet::guerine2015();
+            p.set(Parameter::WheelRadius, 0.85 + step * k as f64);
+            gear(&p, periods).0
+        })
+        .collect();
+    (systems, gear(&ParameterSet::guerine2015(), periods).1)
+}
+
+/// The vector and FMA kernels, each with what a CPU that cannot run it lacks.
+const OTHER_KERNELS: [(Kernel, &str); 3] =
+    [(Kernel::Avx512, "AVX-512F"), (Kernel::Avx2, "AVX2/FMA"), (Kernel::PortableFma, "FMA (or is not x86-64)")];
+
 /// Runs `steppers` under every kernel this CPU has and asserts each gives the portable kernel's bits and
 /// outcomes (saying which it skipped); returns the portable run.
 fn assert_same_bits_under_every_kernel(
@@ -120,9 +136,7 @@ fn assert_same_bits_under_every_kernel(
 ) -> (Vec<f64>, Vec<Result<(), DynamicsError>>) {
     let portable = run(steppers, sched, Kernel::Portable);
     let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    for (kernel, missing) in
-        [(Kernel::Avx512, "AVX-512F"), (Kernel::Avx2, "AVX2/FMA"), (Kernel::PortableFma, "FMA (or is not x86-64)")]
-    {
+    for (kernel, missing) in OTHER_KERNELS {
         if !kernel.supported() {
             eprintln!("skipped {kernel:?}: this CPU has no {missing}");
             continue;
@@ -198,19 +212,11 @@ fn backlash_batches_give_the_same_bits_under_every_instruction_set() {
     // 21 gears over a radius range (two full groups and five lanes of a third), some separating more than
     // others, so the lanes of a group change state on different steps: the vector kernels' steps whose lanes
     // are in different states (their rows blended from several level pairs) and their re-solves.
-    let systems: Vec<(BacklashSystem, Schedule)> = (0..21)
-        .map(|k| {
-            let mut p = ParameterSet::guerine2015();
-            p.set(Parameter::WheelRadius, 0.85 + 0.015 * k as f64);
-            gear(&p, 10)
-        })
-        .collect();
-    let (_, sched) = gear(&ParameterSet::guerine2015(), 10);
-    let changes: Vec<Vec<usize>> = systems.iter().map(|(s, _)| contact_changes(s, &sched).0).collect();
+    let (systems, sched) = radius_range(21, 0.015, 10);
+    let changes: Vec<Vec<usize>> = systems.iter().map(|s| contact_changes(s, &sched).0).collect();
     let separating = changes[..8].iter().filter(|c| !c.is_empty()).count();
     assert!(separating >= 2 && changes[..8].iter().any(|c| c != &changes[0]), "{changes:?}");
-    let steppers: Vec<Stepper<8>> =
-        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|s| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
     let portable = assert_same_bits_under_every_kernel(&steppers, &sched);
     assert!(portable.1.iter().all(Result::is_ok));
 }
@@ -267,24 +273,11 @@ fn backlash_batches_without_sums_keep_the_states_under_every_instruction_set() {
     // A backlash batch run for its states alone skips its kernels' sums: the states and outcomes are those of
     // the summing path, lane for lane, whatever the kernel.
     use super::tests::traced_bits;
-    let systems: Vec<(BacklashSystem, Schedule)> = (0..11)
-        .map(|k| {
-            let mut p = ParameterSet::guerine2015();
-            p.set(Parameter::WheelRadius, 0.85 + 0.03 * k as f64);
-            gear(&p, 4)
-        })
-        .collect();
-    let (_, sched) = gear(&ParameterSet::guerine2015(), 4);
-    let steppers: Vec<Stepper<8>> =
-        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let (systems, sched) = radius_range(11, 0.03, 4);
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|s| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
     let portable = traced_bits(&steppers, &sched, Kernel::Portable, Form::Best, true);
     assert!(portable.1.iter().all(Result::is_ok));
-    for (kernel, missing) in [
-        (Kernel::Portable, ""),
-        (Kernel::Avx512, "AVX-512F"),
-        (Kernel::Avx2, "AVX2/FMA"),
-        (Kernel::PortableFma, "FMA (or is not x86-64)"),
-    ] {
+    for (kernel, missing) in [(Kernel::Portable, "")].into_iter().chain(OTHER_KERNELS) {
         if !kernel.supported() {
             eprintln!("skipped {kernel:?}: this CPU has no {missing}");
             continue;
@@ -300,17 +293,9 @@ fn backlash_sums_added_a_bunch_of_groups_at_a_time_give_the_kernels_own_bits_und
     // The driver runs backlash groups without their kernels' sums, traced, and adds the sums of four groups at
     // once from the traces (`powers.rs`): against the kernels' own sums, group by group (bunch 1), the same
     // bits, for gears whose lanes separate on different steps (two full groups and five lanes of a third).
-    let systems: Vec<(BacklashSystem, Schedule)> = (0..21)
-        .map(|k| {
-            let mut p = ParameterSet::guerine2015();
-            p.set(Parameter::WheelRadius, 0.85 + 0.015 * k as f64);
-            gear(&p, 6)
-        })
-        .collect();
-    let (_, sched) = gear(&ParameterSet::guerine2015(), 6);
-    assert!(systems.iter().filter(|(s, _)| !contact_changes(s, &sched).0.is_empty()).count() >= 4);
-    let steppers: Vec<Stepper<8>> =
-        systems.iter().map(|(s, _)| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
+    let (systems, sched) = radius_range(21, 0.015, 6);
+    assert!(systems.iter().filter(|s| !contact_changes(s, &sched).0.is_empty()).count() >= 4);
+    let steppers: Vec<Stepper<8>> = systems.iter().map(|s| Stepper::<8>::with_backlash(s, &sched).unwrap()).collect();
     let plan = StepPlan::new(&sched, 2);
     let weights: Vec<f64> = (0..21).map(|k| (1.0 + k as f64 / 5.0) * if k % 3 == 2 { -1.0 } else { 1.0 }).collect();
     let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64 * 0.37).cos()).collect();
@@ -321,12 +306,7 @@ fn backlash_sums_added_a_bunch_of_groups_at_a_time_give_the_kernels_own_bits_und
         assert!(out.iter().all(Result::is_ok), "{kernel:?}, bunch {bunch}");
         sums.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
     };
-    for (kernel, missing) in [
-        (Kernel::Portable, ""),
-        (Kernel::Avx512, "AVX-512F"),
-        (Kernel::Avx2, "AVX2/FMA"),
-        (Kernel::PortableFma, "FMA (or is not x86-64)"),
-    ] {
+    for (kernel, missing) in [(Kernel::Portable, "")].into_iter().chain(OTHER_KERNELS) {
         if !kernel.supported() {
             eprintln!("skipped {kernel:?}: this CPU has no {missing}");
             continue;

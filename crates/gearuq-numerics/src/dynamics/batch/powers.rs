@@ -82,38 +82,29 @@ fn powers<const N: usize, const FRESH: bool>(
     }
 }
 
-/// [`powers`] in AVX-512 (the batch's AVX-512 kernel).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn powers_avx512<const N: usize, const FRESH: bool>(
-    groups: &[Group<N>],
-    traces: &[Vec<Coords<N>>],
-    reference: &[[f64; N]],
-    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
-) {
-    powers::<N, FRESH>(groups, traces, reference, lane_sums)
+/// [`powers`] compiled with `$features` (a batch kernel's target features), as a safe `#[target_feature]`
+/// function: one line per build instead of three copies of the same wrapper.
+macro_rules! build {
+    ($(#[$doc:meta] $name:ident: $features:literal;)*) => {$(
+        #[$doc]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        fn $name<const N: usize, const FRESH: bool>(
+            groups: &[Group<N>],
+            traces: &[Vec<Coords<N>>],
+            reference: &[[f64; N]],
+            lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
+        ) {
+            powers::<N, FRESH>(groups, traces, reference, lane_sums)
+        }
+    )*};
 }
 
-/// [`powers`] in AVX2 with FMA (the batch's AVX2 kernel).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn powers_avx2<const N: usize, const FRESH: bool>(
-    groups: &[Group<N>],
-    traces: &[Vec<Coords<N>>],
-    reference: &[[f64; N]],
-    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
-) {
-    powers::<N, FRESH>(groups, traces, reference, lane_sums)
-}
-
-/// [`powers`] with the FMA instruction (the portable kernel's FMA build): `mul_add` inline, not a library call.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "fma")]
-fn powers_fma<const N: usize, const FRESH: bool>(
-    groups: &[Group<N>],
-    traces: &[Vec<Coords<N>>],
-    reference: &[[f64; N]],
-    lane_sums: &mut [Aligned<[[Lanes; N]; 4]>],
-) {
-    powers::<N, FRESH>(groups, traces, reference, lane_sums)
+build! {
+    /// [`powers`] in AVX-512 (the batch's AVX-512 kernel).
+    powers_avx512: "avx512f";
+    /// [`powers`] in AVX2 with FMA (the batch's AVX2 kernel).
+    powers_avx2: "avx2,fma";
+    /// [`powers`] with the FMA instruction (the portable kernel's FMA build): `mul_add` inline, not a library call.
+    powers_fma: "fma";
 }
