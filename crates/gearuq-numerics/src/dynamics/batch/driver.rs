@@ -79,7 +79,7 @@ impl StepPlan {
 /// sums (16 points x 4 powers x N x 8 lanes) stay in cache instead of streaming megabytes per system.
 const TILE_STEPS: usize = 16;
 
-/// Linear groups whose power sums are added together from their traces ([`add_traced_powers`]): each tile's
+/// Groups whose power sums are added together from their traces ([`add_traced_powers`]): each tile's
 /// sums are loaded and stored once per bunch instead of once per group. The traces (4 x 16 x 512 bytes for the
 /// gear) and the tile's sums (32 KB) overflow a 32 KB first-level cache into the second, which costs nothing
 /// measurable: with them the pass is bound by its multiplies (docs/PERFORMANCE.md has the bunch and tile sizes
@@ -154,7 +154,7 @@ pub type Observer<'a, const N: usize> = (RangeInclusive<usize>, &'a mut dyn FnMu
 /// [`accumulate_batch`], also handing each group's state at every point of `observer.0` to `observer.1`
 /// (derived outputs, quantities of interest), a tile's wanted points of one group in one call. The power sums
 /// and outcomes are bit for bit those of [`accumulate_batch`]: tiles with a wanted point run the same kernels
-/// with one extra store per step (none for a linear batch, whose kernels store every step for its sums).
+/// with one extra store per step (none with sums: the groups store every step's state for them anyway).
 pub fn accumulate_batch_observed<const N: usize>(
     steppers: &[Stepper<N>],
     weights: &[f64],
@@ -170,9 +170,8 @@ pub fn accumulate_batch_observed<const N: usize>(
 /// Integrates every system of a batch, handing each group's states to `observer` as
 /// [`accumulate_batch_observed`] does, without power sums: for a caller that reduces the observed states
 /// itself (adaptive collocation). The states and outcomes are bit for bit those of
-/// [`accumulate_batch_observed`] (the sums never feed back into the step); a linear batch's kernels skip the
-/// sums' four multiply-adds and stores per coordinate and step, and the driver their per-lane buffer and its
-/// reduction, for a backlash batch as for a linear one.
+/// [`accumulate_batch_observed`] (the sums never feed back into the step); the kernels skip the sums' four
+/// multiply-adds per coordinate and step, and the driver their traces, pass, per-lane buffer and reduction.
 pub fn trace_batch<const N: usize>(
     steppers: &[Stepper<N>],
     plan: &StepPlan,
@@ -229,8 +228,8 @@ pub(super) fn run_batch<const N: usize>(
     run_batch_bunched(steppers, weights, plan, reference, sums, kernel, form, observer, BUNCH)
 }
 
-/// [`run_batch`] with a linear batch's power sums added `bunch` groups at a time; 1 leaves them to the kernels,
-/// group by group (tests compare the two: the same bits).
+/// [`run_batch`] with a batch's power sums added `bunch` groups at a time; 1 leaves them to the kernels, group
+/// by group (tests compare the two: the same bits).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run_batch_bunched<const N: usize>(
     steppers: &[Stepper<N>],

@@ -34,7 +34,7 @@
 //! - `lanes.rs`: the lane layout, eight systems side by side in cache-line-aligned structure-of-arrays form;
 //! - `driver.rs`: the stepping plan, the time tiles and the accumulation of the power sums (or, for a caller
 //!   that reduces the observed states itself, none: [`trace_batch`]); `dispatch.rs`: the dispatch of each
-//!   tile to its kernel (a vector kernel only where the CPU has it, checked at run time); `powers.rs`: a linear
+//!   tile to its kernel (a vector kernel only where the CPU has it, checked at run time); `powers.rs`: a
 //!   batch's power sums, four groups at a time from their traced tiles (the kernels' own sums, group by group,
 //!   give the same bits: `powers_tests.rs`);
 //! - `isa.rs`: the instruction sets ([`Isa`]), what this CPU can run, and the process-wide choice;

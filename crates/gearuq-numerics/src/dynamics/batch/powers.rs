@@ -1,6 +1,6 @@
-//! The power sums of a bunch of groups at once (linear or backlash), from their traced tiles: for each point and coordinate
-//! the tile's four per-lane sums are loaded once, every group's contribution is added in registers, group after
-//! group, and the sums are stored once.
+//! The power sums of a bunch of groups at once (linear or backlash), from their traced tiles: for each point and
+//! coordinate the tile's four per-lane sums are loaded once, every group's contribution is added in registers,
+//! group after group, and the sums are stored once.
 //!
 //! Why: the kernels' own sums read and write the four sums of every coordinate every step, 32 vector loads and
 //! 32 stores per group-step, which docs/PERFORMANCE.md found store-bound. A group run with a trace
