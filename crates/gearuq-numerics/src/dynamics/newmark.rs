@@ -32,15 +32,61 @@ pub(crate) fn step_products(
     products(next.as_mut_slice(), p.as_slice(), u.as_slice(), r.as_slice(), v.as_slice());
 }
 
+///
+/// Rows go in blocks held in registers across all the columns (nine vectors of eight for pc-8's 72 unknowns,
+/// then four, two, one, then single rows): each entry still takes its columns in order, so the bits are those
+/// of the column-by-column loop (`tests::blocked_products_give_the_column_loops_bits`), but the running sums no
+/// longer go through memory at every column, a store and a load on each entry's chain of 144 fused
+/// multiply-adds.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 fn products(next: &mut [f64], p: &[f64], u: &[f64], r: &[f64], v: &[f64]) {
     let n = next.len();
-    for (k, (pk, rk)) in p.chunks_exact(n).zip(r.chunks_exact(n)).enumerate() {
-        let (uk, vk) = (u[k], v[k]);
-        for ((x, &a), &b) in next.iter_mut().zip(pk).zip(rk) {
-            *x = a.mul_add(uk, *x);
-            *x = b.mul_add(vk, *x);
+    let mut start = 0;
+    while n - start >= 72 {
+        rows_block::<9>(next, p, u, r, v, start);
+        start += 72;
+    }
+    for vectors in [4, 2, 1] {
+        while n - start >= 8 * vectors {
+            match vectors {
+                4 => rows_block::<4>(next, p, u, r, v, start),
+                2 => rows_block::<2>(next, p, u, r, v, start),
+                _ => rows_block::<1>(next, p, u, r, v, start),
+            }
+            start += 8 * vectors;
         }
+    }
+    for i in start..n {
+        let mut x = next[i];
+        for k in 0..n {
+            x = p[k * n + i].mul_add(u[k], x);
+            x = r[k * n + i].mul_add(v[k], x);
+        }
+        next[i] = x;
+    }
+}
+
+/// Rows `start..start + 8 V` of [`products`], their running sums in `V` vectors of eight across all columns.
+#[inline(always)]
+fn rows_block<const V: usize>(next: &mut [f64], p: &[f64], u: &[f64], r: &[f64], v: &[f64], start: usize) {
+    let n = next.len();
+    let rows = start..start + 8 * V;
+    let mut acc = [[0.0; 8]; V];
+    for (b, x) in acc.iter_mut().enumerate() {
+        x.copy_from_slice(&next[start + 8 * b..start + 8 * b + 8]);
+    }
+    for k in 0..n {
+        let (uk, vk) = (u[k], v[k]);
+        let (pk, rk) = (&p[k * n..][rows.clone()], &r[k * n..][rows.clone()]);
+        for (b, x) in acc.iter_mut().enumerate() {
+            for l in 0..8 {
+                x[l] = pk[8 * b + l].mul_add(uk, x[l]);
+                x[l] = rk[8 * b + l].mul_add(vk, x[l]);
+            }
+        }
+    }
+    for (b, x) in acc.iter().enumerate() {
+        next[start + 8 * b..start + 8 * b + 8].copy_from_slice(x);
     }
 }
 
@@ -173,6 +219,32 @@ pub fn integrate(system: &LinearSystem, schedule: &Schedule) -> Result<Vec<DVect
 
 #[cfg(test)]
 pub(crate) mod tests {
+
+    /// The blocked products against the column-by-column loop they replaced, bit for bit, for sizes that use
+    /// every block (72: nine vectors; 40: four and one; 19: two and three single rows; 3: single rows only).
+    #[test]
+    fn blocked_products_give_the_column_loops_bits() {
+        for n in [72, 40, 19, 3, 150] {
+            let value = |seed: usize| ((seed * 7919 + 13) % 1009) as f64 / 1009.0 - 0.5;
+            let p: Vec<f64> = (0..n * n).map(|e| value(e) * 1e3).collect();
+            let r: Vec<f64> = (0..n * n).map(|e| value(e + 5 * n * n) * 1e-4).collect();
+            let u: Vec<f64> = (0..n).map(|k| value(k + 31)).collect();
+            let v: Vec<f64> = (0..n).map(|k| value(k + 97) * 1e2).collect();
+            let start: Vec<f64> = (0..n).map(|i| value(i + 311) * 1e-6).collect();
+            let mut expected = start.clone();
+            for k in 0..n {
+                for i in 0..n {
+                    expected[i] = p[k * n + i].mul_add(u[k], expected[i]);
+                    expected[i] = r[k * n + i].mul_add(v[k], expected[i]);
+                }
+            }
+            let mut next = start.clone();
+            products(&mut next, &p, &u, &r, &v);
+            let bits = |x: &[f64]| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&next), bits(&expected), "{n} unknowns");
+            assert_ne!(next, start);
+        }
+    }
     use super::*;
 
     fn oscillator(omega: f64, zeta: f64) -> LinearSystem {
