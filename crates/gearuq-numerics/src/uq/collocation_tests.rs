@@ -1,9 +1,9 @@
 //! Collocation's results do not depend on the thread count: its blocks, their order and the statistics' pass
 //! over them are fixed by the rule.
 
-use crate::model::{schedule, GearModel, MeshContact, Parameter, ParameterSet, TimeGrid};
 use crate::uq::qoi::{Output, Request, Window};
-use crate::uq::{solve_with, Distribution, Method, Problem, SolverOutput, Unattended};
+use crate::uq::test_gear::{paper_gear, ALL_COORDINATES, RADIUS_AT_10_PERCENT};
+use crate::uq::{solve_with, Method, Problem, SolverOutput, Unattended};
 
 fn bits(out: &SolverOutput) -> Vec<u64> {
     let series = out.series.iter().chain(&out.derived).flat_map(|s| s.mean.iter().chain(&s.std));
@@ -12,12 +12,9 @@ fn bits(out: &SolverOutput) -> Vec<u64> {
 
 #[test]
 fn collocation_gives_the_same_bits_on_one_two_and_three_threads() {
-    let base = ParameterSet::guerine2015();
-    let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius], contact: MeshContact::Linear };
-    let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
-    let outputs: Vec<usize> = (0..8).collect();
-    let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+    let (model, sched) = paper_gear(10);
+    let problem =
+        Problem { system: &model, inputs: &RADIUS_AT_10_PERCENT, schedule: &sched, outputs: &ALL_COORDINATES };
     // 40 nodes and 39: two blocks each, the second a part one; a derived output and the contact check too.
     let request = Request {
         outputs: vec![Output::Dte],

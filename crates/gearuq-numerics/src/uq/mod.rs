@@ -33,6 +33,8 @@ mod with_indices;
 mod collocation_tests;
 #[cfg(test)]
 mod contact_tests;
+#[cfg(test)]
+mod test_gear;
 
 pub use with_indices::solve_with_indices;
 

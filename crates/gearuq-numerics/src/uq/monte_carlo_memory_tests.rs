@@ -2,18 +2,15 @@
 //! fresh memory, and the merge into kept moments that of `Moments::merge`.
 
 use super::*;
-use crate::model::{schedule, GearModel, MeshContact, Parameter, ParameterSet, TimeGrid};
 use crate::uq::qoi::{Output, Quantity, Statistic, Wanted, Window};
-use crate::uq::{Distribution, Unattended};
+use crate::uq::test_gear::{paper_gear, ALL_COORDINATES, RADIUS_AT_10_PERCENT};
+use crate::uq::Unattended;
 
 #[test]
 fn a_chunk_run_in_memory_left_by_other_chunks_gives_the_bits_of_one_run_in_fresh_memory() {
-    let base = ParameterSet::guerine2015();
-    let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-    let model = GearModel { base, uncertain: vec![Parameter::WheelRadius], contact: MeshContact::Linear };
-    let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
-    let outputs: Vec<usize> = (0..8).collect();
-    let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
+    let (model, sched) = paper_gear(10);
+    let problem =
+        Problem { system: &model, inputs: &RADIUS_AT_10_PERCENT, schedule: &sched, outputs: &ALL_COORDINATES };
     let window = Window::default_for(10, 100);
     let rms = Quantity::Statistic { output: Output::Dte, statistic: Statistic::Rms };
     let request = Request {

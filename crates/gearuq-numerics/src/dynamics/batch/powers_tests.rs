@@ -3,9 +3,9 @@
 
 use super::driver::{run_batch_bunched, Form, Observed};
 use super::isa::Kernel;
-use super::tests::gear;
+use super::tests::gear_steppers;
 use super::{StepPlan, Stepper};
-use crate::dynamics::{LinearSystem, Schedule};
+use crate::dynamics::Schedule;
 
 /// What an observer was handed, call by call: the group's first system, its lanes, the first point, and
 /// every state's bits.
@@ -52,9 +52,8 @@ fn assert_bunches_give_the_group_by_group_bits(kernel: Kernel, missing: &str) {
         return;
     }
     let count = 21;
-    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + 0.01 * k as f64)).collect();
-    let sched = &systems[0].1;
-    let steppers: Vec<Stepper<8>> = systems.iter().map(|(s, _)| Stepper::new(s, sched).unwrap()).collect();
+    let (steppers, sched) = gear_steppers(count, 0.01);
+    let sched = &sched;
     let weights: Vec<f64> = (0..count).map(|k| (1.0 + k as f64 / 3.0) * if k % 4 == 1 { -1.0 } else { 1.0 }).collect();
     let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64).sin()).collect();
     let above: Vec<f64> = vec![1.0; sched.points() * 8];

@@ -14,6 +14,13 @@ pub(super) fn gear(s: f64) -> (LinearSystem, Schedule) {
     (gear_system(&p).unwrap(), schedule(&p, TimeGrid { mesh_periods: 5, steps_per_period: 100 }))
 }
 
+/// The steppers of `count` gears over wheel radii from 0.9 by `step`, and their schedule.
+pub(super) fn gear_steppers(count: usize, step: f64) -> (Vec<Stepper<8>>, Schedule) {
+    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + step * k as f64)).collect();
+    let sched = systems[0].1.clone();
+    (systems.iter().map(|(s, _)| Stepper::new(s, &sched).unwrap()).collect(), sched)
+}
+
 /// Runs one system through the batch kernel in the given form; the first and second power sums.
 fn batch_path(system: &LinearSystem, sched: &Schedule, form: Form) -> Vec<f64> {
     let plan = StepPlan::new(sched, 2);
@@ -86,10 +93,9 @@ fn assert_same_bits_as_portable(kernel: Kernel, missing: &str) {
         return;
     }
     let count = 61;
-    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + 0.004 * k as f64)).collect();
-    let sched = &systems[0].1;
+    let (steppers, sched) = gear_steppers(count, 0.004);
+    let sched = &sched;
     let plan = StepPlan::new(sched, 2);
-    let steppers: Vec<Stepper<8>> = systems.iter().map(|(s, _)| Stepper::new(s, sched).unwrap()).collect();
     let weights: Vec<f64> = (0..count).map(|k| 1.0 + k as f64 / 7.0).collect();
     let reference: Vec<f64> = (0..sched.points() * 8).map(|e| 1e-7 * (e as f64).sin()).collect();
     let run = |kernel: Kernel, form: Form| {
@@ -168,9 +174,8 @@ fn assert_no_sums_path_keeps_the_states(kernel: Kernel, missing: &str) {
         return;
     }
     let count = 61;
-    let systems: Vec<(LinearSystem, Schedule)> = (0..count).map(|k| gear(0.9 + 0.004 * k as f64)).collect();
-    let sched = &systems[0].1;
-    let steppers: Vec<Stepper<8>> = systems.iter().map(|(s, _)| Stepper::new(s, sched).unwrap()).collect();
+    let (steppers, sched) = gear_steppers(count, 0.004);
+    let sched = &sched;
     for form in [Form::Best, Form::Dense] {
         let (with_sums, out_sums) = traced_bits(&steppers, sched, kernel, form, true);
         let (without, out) = traced_bits(&steppers, sched, kernel, form, false);

@@ -410,11 +410,8 @@ mod tests {
 
     #[test]
     fn gear_short_grid_meets_the_tolerance_against_a_composite_reference() {
-        use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
-        let base = ParameterSet::guerine2015();
-        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-        let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
-        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        use crate::uq::test_gear::{paper_gear, RADIUS_AT_10_PERCENT as inputs};
+        let (model, sched) = paper_gear(10);
         let outputs = [0, 1, 5];
         let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &outputs };
         let truth =
@@ -445,12 +442,9 @@ mod tests {
 
     #[test]
     fn the_tolerance_governs_a_qois_moments_beyond_what_the_coordinates_need() {
-        use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
         use crate::uq::qoi::{Quantity, Statistic, Wanted, Window};
-        let base = ParameterSet::guerine2015();
-        let sched = schedule(&base, TimeGrid { mesh_periods: 10, steps_per_period: 100 });
-        let model = GearModel::linear(base, vec![Parameter::WheelRadius]);
-        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
+        use crate::uq::test_gear::{paper_gear, RADIUS_AT_10_PERCENT as inputs};
+        let (model, sched) = paper_gear(10);
         // No coordinate series: their bound alone is met by the initial partition, which leaves the QoI's
         // moments off by about 1e-4.
         let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &[] };
