@@ -12,7 +12,7 @@
 //! (`tile_eight` in `dispatch.rs`); the raw pointers are in `avx2`'s load and store helpers.
 
 use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
-use super::avx512_contact::{Gathered, Rows};
+use super::contact::{Gathered, Rows};
 use super::driver::Tile;
 use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;

@@ -24,6 +24,7 @@
 //! `avx512`'s `load8` and `store8`.
 
 use super::avx512::{add_powers, dot, finish, load8, load_state, store8};
+use super::contact::{Gathered, Rows};
 use super::driver::Tile;
 use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
@@ -75,28 +76,6 @@ impl States {
     /// The lanes whose state differs between `self` and `other`.
     fn differ(self, other: States) -> __mmask8 {
         (self.drive ^ other.drive) | (self.back ^ other.back)
-    }
-}
-
-/// The operator rows of one level pair (and its destination level) for every lane (also `avx2_contact`'s).
-pub(super) struct Rows<'a> {
-    pub(super) shift: &'a Coords<8>,
-    pub(super) mesh: &'a Coords<8>,
-    pub(super) position_dot: &'a Coords<8>,
-    pub(super) offset: &'a Aligned<Lanes>,
-    pub(super) correction: &'a Coords<8>,
-}
-
-impl<'a> Rows<'a> {
-    /// The rows of level pair `pair`, with those of its destination level `to`.
-    pub(super) fn of(ops: &'a SplitLanes<8>, pair: usize, to: usize) -> Rows<'a> {
-        Rows {
-            shift: &ops.shift[pair],
-            mesh: &ops.mesh[pair],
-            position_dot: &ops.position_dot[pair],
-            offset: &ops.offset[pair],
-            correction: &ops.correction[to],
-        }
     }
 }
 
@@ -195,30 +174,6 @@ fn picks(from_level: usize, to_level: usize, states: usize, contact: States, ass
         }
     }
     (pairs, to)
-}
-
-/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
-/// states: [`increment`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
-pub(super) struct Gathered {
-    pub(super) shift: Coords<8>,
-    pub(super) mesh: Coords<8>,
-    pub(super) position_dot: Coords<8>,
-    pub(super) offset: Aligned<Lanes>,
-    pub(super) correction: Coords<8>,
-}
-
-impl Gathered {
-    /// All zero, to be filled by [`gather`].
-    pub(super) fn zero() -> Gathered {
-        let zero = Aligned([[0.0; LANES]; 8]);
-        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
-    }
-
-    /// Its rows, as [`step`] reads them.
-    pub(super) fn rows(&self) -> Rows<'_> {
-        let Gathered { shift, mesh, position_dot, offset, correction } = self;
-        Rows { shift, mesh, position_dot, offset, correction }
-    }
 }
 
 /// Each lane's rows of the entries of `table` that `pick` names into `out`: the first entry's rows, with

@@ -135,3 +135,54 @@ fn step<const N: usize>(
     }
     (next_u, next_v)
 }
+
+/// The operator rows of one level pair (and its destination level) for every lane, as the vector
+/// contact kernels read them.
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+pub(super) struct Rows<'a> {
+    pub(super) shift: &'a Coords<8>,
+    pub(super) mesh: &'a Coords<8>,
+    pub(super) position_dot: &'a Coords<8>,
+    pub(super) offset: &'a Aligned<Lanes>,
+    pub(super) correction: &'a Coords<8>,
+}
+
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+impl<'a> Rows<'a> {
+    /// The rows of level pair `pair`, with those of its destination level `to`.
+    pub(super) fn of(ops: &'a SplitLanes<8>, pair: usize, to: usize) -> Rows<'a> {
+        Rows {
+            shift: &ops.shift[pair],
+            mesh: &ops.mesh[pair],
+            position_dot: &ops.position_dot[pair],
+            offset: &ops.offset[pair],
+            correction: &ops.correction[to],
+        }
+    }
+}
+
+/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
+/// states: the vector contact kernels read them as they read a single pair's rows.
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+pub(super) struct Gathered {
+    pub(super) shift: Coords<8>,
+    pub(super) mesh: Coords<8>,
+    pub(super) position_dot: Coords<8>,
+    pub(super) offset: Aligned<Lanes>,
+    pub(super) correction: Coords<8>,
+}
+
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+impl Gathered {
+    /// All zero, to be filled by a kernel's gather.
+    pub(super) fn zero() -> Gathered {
+        let zero = Aligned([[0.0; LANES]; 8]);
+        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
+    }
+
+    /// Its rows, as a kernel's step reads them.
+    pub(super) fn rows(&self) -> Rows<'_> {
+        let Gathered { shift, mesh, position_dot, offset, correction } = self;
+        Rows { shift, mesh, position_dot, offset, correction }
+    }
+}

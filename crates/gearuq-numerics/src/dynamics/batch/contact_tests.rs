@@ -125,8 +125,12 @@ fn radius_range(count: usize, step: f64, periods: u32) -> (Vec<BacklashSystem>, 
 }
 
 /// The vector and FMA kernels, each with what a CPU that cannot run it lacks.
-const OTHER_KERNELS: [(Kernel, &str); 3] =
-    [(Kernel::Avx512, "AVX-512F"), (Kernel::Avx2, "AVX2/FMA"), (Kernel::PortableFma, "FMA (or is not x86-64)")];
+const OTHER_KERNELS: [(Kernel, &str); 4] = [
+    (Kernel::Avx512, "AVX-512F"),
+    (Kernel::Avx2, "AVX2/FMA"),
+    (Kernel::Neon, "NEON (it is not aarch64)"),
+    (Kernel::PortableFma, "FMA (or is not x86-64)"),
+];
 
 /// Runs `steppers` under every kernel this CPU has and asserts each gives the portable kernel's bits and
 /// outcomes (saying which it skipped); returns the portable run.
@@ -195,7 +199,7 @@ fn gear_that_never_separates_gives_the_linear_kernels_bits() {
     p.set(Parameter::RayleighBeta, 5e-5);
     let (system, sched) = gear(&p, 20);
     assert!(integrate_backlash(&system, &sched).unwrap().mesh.iter().all(|m| m.contact == Contact::Drive));
-    for kernel in [Kernel::Portable, Kernel::Avx512, Kernel::Avx2, Kernel::PortableFma] {
+    for kernel in [Kernel::Portable, Kernel::Avx512, Kernel::Avx2, Kernel::Neon, Kernel::PortableFma] {
         if !kernel.supported() {
             eprintln!("skipped {kernel:?}: this CPU cannot run it");
             continue;

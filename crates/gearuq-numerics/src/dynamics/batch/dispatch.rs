@@ -78,8 +78,7 @@ fn tile_eight<const SUMS: bool>(
     }
     #[cfg(target_arch = "aarch64")]
     {
-        use super::{lanes::Ops, neon};
-        // The backlash groups run the portable contact kernel here (there is no NEON one yet).
+        use super::{lanes::Ops, neon, neon_contact};
         if kernel == Kernel::Neon && kernel.supported() {
             let Group { ops, state, .. } = &mut *g;
             match ops {
@@ -87,7 +86,8 @@ fn tile_eight<const SUMS: bool>(
                 Ops::Dense(d) => return unsafe { neon::dense::<SUMS>(d, state, tile, lane_sums, trace) },
                 // SAFETY: `neon::split` needs nothing but NEON, which every aarch64 target has.
                 Ops::Split(s) => return unsafe { neon::split::<SUMS>(s, state, tile, lane_sums, trace) },
-                Ops::Contact(..) => {}
+                // SAFETY: `neon_contact::tile` needs nothing but NEON, which every aarch64 target has.
+                Ops::Contact(s, c) => return unsafe { neon_contact::tile(s, c, state, tile, lane_sums, trace) },
             }
         }
     }

@@ -42,8 +42,8 @@
 //!   bits;
 //! - `transpose.rs`: a group's state as one row per lane ([`lanes_to_rows`]), for callers that sum lanes in
 //!   order;
-//! - `contact.rs` (portable), `avx512_contact.rs` and `avx2_contact.rs`: the same for a backlash mesh, each
-//!   lane finding its contact state step by step;
+//! - `contact.rs` (portable), `avx512_contact.rs`, `avx2_contact.rs` and `neon_contact.rs`: the same for a
+//!   backlash mesh, each lane finding its contact state step by step;
 //! - this file: [`Stepper`], a system's operators in both forms; `tests.rs` and `contact_tests.rs`: the tests of
 //!   them all.
 
@@ -64,6 +64,8 @@ mod isa;
 mod lanes;
 #[cfg(target_arch = "aarch64")]
 mod neon;
+#[cfg(target_arch = "aarch64")]
+mod neon_contact;
 mod portable;
 mod powers;
 #[cfg(test)]

@@ -84,6 +84,7 @@ macro_rules! add_powers {
         }
     }};
 }
+pub(super) use add_powers;
 
 /// Quarter `q` of the state of a group into registers: displacements, velocities.
 #[target_feature(enable = "neon")]
