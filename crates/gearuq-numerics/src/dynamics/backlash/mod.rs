@@ -123,9 +123,18 @@ impl BacklashSystem {
             return Err(DynamicsError::Shape(format!("the backlash must be finite and >= 0, got {}", self.backlash)));
         }
         for (l, (k, &km)) in self.linear.stiffness.iter().zip(&self.mesh_stiffness).enumerate() {
-            let expected = Self::with_mesh(&self.structural, &self.line, km);
-            let tolerance = 1e-12 * k.amax().max(expected.amax());
-            if (k - &expected).amax() > tolerance {
+            // [`Self::with_mesh`] entry by entry, in its arithmetic, without building the matrices (this runs
+            // for every sample of a backlash run, and the three matrices a level were most of its time).
+            let (mut largest, mut expected_largest, mut worst) = (0.0_f64, 0.0_f64, 0.0_f64);
+            for j in 0..n {
+                for i in 0..n {
+                    let expected = self.structural[(i, j)] + self.line[i] * self.line[j] * km;
+                    largest = largest.max(k[(i, j)].abs());
+                    expected_largest = expected_largest.max(expected.abs());
+                    worst = worst.max((k[(i, j)] - expected).abs());
+                }
+            }
+            if worst > 1e-12 * largest.max(expected_largest) {
                 return Err(DynamicsError::Shape(format!("stiffness level {l} is not Ks + k_{l} L L^T")));
             }
         }
@@ -139,15 +148,21 @@ impl BacklashSystem {
 
     /// The stiffness and dynamic load of level `level` in state `contact`: `(K_s, F - K_s Qs - c k_l o L)`.
     pub(crate) fn state(&self, level: usize, contact: Contact) -> (DMatrix<f64>, DVector<f64>) {
+        let stiffness = match contact {
+            Contact::Drive | Contact::Back => &self.linear.stiffness[level],
+            Contact::Apart => &self.structural,
+        };
+        (stiffness.clone(), self.state_load(level, contact))
+    }
+
+    /// The dynamic load of level `level` in state `contact` (that of [`Self::state`]), without the stiffness.
+    pub(crate) fn state_load(&self, level: usize, contact: Contact) -> DVector<f64> {
         let linear = &self.linear;
         match contact {
-            // Exactly the linear model's matrices and loads, so drive contact reproduces its bits.
-            Contact::Drive => (linear.stiffness[level].clone(), linear.dynamic_load(level)),
-            Contact::Apart => (self.structural.clone(), &linear.load - &self.structural * &linear.reference),
-            Contact::Back => (
-                linear.stiffness[level].clone(),
-                linear.dynamic_load(level) - &self.line * (self.mesh_stiffness[level] * self.backlash),
-            ),
+            // Exactly the linear model's loads, so drive contact reproduces its bits.
+            Contact::Drive => linear.dynamic_load(level),
+            Contact::Apart => &linear.load - &self.structural * &linear.reference,
+            Contact::Back => linear.dynamic_load(level) - &self.line * (self.mesh_stiffness[level] * self.backlash),
         }
     }
 }

@@ -12,9 +12,9 @@
 //! (`tile_eight` in `dispatch.rs`); the raw pointers are in `avx2`'s load and store helpers.
 
 use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
-use super::avx512_contact::{Gathered, Rows};
+use super::avx512_contact::Rows;
 use super::driver::Tile;
-use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
+use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
 
@@ -86,7 +86,7 @@ fn gather_table(rows: &[Coords<8>], index: &[usize; 4], h: usize, out: &mut Coor
 /// Half h of each lane's rows of the level pairs `pair` and destination levels `to` into `out`.
 #[target_feature(enable = "avx2,fma")]
 #[inline(never)]
-fn gather(ops: &SplitLanes<8>, pair: &[usize; 4], to: &[usize; 4], h: usize, out: &mut Gathered) {
+fn gather(ops: &SplitLanes<8>, pair: &[usize; 4], to: &[usize; 4], h: usize, out: &mut Gathered<8>) {
     gather_table(&ops.shift, pair, h, &mut out.shift);
     gather_table(&ops.mesh, pair, h, &mut out.mesh);
     gather_table(&ops.position_dot, pair, h, &mut out.position_dot);
@@ -169,8 +169,8 @@ pub(super) fn tile(
     let states = c.levels * 3;
     // Rows gathered for lanes in different states (`gathered_for`: the half, its start and assumed states,
     // and the segment's levels they are for).
-    // Zeroed once per tile, in place (see `avx512_contact::tile`).
-    let mut held = Gathered::zero();
+    // The group's buffer, kept across its tiles (see `avx512_contact::tile`).
+    let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
     let mut gathered_for = None;
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
@@ -236,4 +236,5 @@ pub(super) fn tile(
         }
         finish(state, &u, &v, h);
     }
+    state.gathered = Some(held);
 }

@@ -25,7 +25,7 @@
 
 use super::avx512::{add_powers, dot, finish, load8, load_state, store8};
 use super::driver::Tile;
-use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
+use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State, LANES};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
 
@@ -197,24 +197,8 @@ fn picks(from_level: usize, to_level: usize, states: usize, contact: States, ass
     (pairs, to)
 }
 
-/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
-/// states: [`increment`] reads them as it reads a single pair's rows (also `avx2_contact`'s).
-pub(super) struct Gathered {
-    pub(super) shift: Coords<8>,
-    pub(super) mesh: Coords<8>,
-    pub(super) position_dot: Coords<8>,
-    pub(super) offset: Aligned<Lanes>,
-    pub(super) correction: Coords<8>,
-}
-
-impl Gathered {
-    /// All zero, to be filled by [`gather`].
-    pub(super) fn zero() -> Gathered {
-        let zero = Aligned([[0.0; LANES]; 8]);
-        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
-    }
-
-    /// Its rows, as [`step`] reads them.
+impl Gathered<8> {
+    /// Its rows, as [`increment`] reads them.
     pub(super) fn rows(&self) -> Rows<'_> {
         let Gathered { shift, mesh, position_dot, offset, correction } = self;
         Rows { shift, mesh, position_dot, offset, correction }
@@ -246,7 +230,7 @@ fn gather_table(table: &[Coords<8>], pick: &Pick, out: &mut Coords<8>) {
 /// Fills `out` with each lane's rows of the level pairs `pairs` and destination levels `to`.
 #[target_feature(enable = "avx512f")]
 #[inline(never)]
-fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered) {
+fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered<8>) {
     gather_table(&ops.shift, pairs, &mut out.shift);
     gather_table(&ops.mesh, pairs, &mut out.mesh);
     gather_table(&ops.position_dot, pairs, &mut out.position_dot);
@@ -319,48 +303,44 @@ struct SegmentRows {
 }
 
 impl SegmentRows {
-    /// The rows of a step that leaves every lane in the state it starts in, when the lanes are in exactly two
-    /// states: the rows of the first lanes' level pair, those of the others', and the others' lanes.
-    fn two_states<'g>(&self, ops: &'g SplitLanes<8>, contact: States) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
-        // The states present, in index order (as `picks` lists them).
-        let present = (0..3).filter(|&s| contact.lanes(s) != 0);
-        let (mut first, mut second, mut more) = (None, None, false);
-        for s in present {
-            match (first, second) {
-                (None, _) => first = Some(s),
-                (Some(_), None) => second = Some(s),
-                _ => more = true,
-            }
-        }
-        let (Some(a), Some(b), false) = (first, second, more) else {
-            return None;
-        };
-        let SegmentRows { from_level, to_level, states, .. } = *self;
-        let rows = |s: usize| Rows::of(ops, (from_level * 3 + s) * states + to_level * 3 + s, to_level * 3 + s);
-        Some((rows(a), rows(b), contact.lanes(b)))
-    }
-
     /// The rows of a step whose lanes start in `contact` and are solved in `assumed`, when the lanes read
     /// exactly two level pairs: the first pair's rows, the second's, and the second's lanes. A re-solve
     /// where lanes of one state move to another (almost every re-solve) is one of these, as is a step of lanes
-    /// in two states that stay in them.
+    /// in two states that stay in them. Called after every change of state, so it looks for the two pairs
+    /// itself, stopping at a third, rather than listing every pair as [`picks`] does (which cost 3 % of a run).
+    #[inline]
     fn two_pairs<'g>(
         &self,
         ops: &'g SplitLanes<8>,
         contact: States,
         assumed: States,
     ) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
-        if contact == assumed {
-            return self.two_states(ops, contact);
+        let mut found = [(0, 0, 0); 2];
+        let mut count = 0;
+        for a in 0..3 {
+            let lanes = assumed.lanes(a);
+            if lanes == 0 {
+                continue;
+            }
+            for c in 0..3 {
+                let both = lanes & contact.lanes(c);
+                if both != 0 {
+                    if count == 2 {
+                        return None;
+                    }
+                    found[count] = (c, a, both);
+                    count += 1;
+                }
+            }
         }
-        let (pairs, _) = picks(self.from_level, self.to_level, self.states, contact, assumed);
-        if pairs.count != 2 {
+        if count != 2 {
             return None;
         }
-        // A pair `(from_level * 3 + c) * states + to_level * 3 + a` ends in state a of level to_level: its
-        // destination's index is the pair's remainder by `states`.
-        let rows = |pair: usize| Rows::of(ops, pair, pair % self.states);
-        Some((rows(pairs.index[0]), rows(pairs.index[1]), pairs.mask[1]))
+        let SegmentRows { from_level, to_level, states, .. } = *self;
+        let rows = |(c, a, _): (usize, usize, __mmask8)| {
+            Rows::of(ops, (from_level * 3 + c) * states + to_level * 3 + a, to_level * 3 + a)
+        };
+        Some((rows(found[0]), rows(found[1]), found[1].2))
     }
 
     /// The rows of a step whose lanes start in `contact` and are solved in `assumed`: one level pair's own rows
@@ -370,7 +350,7 @@ impl SegmentRows {
     fn rows<'g>(
         &mut self,
         ops: &'g SplitLanes<8>,
-        held: &'g mut Gathered,
+        held: &'g mut Gathered<8>,
         contact: States,
         assumed: States,
     ) -> Rows<'g> {
@@ -435,9 +415,8 @@ pub(super) fn tile(
     let (w, h2) = (load8(&state.weight), _mm512_set1_pd(half_a2));
     let mut walk = Walk { u, v, w, h2, start, reference, lane_sums, trace };
     let mut contact = States::from_indices(&state.contact);
-    // Zeroed once per tile, in place (an `Option` filled on first use was a 2 KB copy into the option's
-    // unaligned payload, a fifth of a backlash run in perf).
-    let mut held = Gathered::zero();
+    // The group's own buffer, kept across its tiles: zeroing one per tile (16 steps) was 2 % of a backlash run.
+    let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
     for (seg, steps) in tile.runs() {
         let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
         let mut segment = SegmentRows { from_level, to_level, states: c.levels * 3, gathered_for: None };
@@ -486,5 +465,6 @@ pub(super) fn tile(
         }
     }
     state.contact = contact.indices();
+    state.gathered = Some(held);
     finish(state, &walk.u, &walk.v);
 }

@@ -208,6 +208,36 @@ fn gear_that_never_separates_gives_the_linear_kernels_bits() {
 }
 
 #[test]
+fn a_contact_split_with_a_wrong_row_of_a_shared_level_is_refused() {
+    // Drive and back contact share their displacement rows, so the check works out the displacement residual
+    // of a back-contact pair only where its rows differ from the drive pair's: a wrong row there must still
+    // be caught (and the load rows, which differ, are each checked).
+    let (system, sched) = gear(&ParameterSet::guerine2015(), 1);
+    let dt = sched.dt;
+    let candidate = super::split::contact_candidate::<8>(&system, dt).expect("the gear has the split form");
+    let states = candidate.correction.len();
+    assert_eq!(states, 3 * system.linear.stiffness.len());
+    assert!(super::split::verified_with_contact(candidate.clone(), &system, dt).is_some());
+    // Level 3 l + s: s = 0 drive, 2 back. Pairs from * states + to.
+    let (drive1, back0, back1) = (3, 2, 5);
+    fn nudge(x: &mut [f64], i: usize) {
+        x[i] += 1e-7 * x.iter().fold(0.0_f64, |m, y| m.max(y.abs()));
+    }
+    let perturbations: [&dyn Fn(&mut super::split::Fused<8>); 5] = [
+        &|f| nudge(&mut f.mesh[back0 * states], 6),
+        &|f| nudge(&mut f.position_dot[back0 * states + back1], 3),
+        &|f| nudge(&mut f.mesh[drive1 * states + back1], 1),
+        &|f| nudge(&mut f.correction[back1], 4),
+        &|f| nudge(&mut f.shift[back1 * states + back0], 0),
+    ];
+    for (k, perturb) in perturbations.iter().enumerate() {
+        let mut wrong = candidate.clone();
+        perturb(&mut wrong);
+        assert!(super::split::verified_with_contact(wrong, &system, dt).is_none(), "perturbation {k} passed");
+    }
+}
+
+#[test]
 fn backlash_batches_give_the_same_bits_under_every_instruction_set() {
     // 21 gears over a radius range (two full groups and five lanes of a third), some separating more than
     // others, so the lanes of a group change state on different steps: the vector kernels' steps whose lanes

@@ -67,6 +67,30 @@ pub(super) struct ContactLanes<const N: usize> {
     pub(super) levels: usize,
 }
 
+/// One step's operator rows, each lane's of its own level pair, for the contact kernels' steps whose lanes read
+/// more level pairs than they select between in place: the kernels read them as they read a single pair's rows.
+pub(super) struct Gathered<const N: usize> {
+    pub(super) shift: Coords<N>,
+    pub(super) mesh: Coords<N>,
+    pub(super) position_dot: Coords<N>,
+    pub(super) offset: Aligned<Lanes>,
+    pub(super) correction: Coords<N>,
+}
+
+impl<const N: usize> Gathered<N> {
+    /// All zero, to be filled by a kernel's gather: boxed, for the group to keep across its tiles.
+    pub(super) fn boxed() -> Box<Gathered<N>> {
+        let zero = Aligned([[0.0; LANES]; N]);
+        Box::new(Gathered {
+            shift: zero,
+            mesh: zero,
+            position_dot: zero,
+            offset: Aligned([0.0; LANES]),
+            correction: zero,
+        })
+    }
+}
+
 /// The operators of a group, in the form the whole batch uses.
 pub(super) enum Ops<const N: usize> {
     /// `u' = P u + R v + f`.
@@ -87,6 +111,9 @@ pub(super) struct State<const N: usize> {
     pub(super) contact: [u8; LANES],
     /// The first step whose contact state did not settle, per lane; 0 while every step settled.
     pub(super) unsettled: [usize; LANES],
+    /// A contact kernel's gathered rows, made on its first tile and kept for the next (rows are gathered anew
+    /// in each segment: only the buffer is kept).
+    pub(super) gathered: Option<Box<Gathered<N>>>,
 }
 
 /// Up to [`LANES`] systems in structure-of-arrays form: a step for all of them is vertical fused
@@ -125,14 +152,11 @@ impl<const N: usize> Group<N> {
                 })
                 .collect()
         };
+        // One call of `pick` per lane, not per entry: a backlash group has 126 of these vectors, and a call per
+        // entry was the largest part of its setup after the split check.
         let vectors = |pick: &dyn Fn(&Stepper<N>) -> [f64; N]| -> Coords<N> {
-            let mut out = [[0.0; LANES]; N];
-            for (i, x) in out.iter_mut().enumerate() {
-                for (l, y) in x.iter_mut().enumerate() {
-                    *y = pick(&steppers[lane(l)])[i];
-                }
-            }
-            Aligned(out)
+            let rows: [[f64; N]; LANES] = std::array::from_fn(|l| pick(&steppers[lane(l)]));
+            Aligned(std::array::from_fn(|i| std::array::from_fn(|l| rows[l][i])))
         };
         let ops = if split {
             fn sp<const N: usize>(s: &Stepper<N>) -> &Fused<N> {
@@ -201,6 +225,7 @@ impl<const N: usize> Group<N> {
                 peak: Aligned([[0.0; LANES]; N]),
                 contact: state_contact,
                 unsettled: [0; LANES],
+                gathered: None,
             },
             used: steppers.len(),
         }

@@ -150,7 +150,7 @@ impl<const N: usize> Split<N> {
                     Contact::Drive | Contact::Back => (kappa, mu),
                     Contact::Apart => (0.0, mu - kappa),
                 };
-                let load = system.state(level, contact).1;
+                let load = system.state_load(level, contact);
                 out.kappa.push(kappa_s);
                 out.mu.push(mu_s);
                 out.loads.push(std::array::from_fn(|i| load[i]));
@@ -164,13 +164,27 @@ impl<const N: usize> Split<N> {
 /// if its linear system has a split form and the result solves each contact state's own effective-stiffness
 /// equations (see [`super::split_check`]). Call it on a checked system only ([`BacklashSystem::check`]).
 pub(super) fn find_with_contact<const N: usize>(system: &BacklashSystem, dt: f64) -> Option<Fused<N>> {
+    verified_with_contact(contact_candidate(system, dt)?, system, dt)
+}
+
+/// The folded split form of `system`'s backlash step, not yet checked: [`verified_with_contact`] checks it.
+pub(super) fn contact_candidate<const N: usize>(system: &BacklashSystem, dt: f64) -> Option<Fused<N>> {
     let split = Split::new(&system.linear, dt)?;
     // Without a switching rank-one term the split has no mesh direction to take away when the teeth part.
     if split.line.iter().all(|&x| x == 0.0) {
         return None;
     }
-    let contact = split.with_contact(system);
-    let stiffness: Vec<&DMatrix<f64>> = (0..system.linear.stiffness.len())
+    split.with_contact(system).fuse()
+}
+
+/// `candidate` if it solves the effective-stiffness equations of each of `system`'s contact states.
+pub(super) fn verified_with_contact<const N: usize>(
+    candidate: Fused<N>,
+    system: &BacklashSystem,
+    dt: f64,
+) -> Option<Fused<N>> {
+    let levels = system.linear.stiffness.len();
+    let stiffness: Vec<&DMatrix<f64>> = (0..levels)
         .flat_map(|l| {
             Contact::ALL.map(|s| match s {
                 Contact::Drive | Contact::Back => &system.linear.stiffness[l],
@@ -178,8 +192,12 @@ pub(super) fn find_with_contact<const N: usize>(system: &BacklashSystem, dt: f64
             })
         })
         .collect();
-    let equations = Equations::new(&system.linear.mass, &system.linear.damping, dt, &stiffness, &contact.loads);
-    contact.fuse().filter(|s| s.solves(&equations))
+    let loads: Vec<[f64; N]> = (0..levels)
+        .flat_map(|l| Contact::ALL.map(|s| system.state_load(l, s)))
+        .map(|g| std::array::from_fn(|i| g[i]))
+        .collect();
+    let equations = Equations::new(&system.linear.mass, &system.linear.damping, dt, &stiffness, &loads);
+    Some(candidate).filter(|s| s.solves(&equations))
 }
 
 /// How far a matrix may be from the split form, relative to its largest entry: a few roundings of the

@@ -63,7 +63,9 @@ impl<const N: usize> Fused<N> {
     /// [`SPLIT_CHECK`]: the velocity part for a probe v per destination level, and per level pair the
     /// displacement part for a probe u and the load part. Each part is checked on its own, so that none hides
     /// the others' errors under its size. The probe u has no zero entry and a large `L . u`, so that every
-    /// coefficient of the step (the blocks, the mesh terms, the corrections) takes part.
+    /// coefficient of the step (the blocks, the mesh terms, the corrections) takes part. Levels with the same
+    /// equations (a backlash mesh's drive and back contact) share the velocity and displacement parts where
+    /// their stored rows are the same bits; every pair's load part is its own.
     pub(super) fn solves(&self, equations: &Equations<N>) -> bool {
         let levels = self.correction.len();
         if equations.effective.len() != levels {
@@ -77,25 +79,46 @@ impl<const N: usize> Fused<N> {
         let lift = if reach > 0.0 { along.signum() * norm(&base) / reach } else { 0.0 };
         let probe_u: [f64; N] = std::array::from_fn(|i| base[i] + lift * self.line[i]);
         let probe_v: [f64; N] = std::array::from_fn(|i| if i % 2 == 0 { base[N - 1 - i] } else { -base[N - 1 - i] });
-        let velocity = (0..levels).all(|to| {
+        // Per level, not per pair: `K_l u` and `|K_l| |u|`, from which each pair's right-hand side and its size
+        // are sums (a pair's own `(K_l + K_l') u` differs from the sum of the two by round-off only).
+        let applied: Vec<([f64; N], [f64; N])> = equations
+            .stiffness
+            .iter()
+            .map(|k| {
+                let times = std::array::from_fn(|i| (0..N).map(|j| k[i][j] * probe_u[j]).sum::<f64>());
+                let size = std::array::from_fn(|i| (0..N).map(|j| k[i][j].abs() * probe_u[j].abs()).sum::<f64>());
+                (times, size)
+            })
+            .collect();
+        // Each level's first level with the same equations and correction, bit for bit (a backlash mesh's drive
+        // and back contact share both): a pair between two such levels whose own stored rows equal those of
+        // the pair between their first levels has that pair's displacement residual, so it is not worked out
+        // twice. Every pair's rows are still checked: by that comparison or by their own residual.
+        let first: Vec<usize> =
+            (0..levels).map(|l| (0..l).find(|&m| self.same_level(equations, m, l)).unwrap_or(l)).collect();
+        let velocity = (0..levels).filter(|&to| first[to] == to).all(|to| {
             let du = self.step(0, to, &zero, &probe_v, false);
             let y: [f64; N] = std::array::from_fn(|i| equations.momentum[i] * probe_v[i]);
             balanced(&equations.effective[to], &du, &y, &y.map(f64::abs))
         });
+        let mut displaced = vec![false; levels * levels];
         velocity
             && (0..levels * levels).all(|pair| {
                 let (from, to) = (pair / levels, pair % levels);
-                let (k_from, k_to) = (&equations.stiffness[from], &equations.stiffness[to]);
-                let du = self.step(from, to, &probe_u, &zero, false);
-                let y: [f64; N] =
-                    std::array::from_fn(|i| -(0..N).map(|j| (k_from[i][j] + k_to[i][j]) * probe_u[j]).sum::<f64>());
-                let size: [f64; N] = std::array::from_fn(|i| {
-                    (0..N).map(|j| (k_from[i][j].abs() + k_to[i][j].abs()) * probe_u[j].abs()).sum()
-                });
+                let shared = first[from] * levels + first[to];
+                displaced[pair] = if shared != pair && self.same_rows(shared, pair) {
+                    displaced[shared]
+                } else {
+                    let du = self.step(from, to, &probe_u, &zero, false);
+                    let ((k_from, s_from), (k_to, s_to)) = (&applied[from], &applied[to]);
+                    let y: [f64; N] = std::array::from_fn(|i| -(k_from[i] + k_to[i]));
+                    let size: [f64; N] = std::array::from_fn(|i| s_from[i] + s_to[i]);
+                    balanced(&equations.effective[to], &du, &y, &size)
+                };
                 let (g_from, g_to) = (&equations.loads[from], &equations.loads[to]);
                 let forced = self.step(from, to, &zero, &zero, true);
                 let load: [f64; N] = std::array::from_fn(|i| g_from[i] + g_to[i]);
-                balanced(&equations.effective[to], &du, &y, &size)
+                displaced[pair]
                     && balanced(
                         &equations.effective[to],
                         &forced,
@@ -104,6 +127,24 @@ impl<const N: usize> Fused<N> {
                     )
             })
     }
+
+    /// Whether levels `a` and `b` have the same equations' matrices and the same correction, bit for bit.
+    fn same_level(&self, equations: &Equations<N>, a: usize, b: usize) -> bool {
+        let (stiffness, effective) = (&equations.stiffness, &equations.effective);
+        identical(stiffness[a].as_flattened(), stiffness[b].as_flattened())
+            && identical(effective[a].as_flattened(), effective[b].as_flattened())
+            && identical(&self.correction[a], &self.correction[b])
+    }
+
+    /// Whether level pairs `a` and `b` have the same stored displacement rows (mesh term and `a`), bit for bit.
+    fn same_rows(&self, a: usize, b: usize) -> bool {
+        identical(&self.mesh[a], &self.mesh[b]) && identical(&self.position_dot[a], &self.position_dot[b])
+    }
+}
+
+/// Whether `a` and `b` hold the same bits (`==` on f64 has -0 equal to 0 and NaN unequal to itself).
+fn identical(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// Whether `effective du = y` holds row by row to [`SPLIT_CHECK`] of the row's size, `|effective| |du|` plus
