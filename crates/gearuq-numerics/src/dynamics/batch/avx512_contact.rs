@@ -303,44 +303,48 @@ struct SegmentRows {
 }
 
 impl SegmentRows {
+    /// The rows of a step that leaves every lane in the state it starts in, when the lanes are in exactly two
+    /// states: the rows of the first lanes' level pair, those of the others', and the others' lanes.
+    fn two_states<'g>(&self, ops: &'g SplitLanes<8>, contact: States) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
+        // The states present, in index order (as `picks` lists them).
+        let present = (0..3).filter(|&s| contact.lanes(s) != 0);
+        let (mut first, mut second, mut more) = (None, None, false);
+        for s in present {
+            match (first, second) {
+                (None, _) => first = Some(s),
+                (Some(_), None) => second = Some(s),
+                _ => more = true,
+            }
+        }
+        let (Some(a), Some(b), false) = (first, second, more) else {
+            return None;
+        };
+        let SegmentRows { from_level, to_level, states, .. } = *self;
+        let rows = |s: usize| Rows::of(ops, (from_level * 3 + s) * states + to_level * 3 + s, to_level * 3 + s);
+        Some((rows(a), rows(b), contact.lanes(b)))
+    }
+
     /// The rows of a step whose lanes start in `contact` and are solved in `assumed`, when the lanes read
     /// exactly two level pairs: the first pair's rows, the second's, and the second's lanes. A re-solve
     /// where lanes of one state move to another (almost every re-solve) is one of these, as is a step of lanes
-    /// in two states that stay in them. Called after every change of state, so it looks for the two pairs
-    /// itself, stopping at a third, rather than listing every pair as [`picks`] does (which cost 3 % of a run).
-    #[inline]
+    /// in two states that stay in them.
     fn two_pairs<'g>(
         &self,
         ops: &'g SplitLanes<8>,
         contact: States,
         assumed: States,
     ) -> Option<(Rows<'g>, Rows<'g>, __mmask8)> {
-        let mut found = [(0, 0, 0); 2];
-        let mut count = 0;
-        for a in 0..3 {
-            let lanes = assumed.lanes(a);
-            if lanes == 0 {
-                continue;
-            }
-            for c in 0..3 {
-                let both = lanes & contact.lanes(c);
-                if both != 0 {
-                    if count == 2 {
-                        return None;
-                    }
-                    found[count] = (c, a, both);
-                    count += 1;
-                }
-            }
+        if contact == assumed {
+            return self.two_states(ops, contact);
         }
-        if count != 2 {
+        let (pairs, _) = picks(self.from_level, self.to_level, self.states, contact, assumed);
+        if pairs.count != 2 {
             return None;
         }
-        let SegmentRows { from_level, to_level, states, .. } = *self;
-        let rows = |(c, a, _): (usize, usize, __mmask8)| {
-            Rows::of(ops, (from_level * 3 + c) * states + to_level * 3 + a, to_level * 3 + a)
-        };
-        Some((rows(found[0]), rows(found[1]), found[1].2))
+        // A pair `(from_level * 3 + c) * states + to_level * 3 + a` ends in state a of level to_level: its
+        // destination's index is the pair's remainder by `states`.
+        let rows = |pair: usize| Rows::of(ops, pair, pair % self.states);
+        Some((rows(pairs.index[0]), rows(pairs.index[1]), pairs.mask[1]))
     }
 
     /// The rows of a step whose lanes start in `contact` and are solved in `assumed`: one level pair's own rows
