@@ -24,9 +24,9 @@
 //! `avx512`'s `load8` and `store8`.
 
 use super::avx512::{add_powers, dot, finish, load8, load_state, store8};
-use super::contact::{Gathered, Rows};
+use super::contact::Rows;
 use super::driver::Tile;
-use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
+use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State, LANES};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
 
@@ -201,7 +201,7 @@ fn gather_table(table: &[Coords<8>], pick: &Pick, out: &mut Coords<8>) {
 /// Fills `out` with each lane's rows of the level pairs `pairs` and destination levels `to`.
 #[target_feature(enable = "avx512f")]
 #[inline(never)]
-fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered) {
+fn gather(ops: &SplitLanes<8>, pairs: &Pick, to: &Pick, out: &mut Gathered<8>) {
     gather_table(&ops.shift, pairs, &mut out.shift);
     gather_table(&ops.mesh, pairs, &mut out.mesh);
     gather_table(&ops.position_dot, pairs, &mut out.position_dot);
@@ -325,7 +325,7 @@ impl SegmentRows {
     fn rows<'g>(
         &mut self,
         ops: &'g SplitLanes<8>,
-        held: &'g mut Gathered,
+        held: &'g mut Gathered<8>,
         contact: States,
         assumed: States,
     ) -> Rows<'g> {
@@ -390,9 +390,8 @@ pub(super) fn tile(
     let (w, h2) = (load8(&state.weight), _mm512_set1_pd(half_a2));
     let mut walk = Walk { u, v, w, h2, start, reference, lane_sums, trace };
     let mut contact = States::from_indices(&state.contact);
-    // Zeroed once per tile, in place (an `Option` filled on first use was a 2 KB copy into the option's
-    // unaligned payload, a fifth of a backlash run in perf).
-    let mut held = Gathered::zero();
+    // The group's own buffer, kept across its tiles: zeroing one per tile (16 steps) was 2 % of a backlash run.
+    let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
     for (seg, steps) in tile.runs() {
         let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
         let mut segment = SegmentRows { from_level, to_level, states: c.levels * 3, gathered_for: None };
@@ -441,5 +440,6 @@ pub(super) fn tile(
         }
     }
     state.contact = contact.indices();
+    state.gathered = Some(held);
     finish(state, &walk.u, &walk.v);
 }

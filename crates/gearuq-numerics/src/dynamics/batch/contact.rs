@@ -11,7 +11,7 @@
 //! compiled with the FMA instruction where [`super::portable::tile_fma`] runs.
 
 use super::driver::Tile;
-use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State, LANES};
+use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State, LANES};
 use super::portable::{add_powers, dot, tree_sum};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use crate::dynamics::Contact;
@@ -161,26 +161,9 @@ impl<'a> Rows<'a> {
     }
 }
 
-/// One step's operator rows, each lane's of its own level pair, for the steps whose lanes are in different
-/// states: the vector contact kernels read them as they read a single pair's rows.
 #[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
-pub(super) struct Gathered {
-    pub(super) shift: Coords<8>,
-    pub(super) mesh: Coords<8>,
-    pub(super) position_dot: Coords<8>,
-    pub(super) offset: Aligned<Lanes>,
-    pub(super) correction: Coords<8>,
-}
-
-#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
-impl Gathered {
-    /// All zero, to be filled by a kernel's gather.
-    pub(super) fn zero() -> Gathered {
-        let zero = Aligned([[0.0; LANES]; 8]);
-        Gathered { shift: zero, mesh: zero, position_dot: zero, offset: Aligned([0.0; LANES]), correction: zero }
-    }
-
-    /// Its rows, as a kernel's step reads them.
+impl Gathered<8> {
+    /// Its rows, as the vector kernels' steps read them.
     pub(super) fn rows(&self) -> Rows<'_> {
         let Gathered { shift, mesh, position_dot, offset, correction } = self;
         Rows { shift, mesh, position_dot, offset, correction }

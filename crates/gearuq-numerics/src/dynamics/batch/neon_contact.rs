@@ -10,9 +10,9 @@
 //! `#[target_feature(enable = "neon")]` function, entered from `tile_eight` in `dispatch.rs` (NEON is in every
 //! aarch64 target's baseline); the raw pointers are in `neon`'s load and store helpers.
 
-use super::contact::{Gathered, Rows};
+use super::contact::Rows;
 use super::driver::Tile;
-use super::lanes::{Aligned, ContactLanes, Coords, Lanes, SplitLanes, State};
+use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State};
 use super::neon::{
     add_powers, correction_term, dot, finish, fmadd, load, load_state, pair_increments, quarter_mut, store2,
     update_pair,
@@ -67,7 +67,7 @@ fn gather_table(rows: &[Coords<8>], index: &[usize; 2], q: usize, out: &mut Coor
 
 /// Quarter q of each lane's rows of the level pairs `pair` and destination levels `to` into `out`.
 #[inline(never)]
-fn gather(ops: &SplitLanes<8>, pair: &[usize; 2], to: &[usize; 2], q: usize, out: &mut Gathered) {
+fn gather(ops: &SplitLanes<8>, pair: &[usize; 2], to: &[usize; 2], q: usize, out: &mut Gathered<8>) {
     gather_table(&ops.shift, pair, q, &mut out.shift);
     gather_table(&ops.mesh, pair, q, &mut out.mesh);
     gather_table(&ops.position_dot, pair, q, &mut out.position_dot);
@@ -137,8 +137,9 @@ pub(super) fn tile(
     let (traced, summed) = (!trace.is_empty(), !lane_sums.is_empty());
     let states = c.levels * 3;
     // Rows gathered for lanes in different states (`gathered_for`: the quarter, its start and assumed states,
-    // and the segment's levels they are for). Zeroed once per tile, in place (see `avx512_contact::tile`).
-    let mut held = Gathered::zero();
+    // and the segment's levels they are for). The group's buffer, kept across its tiles (see
+    // `avx512_contact::tile`).
+    let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
     let mut gathered_for = None;
     for q in 0..4 {
         let (mut u, mut v) = load_state(state, q);
@@ -204,4 +205,5 @@ pub(super) fn tile(
         }
         finish(state, &u, &v, q);
     }
+    state.gathered = Some(held);
 }
