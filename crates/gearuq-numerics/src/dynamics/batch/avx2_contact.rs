@@ -12,46 +12,13 @@
 //! (`tile_eight` in `dispatch.rs`); the raw pointers are in `avx2`'s load and store helpers.
 
 use super::avx2::{add_powers, dot, finish, half_mut, load, load_state, store4};
-use super::contact::Rows;
+use super::contact::{settle, PartRows, PartStates, Rows};
 use super::driver::Tile;
 use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State};
-use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::x86_64::*;
 
-/// The contact state of each lane of a half, as 4-bit lane masks (as `avx512_contact`'s `States`): bit l of
-/// `drive` (of `back`) is set where lane l is in drive (back) contact; apart where neither is.
-#[derive(Clone, Copy, PartialEq, Eq)]
-struct HalfStates {
-    drive: u8,
-    back: u8,
-}
-
-impl HalfStates {
-    /// From the states' [`Contact::index`](crate::dynamics::Contact::index)es, lane by lane.
-    fn from_indices(index: &[u8]) -> HalfStates {
-        let mask = |s: u8| (0..4).filter(|&l| index[l] == s).fold(0, |m, l| m | 1 << l);
-        HalfStates { drive: mask(0), back: mask(2) }
-    }
-
-    /// The state index of lane l (0 drive, 1 apart, 2 back).
-    fn lane(self, l: usize) -> usize {
-        match (self.drive >> l & 1, self.back >> l & 1) {
-            (1, _) => 0,
-            (_, 1) => 2,
-            _ => 1,
-        }
-    }
-
-    /// The one state every lane is in, if they all are in one.
-    fn common(self) -> Option<usize> {
-        match (self.drive, self.back) {
-            (0xf, _) => Some(0),
-            (_, 0xf) => Some(2),
-            (0, 0) => Some(1),
-            _ => None,
-        }
-    }
-}
+/// The contact states of a half's four lanes.
+type HalfStates = PartStates<4>;
 
 /// All ones in the lanes `select` picks, zero elsewhere: a blend mask.
 #[target_feature(enable = "avx2,fma")]
@@ -166,12 +133,9 @@ pub(super) fn tile(
     trace: &mut [Coords<8>],
 ) {
     let (traced, summed) = (!trace.is_empty(), !lane_sums.is_empty());
-    let states = c.levels * 3;
-    // Rows gathered for lanes in different states (`gathered_for`: the half, its start and assumed states,
-    // and the segment's levels they are for).
-    // The group's buffer, kept across its tiles (see `avx512_contact::tile`).
+    // The group's buffer of gathered rows, kept across its tiles (see `avx512_contact::tile`).
     let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
-    let mut gathered_for = None;
+    let mut picked = PartRows::new();
     for h in 0..2 {
         let (mut u, mut v) = load_state(state, h);
         let w = load(&state.weight, h);
@@ -179,46 +143,18 @@ pub(super) fn tile(
         let h2 = _mm256_set1_pd(half_a2);
         let mut contact = HalfStates::from_indices(&state.contact[4 * h..4 * h + 4]);
         for (seg, steps) in tile.runs() {
-            let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
             for j in steps {
-                let mut assumed = contact;
-                let mut solves = 0;
-                let (next_u, next_v) = loop {
-                    solves += 1;
+                let unsettled = &mut state.unsettled[4 * h..4 * h + 4];
+                let ((next_u, next_v), assumed) = settle(contact, unsettled, j, |assumed| {
                     // Opaque per solve: see `avx512_contact::tile`.
                     let (ops, c) = std::hint::black_box((ops, c));
-                    let rows = match (contact.common(), assumed.common()) {
-                        (Some(from), Some(to)) => {
-                            Rows::of(ops, (from_level * 3 + from) * states + to_level * 3 + to, to_level * 3 + to)
-                        }
-                        _ => {
-                            let key = (h, contact, assumed, seg.pair);
-                            if gathered_for != Some(key) {
-                                let to: [usize; 4] = std::array::from_fn(|l| to_level * 3 + assumed.lane(l));
-                                let pair: [usize; 4] =
-                                    std::array::from_fn(|l| (from_level * 3 + contact.lane(l)) * states + to[l]);
-                                gather(ops, &pair, &to, h, &mut held);
-                                gathered_for = Some(key);
-                            }
-                            held.rows()
-                        }
-                    };
+                    let rows = picked.rows(ops, &mut held, c.levels, seg, h, contact, assumed, |pairs, to, out| {
+                        gather(ops, pairs, to, h, out)
+                    });
                     let (nu, nv) = step(ops, &rows, &u, &v, h, h2);
                     let class = classify(c, &nu, h);
-                    if class == assumed {
-                        break (nu, nv);
-                    }
-                    if solves == MAX_CONTACT_SOLVES {
-                        let changed = (class.drive ^ assumed.drive) | (class.back ^ assumed.back);
-                        for l in 0..4 {
-                            if changed >> l & 1 == 1 && state.unsettled[4 * h + l] == 0 {
-                                state.unsettled[4 * h + l] = j + 1;
-                            }
-                        }
-                        break (nu, nv);
-                    }
-                    assumed = class;
-                };
+                    ((nu, nv), class)
+                });
                 contact = assumed;
                 (u, v) = (next_u, next_v);
                 if summed {

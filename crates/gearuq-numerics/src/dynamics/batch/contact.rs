@@ -10,7 +10,7 @@
 //! so a run that never separates gives the linear kernel's bits. Every multiply-add is an explicit `mul_add`,
 //! compiled with the FMA instruction where [`super::portable::tile_fma`] runs.
 
-use super::driver::Tile;
+use super::driver::{Segment, Tile};
 use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State, LANES};
 use super::portable::{add_powers, dot, tree_sum};
 use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
@@ -167,5 +167,127 @@ impl Gathered<8> {
     pub(super) fn rows(&self) -> Rows<'_> {
         let Gathered { shift, mesh, position_dot, offset, correction } = self;
         Rows { shift, mesh, position_dot, offset, correction }
+    }
+}
+
+/// The contact states of the `W` lanes of a part of a group (the lanes one register of the AVX2 or NEON kernel
+/// holds), as `W`-bit lane masks: bit l of `drive` (of `back`) is set where lane l is in drive (back) contact;
+/// apart where neither is (as `avx512_contact`'s `States` for all eight).
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) struct PartStates<const W: usize> {
+    pub(super) drive: u8,
+    pub(super) back: u8,
+}
+
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+impl<const W: usize> PartStates<W> {
+    /// Every lane of the part.
+    const ALL: u8 = ((1_u16 << W) - 1) as u8;
+
+    /// From the states' [`Contact::index`]es, lane by lane.
+    pub(super) fn from_indices(index: &[u8]) -> Self {
+        let mask = |s: u8| (0..W).filter(|&l| index[l] == s).fold(0, |m, l| m | 1 << l);
+        PartStates { drive: mask(0), back: mask(2) }
+    }
+
+    /// The state index of lane l (0 drive, 1 apart, 2 back).
+    pub(super) fn lane(self, l: usize) -> usize {
+        match (self.drive >> l & 1, self.back >> l & 1) {
+            (1, _) => 0,
+            (_, 1) => 2,
+            _ => 1,
+        }
+    }
+
+    /// The one state every lane is in, if they all are in one.
+    pub(super) fn common(self) -> Option<usize> {
+        match (self.drive, self.back) {
+            (d, _) if d == Self::ALL => Some(0),
+            (_, b) if b == Self::ALL => Some(2),
+            (0, 0) => Some(1),
+            _ => None,
+        }
+    }
+}
+
+/// Which rows a part's solve reads, and the part's gathered rows: the AVX2 and NEON kernels' scheme. While
+/// the part's lanes start in one state and are solved in one, the level pair's own rows (memory operands);
+/// otherwise each lane's, gathered into the group's buffer once for as long as the states and the segment
+/// stay as they are.
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+pub(super) struct PartRows<const W: usize> {
+    /// What the buffer holds: the part, its start and assumed states, and the segment's level pair.
+    gathered_for: Option<(usize, PartStates<W>, PartStates<W>, u16)>,
+}
+
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+impl<const W: usize> PartRows<W> {
+    /// Nothing gathered yet (a tile's buffer may hold an earlier tile's rows: they are never read).
+    pub(super) fn new() -> Self {
+        PartRows { gathered_for: None }
+    }
+
+    /// The rows of part `part` (lanes `W part ..`) solved from `contact` into `assumed` in segment `seg` of a
+    /// mesh of `levels` stiffness levels; `gather(pairs, to, out)` copies each lane's rows of its level pair and
+    /// destination level into `out`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn rows<'g>(
+        &mut self,
+        ops: &'g SplitLanes<8>,
+        held: &'g mut Gathered<8>,
+        levels: usize,
+        seg: &Segment,
+        part: usize,
+        contact: PartStates<W>,
+        assumed: PartStates<W>,
+        gather: impl FnOnce(&[usize; W], &[usize; W], &mut Gathered<8>),
+    ) -> Rows<'g> {
+        let (from_level, to_level, states) = (seg.pair as usize / levels, seg.to as usize, levels * 3);
+        if let (Some(from), Some(to)) = (contact.common(), assumed.common()) {
+            return Rows::of(ops, (from_level * 3 + from) * states + to_level * 3 + to, to_level * 3 + to);
+        }
+        let key = (part, contact, assumed, seg.pair);
+        if self.gathered_for != Some(key) {
+            let to: [usize; W] = std::array::from_fn(|l| to_level * 3 + assumed.lane(l));
+            let pairs: [usize; W] = std::array::from_fn(|l| (from_level * 3 + contact.lane(l)) * states + to[l]);
+            gather(&pairs, &to, held);
+            self.gathered_for = Some(key);
+        }
+        held.rows()
+    }
+}
+
+/// One step of a part's lanes by the fixed-point iteration: `solve(assumed)` solves the step in the states
+/// assumed (first `contact`, the states the step starts in) and classifies the result; where the class
+/// differs, solve again in it, at most [`MAX_CONTACT_SOLVES`] times. Returns the last solve and the states it
+/// was solved in; a lane still unsettled then gets `step + 1` in `unsettled` (its part's `W` entries) unless
+/// it has a step there already.
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(dead_code))]
+#[inline(always)]
+pub(super) fn settle<const W: usize, T>(
+    contact: PartStates<W>,
+    unsettled: &mut [usize],
+    step: usize,
+    mut solve: impl FnMut(PartStates<W>) -> (T, PartStates<W>),
+) -> (T, PartStates<W>) {
+    let (mut assumed, mut solves) = (contact, 0);
+    loop {
+        solves += 1;
+        let (next, class) = solve(assumed);
+        if class == assumed {
+            return (next, assumed);
+        }
+        if solves == MAX_CONTACT_SOLVES {
+            let changed = (class.drive ^ assumed.drive) | (class.back ^ assumed.back);
+            for (l, unsettled) in unsettled.iter_mut().enumerate().take(W) {
+                if changed >> l & 1 == 1 && *unsettled == 0 {
+                    *unsettled = step + 1;
+                }
+            }
+            return (next, assumed);
+        }
+        assumed = class;
     }
 }

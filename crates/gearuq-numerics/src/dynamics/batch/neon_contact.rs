@@ -10,50 +10,17 @@
 //! `#[target_feature(enable = "neon")]` function, entered from `tile_eight` in `dispatch.rs` (NEON is in every
 //! aarch64 target's baseline); the raw pointers are in `neon`'s load and store helpers.
 
-use super::contact::Rows;
+use super::contact::{settle, PartRows, PartStates, Rows};
 use super::driver::Tile;
 use super::lanes::{Aligned, ContactLanes, Coords, Gathered, Lanes, SplitLanes, State};
 use super::neon::{
     add_powers, correction_term, dot, finish, fmadd, load, load_state, pair_increments, quarter_mut, store2,
     update_pair,
 };
-use crate::dynamics::backlash::MAX_CONTACT_SOLVES;
 use std::arch::aarch64::*;
 
-/// The contact state of each lane of a quarter, as 2-bit lane masks (as `avx2_contact`'s `HalfStates`): bit l
-/// of `drive` (of `back`) is set where lane l is in drive (back) contact; apart where neither is.
-#[derive(Clone, Copy, PartialEq, Eq)]
-struct QuarterStates {
-    drive: u8,
-    back: u8,
-}
-
-impl QuarterStates {
-    /// From the states' [`Contact::index`](crate::dynamics::Contact::index)es, lane by lane.
-    fn from_indices(index: &[u8]) -> QuarterStates {
-        let mask = |s: u8| (0..2).filter(|&l| index[l] == s).fold(0, |m, l| m | 1 << l);
-        QuarterStates { drive: mask(0), back: mask(2) }
-    }
-
-    /// The state index of lane l (0 drive, 1 apart, 2 back).
-    fn lane(self, l: usize) -> usize {
-        match (self.drive >> l & 1, self.back >> l & 1) {
-            (1, _) => 0,
-            (_, 1) => 2,
-            _ => 1,
-        }
-    }
-
-    /// The one state both lanes are in, if they are in one.
-    fn common(self) -> Option<usize> {
-        match (self.drive, self.back) {
-            (0b11, _) => Some(0),
-            (_, 0b11) => Some(2),
-            (0, 0) => Some(1),
-            _ => None,
-        }
-    }
-}
+/// The contact states of a quarter's two lanes.
+type QuarterStates = PartStates<2>;
 
 /// Quarter q of `rows[index[l]]` (lane l of the quarter) into quarter q of `out`, for every row: copies, so
 /// the bits are the rows' own.
@@ -135,12 +102,9 @@ pub(super) fn tile(
     trace: &mut [Coords<8>],
 ) {
     let (traced, summed) = (!trace.is_empty(), !lane_sums.is_empty());
-    let states = c.levels * 3;
-    // Rows gathered for lanes in different states (`gathered_for`: the quarter, its start and assumed states,
-    // and the segment's levels they are for). The group's buffer, kept across its tiles (see
-    // `avx512_contact::tile`).
+    // The group's buffer of gathered rows, kept across its tiles (see `avx512_contact::tile`).
     let mut held = state.gathered.take().unwrap_or_else(Gathered::boxed);
-    let mut gathered_for = None;
+    let mut picked = PartRows::new();
     for q in 0..4 {
         let (mut u, mut v) = load_state(state, q);
         let w = load(&state.weight, q);
@@ -148,46 +112,18 @@ pub(super) fn tile(
         let h2 = vdupq_n_f64(half_a2);
         let mut contact = QuarterStates::from_indices(&state.contact[2 * q..2 * q + 2]);
         for (seg, steps) in tile.runs() {
-            let (from_level, to_level) = (seg.pair as usize / c.levels, seg.to as usize);
             for j in steps {
-                let mut assumed = contact;
-                let mut solves = 0;
-                let (next_u, next_v) = loop {
-                    solves += 1;
+                let unsettled = &mut state.unsettled[2 * q..2 * q + 2];
+                let ((next_u, next_v), assumed) = settle(contact, unsettled, j, |assumed| {
                     // Opaque per solve: see `avx512_contact::tile`.
                     let (ops, c) = std::hint::black_box((ops, c));
-                    let rows = match (contact.common(), assumed.common()) {
-                        (Some(from), Some(to)) => {
-                            Rows::of(ops, (from_level * 3 + from) * states + to_level * 3 + to, to_level * 3 + to)
-                        }
-                        _ => {
-                            let key = (q, contact, assumed, seg.pair);
-                            if gathered_for != Some(key) {
-                                let to: [usize; 2] = std::array::from_fn(|l| to_level * 3 + assumed.lane(l));
-                                let pair: [usize; 2] =
-                                    std::array::from_fn(|l| (from_level * 3 + contact.lane(l)) * states + to[l]);
-                                gather(ops, &pair, &to, q, &mut held);
-                                gathered_for = Some(key);
-                            }
-                            held.rows()
-                        }
-                    };
+                    let rows = picked.rows(ops, &mut held, c.levels, seg, q, contact, assumed, |pairs, to, out| {
+                        gather(ops, pairs, to, q, out)
+                    });
                     let (nu, nv) = step(ops, &rows, &u, &v, q, h2);
                     let class = classify(c, &nu, q);
-                    if class == assumed {
-                        break (nu, nv);
-                    }
-                    if solves == MAX_CONTACT_SOLVES {
-                        let changed = (class.drive ^ assumed.drive) | (class.back ^ assumed.back);
-                        for l in 0..2 {
-                            if changed >> l & 1 == 1 && state.unsettled[2 * q + l] == 0 {
-                                state.unsettled[2 * q + l] = j + 1;
-                            }
-                        }
-                        break (nu, nv);
-                    }
-                    assumed = class;
-                };
+                    ((nu, nv), class)
+                });
                 contact = assumed;
                 (u, v) = (next_u, next_v);
                 if summed {
