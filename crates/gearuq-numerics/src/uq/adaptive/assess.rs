@@ -5,6 +5,7 @@ use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::evaluate::Leaf;
+use super::norms::{add_leaf_bounds, leaf_norms, point_statistics, ColumnSums, PointInputs, PointOutputs};
 use super::qoi_error::{assess_qois, qoi_indicator, QoiAssessment, QoiSums};
 use super::{germ_range, Context, TAIL_FACTOR, TRUNCATION};
 use crate::uq::basis::Family;
@@ -129,46 +130,26 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
     const CHUNK: usize = 8192;
     e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
-        let offset = c * CHUNK;
+        let at = c * CHUNK..c * CHUNK + a.len();
         for leaf in leaves {
-            let (d1, d2) = (&leaf.d1[offset..offset + a.len()], &leaf.d2[offset..offset + b.len()]);
-            for i in 0..a.len() {
-                a[i] += leaf.probability * d1[i] as f64;
-                b[i] += leaf.probability * d2[i] as f64;
-            }
+            add_leaf_bounds((a, b), leaf.probability, (&leaf.d1[at.clone()], &leaf.d2[at.clone()]));
         }
     });
     let mut mean = spare.zeros(entries);
     let mut std = spare.zeros(entries);
-    let mut dmean2 = vec![0.0; outputs];
-    let mut dstd2 = vec![0.0; outputs];
-    let mut fmean2 = vec![0.0; outputs];
-    let mut fstd2 = vec![0.0; outputs];
-    let mut mean2 = vec![0.0; outputs];
-    let mut std2 = vec![0.0; outputs];
     let mut std_weight = spare.zeros(entries);
-    // Point after point, the outputs inside (so every output's sums take the points in order).
-    for e in (0..entries).step_by(outputs.max(1)) {
-        for (o, &(u1, u2)) in unresolved.iter().enumerate() {
-            let e = e + o;
-            let m = global.s1[e];
-            mean[e] = ctx.reference[e] + m;
-            let var = (global.s2[e] - m * m).max(0.0);
-            std[e] = var.sqrt();
-            let dvar = e2[e] + 2.0 * m.abs() * e1[e] + e1[e] * e1[e];
-            let dstd = if std[e] > 0.0 { dvar.sqrt().min(dvar / std[e]) } else { dvar.sqrt() };
-            // A leaf's share of the std bound, linearised: |d std| ~ (|dE2| + 2 |m| |dE1|) / std.
-            std_weight[e] = if std[e] > 0.0 { 1.0 / std[e] } else { 0.0 };
-            let fvar = u2 + 2.0 * m.abs() * u1 + u1 * u1;
-            let fstd = if std[e] > 0.0 { fvar.sqrt().min(fvar / std[e]) } else { fvar.sqrt() };
-            fmean2[o] += u1 * u1;
-            fstd2[o] += fstd * fstd;
-            dmean2[o] += e1[e] * e1[e];
-            dstd2[o] += dstd * dstd;
-            mean2[o] += mean[e] * mean[e];
-            std2[o] += var;
-        }
-    }
+    let mut sums = ColumnSums::zeros(outputs);
+    let inputs = PointInputs {
+        s1: &global.s1,
+        s2: &global.s2,
+        reference: &ctx.reference,
+        e1: &e1,
+        e2: &e2,
+        unresolved: &unresolved,
+    };
+    let mut written = PointOutputs { mean: &mut mean, std: &mut std, std_weight: &mut std_weight };
+    point_statistics(&inputs, &mut written, &mut sums);
+    let ColumnSums { fmean2, fstd2, dmean2, dstd2, mean2, std2 } = sums;
     spare.give(e1);
     spare.give(e2);
     let rel = |d: f64, n: f64| {
@@ -221,26 +202,6 @@ fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64
             rm.max(rs)
         })
         .fold(0.0, f64::max)
-}
-
-/// The squared norms, per output, of a leaf's (probability `p`) mean part `p d1` and linearised std part `(p d2
-/// + 2 |s1| p d1) w`, point after point (the entries are point-major, `m.len()` outputs a point). Every
-/// output's sum takes the points in order, so the sums are those of a loop over the entries; the loop runs
-/// across the outputs, compiled for AVX-512 and AVX2 as well (plain multiplies and adds: the same bits).
-#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
-fn leaf_norms(p: f64, (d1, d2): (&[f32], &[f32]), s1: &[f64], weight: &[f64], (m, s): (&mut [f64], &mut [f64])) {
-    let outputs = m.len();
-    let s = &mut s[..outputs];
-    let points = d1.chunks_exact(outputs).zip(d2.chunks_exact(outputs));
-    for ((d1, d2), (s1, w)) in points.zip(s1.chunks_exact(outputs).zip(weight.chunks_exact(outputs))) {
-        for o in 0..outputs {
-            let d1 = p * d1[o] as f64;
-            let d2 = p * d2[o] as f64;
-            m[o] += d1 * d1;
-            let ds = (d2 + 2.0 * s1[o].abs() * d1) * w[o];
-            s[o] += ds * ds;
-        }
-    }
 }
 
 #[cfg(test)]

@@ -70,6 +70,7 @@ pub(super) struct Acc {
     /// Tracked nodes' QoI values, by node index.
     pub(super) qoi: Vec<(usize, Vec<f64>)>,
     pub(super) failures: Vec<Failure>,
+    /// Each column's largest |d| at an outer node (see [`Acc::group_peaks`]).
     pub(super) peak: Vec<f64>,
 }
 
@@ -101,7 +102,7 @@ impl Context<'_> {
         let rules: Vec<IntervalRule> = germ.iter().zip(inputs).map(|(&(a, b), d)| kronrod_interval(d, a, b)).collect();
         let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
         let count = NODES.pow(dim as u32);
-        let mut acc = Acc::new(self.entries, dim, self.bounds.len(), self.columns);
+        let mut acc = Acc::new(self.entries, dim, self.columns);
         for first in (0..count).step_by(WAVE) {
             if control.cancelled() {
                 return Err(SolveError::Cancelled);
@@ -246,7 +247,7 @@ pub(super) fn node_failure(e: DynamicsError) -> String {
 
 impl Acc {
     /// Empty sums for `entries` values (`columns` a point) and `dim` germs.
-    pub(super) fn new(entries: usize, dim: usize, groups: usize, columns: usize) -> Self {
+    pub(super) fn new(entries: usize, dim: usize, columns: usize) -> Self {
         Acc {
             k1: zeroed(entries),
             k2: zeroed(entries),
@@ -256,7 +257,7 @@ impl Acc {
             rows: vec![0.0; crate::dynamics::batch::LANES * columns],
             qoi: Vec::new(),
             failures: Vec::new(),
-            peak: vec![0.0; groups],
+            peak: vec![0.0; columns],
         }
     }
 
@@ -287,12 +288,19 @@ impl Acc {
             }
         }
         if node.outer {
-            // Derived columns are in other units (N for the mesh force): each keeps its own peak.
-            for (c, d) in row.iter().enumerate() {
-                let g = ctx.group(c);
-                peak[g] = peak[g].max(d.abs());
-            }
+            super::reduce::raise_peaks(peak, row);
         }
+    }
+
+    /// The peak deviation at outer nodes per column group (derived columns are in other units, N for the mesh
+    /// force: each keeps its own peak), from the columns' peaks.
+    pub(super) fn group_peaks(&self, ctx: &Context) -> Vec<f64> {
+        let mut peak = vec![0.0_f64; ctx.bounds.len()];
+        for (c, p) in self.peak.iter().enumerate() {
+            let g = ctx.group(c);
+            peak[g] = peak[g].max(*p);
+        }
+        peak
     }
 
     /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a
@@ -307,6 +315,7 @@ impl Acc {
             }
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
+        let peak = self.group_peaks(ctx);
         let (entries, dim) = (self.k1.len(), self.g1.len());
         let mut d1 = ctx.spare_leaf.zeros(entries);
         let mut d2 = ctx.spare_leaf.zeros(entries);
@@ -334,7 +343,7 @@ impl Acc {
             d2,
             per_germ,
             indicator: 0.0,
-            peak: self.peak,
+            peak,
             qoi: Box::default(),
             split_by_qoi: false,
         })

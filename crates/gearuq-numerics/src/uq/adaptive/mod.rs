@@ -46,6 +46,7 @@ mod assess;
 #[cfg(test)]
 mod batch_tests;
 mod evaluate;
+mod norms;
 mod qoi_error;
 mod quantities;
 mod reduce;

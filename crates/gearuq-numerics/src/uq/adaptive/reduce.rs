@@ -53,12 +53,18 @@ impl Acc {
         let reference = &ctx.reference[at..at + columns];
         add_group(rows, reference, weights, at, (&mut self.k1, &mut self.k2), (&mut self.g1, &mut self.g2));
         for &l in &weights.outer {
-            // Derived columns are in other units (N for the mesh force): each keeps its own peak.
-            for (c, d) in rows[l * columns..(l + 1) * columns].iter().enumerate() {
-                let g = ctx.group(c);
-                self.peak[g] = self.peak[g].max(d.abs());
-            }
+            raise_peaks(&mut self.peak, &rows[l * columns..(l + 1) * columns]);
         }
+    }
+}
+
+/// `peak[c] = max(peak[c], |d[c]|)`: each column's peak deviation at outer nodes (the maximum of the same
+/// values whatever their order, NaN left out, so the group peaks taken from these at the end are those of a
+/// node-by-node loop); compiled for AVX-512 and AVX2 as well.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+pub(super) fn raise_peaks(peak: &mut [f64], d: &[f64]) {
+    for (p, d) in peak.iter_mut().zip(d) {
+        *p = p.max(d.abs());
     }
 }
 
@@ -111,6 +117,35 @@ fn add_group(
 ) {
     let columns = reference.len();
     let whole = columns - columns % BLOCK;
+    if let ([gauss], [g1], [g2]) = (&weights.gauss[..], &mut g.0[..], &mut g.1[..]) {
+        // One germ, the common case: the Kronrod and the Gauss sums in one loop over the lanes (four chains of
+        // adds in flight instead of two, each still taking the lanes in order).
+        for first in (0..whole).step_by(BLOCK) {
+            let r: [f64; BLOCK] = reference[first..first + BLOCK].try_into().expect("a whole block");
+            let (mut k1, mut k2) = (*block(k.0, at + first), *block(k.1, at + first));
+            let (mut s1, mut s2) = (*block(g1, at + first), *block(g2, at + first));
+            for ((row, &w), &wg) in rows.chunks_exact_mut(columns).zip(&weights.kronrod).zip(gauss) {
+                let d = block(row, first);
+                for c in 0..BLOCK {
+                    d[c] -= r[c];
+                    k1[c] += w * d[c];
+                    k2[c] += w * d[c] * d[c];
+                }
+                if wg != 0.0 {
+                    for c in 0..BLOCK {
+                        s1[c] += wg * d[c];
+                        s2[c] += wg * d[c] * d[c];
+                    }
+                }
+            }
+            (*block(k.0, at + first), *block(k.1, at + first)) = (k1, k2);
+            (*block(g1, at + first), *block(g2, at + first)) = (s1, s2);
+        }
+        if whole < columns {
+            add_tail(rows, reference, weights, at, k, g);
+        }
+        return;
+    }
     for first in (0..whole).step_by(BLOCK) {
         let r: [f64; BLOCK] = reference[first..first + BLOCK].try_into().expect("a whole block");
         let (mut k1, mut k2) = (*block(k.0, at + first), *block(k.1, at + first));
@@ -138,9 +173,23 @@ fn add_group(
             (*block(g1, at + first), *block(g2, at + first)) = (s1, s2);
         }
     }
-    if whole == columns {
-        return;
+    if whole < columns {
+        add_tail(rows, reference, weights, at, k, g);
     }
+}
+
+/// [`add_group`]'s columns beyond the last whole block, one lane at a time through memory.
+#[inline(always)]
+fn add_tail(
+    rows: &mut [f64],
+    reference: &[f64],
+    weights: &GroupWeights,
+    at: usize,
+    k: (&mut [f64], &mut [f64]),
+    g: (&mut [Vec<f64>], &mut [Vec<f64>]),
+) {
+    let columns = reference.len();
+    let whole = columns - columns % BLOCK;
     let (r, tail) = (&reference[whole..], at + whole..at + columns);
     let (k1, k2) = (&mut k.0[tail.clone()], &mut k.1[tail.clone()]);
     for (row, &w) in rows.chunks_exact_mut(columns).zip(&weights.kronrod) {
@@ -175,38 +224,56 @@ mod tests {
     use crate::uq::{Distribution, Problem};
 
     /// The group's sums equal the node-by-node ones bit for bit: three coordinates and two derived columns
-    /// (five: part of a block), all eight and two derived (a whole block and part of one), two germs, lanes
-    /// of zero Gauss weight, outer lanes, a part-filled group.
+    /// (five: part of a block), all eight (a whole block), all eight and two derived (a whole block and part
+    /// of one), one germ and two (each its own loop), lanes of zero Gauss weight, outer lanes, a part-filled
+    /// group.
     #[test]
     fn a_groups_rows_give_the_node_by_node_sums_bit_for_bit() {
         let base = ParameterSet::guerine2015();
         let sched = schedule(&base, TimeGrid { mesh_periods: 1, steps_per_period: 20 });
-        let model = GearModel::linear(base, vec![Parameter::WheelRadius, Parameter::MeshStiffnessMean]);
+        let parameters = [Parameter::WheelRadius, Parameter::MeshStiffnessMean];
         let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }, Distribution::Uniform { low: 1.8e8, high: 2.2e8 }];
-        let request = Request { outputs: vec![Output::Dte, Output::MeshForce], ..Request::default() };
+        let derived = Request { outputs: vec![Output::Dte, Output::MeshForce], ..Request::default() };
         let settings = Settings { tolerance: 1e-3, max_runs: 20_000 };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let all: Vec<usize> = (0..8).collect();
-        for (outputs, columns) in [(&[0, 1, 5][..], 5), (&all[..], 10)] {
-            let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs };
-            let ctx = Context::new(&problem, settings, &request, Integration::Batch).unwrap();
+        let cases = [
+            (1, &[0, 1, 5][..], &derived, 5),
+            (1, &all[..], &Request::default(), 8),
+            (1, &all[..], &derived, 10),
+            (2, &[0, 1, 5][..], &derived, 5),
+            (2, &all[..], &derived, 10),
+        ];
+        for (germs, outputs, request, columns) in cases {
+            let model = GearModel::linear(base.clone(), parameters[..germs].to_vec());
+            let problem = Problem { system: &model, inputs: &inputs[..germs], schedule: &sched, outputs };
+            let ctx = Context::new(&problem, settings, request, Integration::Batch).unwrap();
             assert_eq!(ctx.columns, columns);
-            let mut by_node = Acc::new(ctx.entries, 2, ctx.bounds.len(), ctx.columns);
-            let mut by_group = Acc::new(ctx.entries, 2, ctx.bounds.len(), ctx.columns);
+            let mut by_node = Acc::new(ctx.entries, germs, ctx.columns);
+            let mut by_group = Acc::new(ctx.entries, germs, ctx.columns);
+            let mut expected_peak = vec![0.0_f64; ctx.bounds.len()];
             for used in [LANES, 3] {
                 let nodes: Vec<Node> = (0..used)
                     .map(|index| Node {
                         index,
                         values: vec![],
                         wk: rng.random::<f64>(),
-                        gk: (0..2).map(|_| if rng.random::<bool>() { 0.0 } else { rng.random::<f64>() }).collect(),
+                        gk: (0..germs).map(|_| if rng.random::<bool>() { 0.0 } else { rng.random::<f64>() }).collect(),
                         outer: rng.random::<bool>(),
                     })
                     .collect();
                 let weights = GroupWeights::new(&nodes.iter().collect::<Vec<_>>());
                 for point in 0..sched.points() {
                     let mut rows: Vec<f64> = (0..used * ctx.columns).map(|_| rng.random::<f64>() * 1e-6).collect();
+                    let reference = &ctx.reference[point * ctx.columns..(point + 1) * ctx.columns];
                     for (node, row) in nodes.iter().zip(rows.chunks_exact(ctx.columns)) {
+                        // The group peaks as the node-by-node loop once raised them, column after column.
+                        if node.outer {
+                            for (c, (x, r)) in row.iter().zip(reference).enumerate() {
+                                let g = ctx.group(c);
+                                expected_peak[g] = expected_peak[g].max((x - r).abs());
+                            }
+                        }
                         by_node.row.copy_from_slice(row);
                         by_node.add_point(&ctx, point, node);
                     }
@@ -218,7 +285,10 @@ mod tests {
                 all.chain(&acc.peak).map(|x| x.to_bits()).collect()
             };
             assert!(by_node.peak.iter().any(|&p| p > 0.0) && by_node.g1.iter().flatten().any(|&x| x != 0.0));
-            assert_eq!(bits(&by_node), bits(&by_group), "{columns} columns");
+            assert_eq!(bits(&by_node), bits(&by_group), "{germs} germs, {columns} columns");
+            let peak_bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(peak_bits(&by_group.group_peaks(&ctx)), peak_bits(&expected_peak), "{germs} germs, {columns}");
+            assert!(expected_peak.iter().all(|&p| p > 0.0));
         }
     }
 
