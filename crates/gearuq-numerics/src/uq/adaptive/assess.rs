@@ -128,16 +128,20 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let spare = &ctx.spare_assessment;
     let mut e1 = spare.filled(unresolved.iter().map(|u| u.0).cycle().take(entries));
     let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
-    const CHUNK: usize = 8192;
-    e1.par_chunks_mut(CHUNK).zip(e2.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
-        let at = c * CHUNK..c * CHUNK + a.len();
+    // One run of entries per thread, each leaf's differences read as one stretch per thread (shorter ones, a
+    // chunk of entries for every leaf in turn, stream from memory at about a quarter of the rate). Each entry
+    // takes the leaves in order whatever the chunks: the same bits for any thread count.
+    let chunk = entries.div_ceil(rayon::current_num_threads()).max(1);
+    e1.par_chunks_mut(chunk).zip(e2.par_chunks_mut(chunk)).enumerate().for_each(|(c, (a, b))| {
+        let at = c * chunk..c * chunk + a.len();
         for leaf in leaves {
             add_leaf_bounds((a, b), leaf.probability, (&leaf.d1[at.clone()], &leaf.d2[at.clone()]));
         }
     });
-    let mut mean = spare.zeros(entries);
-    let mut std = spare.zeros(entries);
-    let mut std_weight = spare.zeros(entries);
+    // Every entry of these is written by `point_statistics` before any is read.
+    let mut mean = spare.to_overwrite(entries);
+    let mut std = spare.to_overwrite(entries);
+    let mut std_weight = spare.to_overwrite(entries);
     let mut sums = ColumnSums::zeros(outputs);
     let inputs = PointInputs {
         s1: &global.s1,

@@ -6,7 +6,8 @@
 use std::sync::{Mutex, PoisonError};
 
 /// Vectors handed back, taken again by whichever thread needs one next. What they hold is never read: every
-/// vector taken is cleared and then written entry by entry ([`Spare::zeros`], [`Spare::filled`]).
+/// vector taken is cleared and then written entry by entry ([`Spare::zeros`], [`Spare::filled`]), or taken by
+/// a caller that overwrites every entry first ([`Spare::to_overwrite`]).
 pub(super) struct Spare<T> {
     vectors: Mutex<Vec<Vec<T>>>,
 }
@@ -28,6 +29,17 @@ impl<T: Copy + Default> Spare<T> {
     pub(super) fn zeros(&self, len: usize) -> Vec<T> {
         let mut v = self.take();
         v.resize(len, T::default());
+        v
+    }
+
+    /// `len` entries for a caller that writes every one before reading any: a vector handed back of that length
+    /// as it was left (no pass of zeros over it), else `len` zeros.
+    pub(super) fn to_overwrite(&self, len: usize) -> Vec<T> {
+        let mut v = self.vectors.lock().unwrap_or_else(PoisonError::into_inner).pop().unwrap_or_default();
+        if v.len() != len {
+            v.clear();
+            v.resize(len, T::default());
+        }
         v
     }
 
@@ -66,5 +78,13 @@ mod tests {
         let fresh = spare.filled([4.0_f32].into_iter());
         assert_ne!(fresh.as_ptr(), at);
         assert_eq!(fresh, [4.0]);
+        // A vector to overwrite: one of the length asked as it was left, another length zeroed to it.
+        let at = fresh.as_ptr();
+        spare.give(fresh);
+        let same = spare.to_overwrite(1);
+        assert_eq!((same.as_ptr(), &same[..]), (at, &[4.0][..]));
+        spare.give(same);
+        assert_eq!(spare.to_overwrite(3), [0.0; 3]);
+        assert_eq!(spare.to_overwrite(2), [0.0; 2], "a new vector when none is left");
     }
 }
