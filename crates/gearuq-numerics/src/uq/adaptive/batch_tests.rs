@@ -102,6 +102,8 @@ fn adaptive_gives_the_same_bits_under_every_instruction_set_and_thread_count() {
         };
         let portable = run(Isa::Portable, 2);
         assert_eq!(run(Isa::Portable, 1), portable, "{contact:?}: one thread");
+        // Three threads: the assessment's runs of entries (one per thread) do not divide the entries evenly.
+        assert_eq!(run(Isa::Portable, 3), portable, "{contact:?}: three threads");
         for isa in [Isa::Avx512, Isa::Avx2, Isa::Neon] {
             if isa.supported() {
                 assert_eq!(run(isa, 2), portable, "{contact:?}: {isa}");
