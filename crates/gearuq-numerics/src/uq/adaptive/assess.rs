@@ -128,9 +128,9 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let spare = &ctx.spare_assessment;
     let mut e1 = spare.filled(unresolved.iter().map(|u| u.0).cycle().take(entries));
     let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
-    // One run of entries per thread, each leaf's differences read as one stretch per thread (shorter ones, a
-    // chunk of entries for every leaf in turn, stream from memory at about a quarter of the rate). Each entry
-    // takes the leaves in order whatever the chunks: the same bits for any thread count.
+    // One run of entries per thread, so each leaf's differences are read as one long stretch per thread, which
+    // streams from memory faster than many short chunks visited leaf after leaf. Each entry takes the leaves
+    // in order whatever the chunks: the same bits for any thread count.
     let chunk = entries.div_ceil(rayon::current_num_threads()).max(1);
     e1.par_chunks_mut(chunk).zip(e2.par_chunks_mut(chunk)).enumerate().for_each(|(c, (a, b))| {
         let at = c * chunk..c * chunk + a.len();
