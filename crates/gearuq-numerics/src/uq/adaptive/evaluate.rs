@@ -72,6 +72,10 @@ pub(super) struct Acc {
     pub(super) failures: Vec<Failure>,
     /// Each column's largest |d| at an outer node (see [`Acc::group_peaks`]).
     pub(super) peak: Vec<f64>,
+    /// Whether `k1`, `k2`, `g1`, `g2` still hold what an earlier box left (reused without zeros): the batch
+    /// path's first lane group then writes `0.0 + x` into every entry instead of adding into it (the bits of
+    /// adding into zeros); the node-by-node path zeroes them first ([`Acc::written`]).
+    pub(super) unwritten: bool,
 }
 
 /// One node of a box's tensor rule, as its run and the box's sums need it.
@@ -174,9 +178,11 @@ thread_local! {
 /// Most spare sums a thread keeps (two per germ and two more: a box of up to three germs).
 const SPARE: usize = 8;
 
-/// `entries` zeros, in spare sums if this thread has some.
-fn zeroed(entries: usize) -> Vec<f64> {
+/// `entries` values to be overwritten: spare sums of that length as the last box left them (no pass of zeros:
+/// the box's first lane group writes every entry, see [`Acc::unwritten`]), else zeros.
+fn to_overwrite(entries: usize) -> Vec<f64> {
     match SPARE_SUMS.with_borrow_mut(Vec::pop) {
+        Some(v) if v.len() == entries => v,
         Some(mut v) => {
             v.clear();
             v.resize(entries, 0.0);
@@ -246,19 +252,31 @@ pub(super) fn node_failure(e: DynamicsError) -> String {
 }
 
 impl Acc {
-    /// Empty sums for `entries` values (`columns` a point) and `dim` germs.
+    /// Sums for `entries` values (`columns` a point) and `dim` germs, not yet written ([`Acc::unwritten`]).
     pub(super) fn new(entries: usize, dim: usize, columns: usize) -> Self {
         Acc {
-            k1: zeroed(entries),
-            k2: zeroed(entries),
-            g1: (0..dim).map(|_| zeroed(entries)).collect(),
-            g2: (0..dim).map(|_| zeroed(entries)).collect(),
+            k1: to_overwrite(entries),
+            k2: to_overwrite(entries),
+            g1: (0..dim).map(|_| to_overwrite(entries)).collect(),
+            g2: (0..dim).map(|_| to_overwrite(entries)).collect(),
             row: vec![0.0; columns],
             rows: vec![0.0; crate::dynamics::batch::LANES * columns],
             qoi: Vec::new(),
             failures: Vec::new(),
             peak: vec![0.0; columns],
+            unwritten: true,
         }
+    }
+
+    /// The sums zeroed if they still hold an earlier box's values, for a caller that adds into them.
+    pub(super) fn written(&mut self) -> &mut Self {
+        if self.unwritten {
+            for sums in [&mut self.k1, &mut self.k2].into_iter().chain(&mut self.g1).chain(&mut self.g2) {
+                sums.fill(0.0);
+            }
+            self.unwritten = false;
+        }
+        self
     }
 
     /// Turns `row` (the node's assessed columns at `point`) into deviations from the nominal trajectory and
@@ -306,7 +324,7 @@ impl Acc {
     /// The box `germ` of probability `probability` as these sums leave it: broken if a node failed, else a
     /// leaf with its moments in f32 and its Gauss-Kronrod differences (the split direction's norms over the
     /// columns that enter the error estimate only, [`Context::governs`]).
-    fn finish(self, ctx: &Context, germ: &GermBox, probability: f64) -> Evaluated {
+    fn finish(mut self, ctx: &Context, germ: &GermBox, probability: f64) -> Evaluated {
         if !self.failures.is_empty() {
             let mut failures = self.failures;
             failures.sort_by_key(|f| f.index);
@@ -315,6 +333,8 @@ impl Acc {
             }
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
+        // No node added anything (none ran): the sums are zeros, not what an earlier box left.
+        self.written();
         let peak = self.group_peaks(ctx);
         let (entries, dim) = (self.k1.len(), self.g1.len());
         let mut d1 = ctx.spare_leaf.zeros(entries);

@@ -45,13 +45,22 @@ impl GroupWeights {
 impl Acc {
     /// Adds the group's rows (`rows`: one row of the assessed columns per lane, lane-major, as many as the
     /// group has nodes) at `point` into the sums: [`Acc::add_point`] for each lane in turn, the rows turned
-    /// into deviations in place.
-    pub(super) fn add_rows(&mut self, ctx: &Context, point: usize, weights: &GroupWeights, rows: &mut [f64]) {
+    /// into deviations in place. With `overwrite` (the box's first group) the point's sums are written as if
+    /// they held zeros, whatever they hold.
+    pub(super) fn add_rows(
+        &mut self,
+        ctx: &Context,
+        point: usize,
+        weights: &GroupWeights,
+        rows: &mut [f64],
+        overwrite: bool,
+    ) {
         let columns = ctx.columns;
         let at = point * columns;
         let rows = &mut rows[..weights.used() * columns];
         let reference = &ctx.reference[at..at + columns];
-        add_group(rows, reference, weights, at, (&mut self.k1, &mut self.k2), (&mut self.g1, &mut self.g2));
+        let (k, g) = ((&mut self.k1[..], &mut self.k2[..]), (&mut self.g1[..], &mut self.g2[..]));
+        add_group(rows, reference, weights, at, k, g, overwrite);
         for &l in &weights.outer {
             raise_peaks(&mut self.peak, &rows[l * columns..(l + 1) * columns]);
         }
@@ -101,11 +110,23 @@ fn block(s: &mut [f64], first: usize) -> &mut [f64; BLOCK] {
     (&mut s[first..first + BLOCK]).try_into().expect("a whole block")
 }
 
+/// The sums' block of `s` from `first` to add into: zeros when `overwrite` (`0.0 + x` then gives the bits of
+/// adding into zeroed sums, `-0.0` included), else what it holds.
+#[inline(always)]
+fn start(s: &mut [f64], first: usize, overwrite: bool) -> [f64; BLOCK] {
+    if overwrite {
+        [0.0; BLOCK]
+    } else {
+        *block(s, first)
+    }
+}
+
 /// Turns each row (lane-major, `reference.len()` columns) into its deviation `d` from `reference` and adds it
 /// with its lane's Kronrod weight `w` into `k` at `at` (`w d` and `w d d`) and with its Gauss-in-one-germ
 /// weights into `g` (skipping the lanes of weight zero, as [`Acc::add_point`] does: a diverged lane's NaN
 /// stays out), lane after lane. Whole blocks of columns keep their sums in registers over the lanes; the
-/// columns beyond the last whole block go one lane at a time through memory.
+/// columns beyond the last whole block go one lane at a time through memory. With `overwrite`, the sums at
+/// `at` are taken as zeros whatever they hold (the box's first group: no pass of zeros over the box's sums).
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 fn add_group(
     rows: &mut [f64],
@@ -114,16 +135,25 @@ fn add_group(
     at: usize,
     k: (&mut [f64], &mut [f64]),
     g: (&mut [Vec<f64>], &mut [Vec<f64>]),
+    overwrite: bool,
 ) {
     let columns = reference.len();
     let whole = columns - columns % BLOCK;
+    if overwrite && whole < columns {
+        let tail = at + whole..at + columns;
+        k.0[tail.clone()].fill(0.0);
+        k.1[tail.clone()].fill(0.0);
+        for sums in g.0.iter_mut().chain(g.1.iter_mut()) {
+            sums[tail.clone()].fill(0.0);
+        }
+    }
     if let ([gauss], [g1], [g2]) = (&weights.gauss[..], &mut g.0[..], &mut g.1[..]) {
         // One germ, the common case: the Kronrod and the Gauss sums in one loop over the lanes (four chains of
         // adds in flight instead of two, each still taking the lanes in order).
         for first in (0..whole).step_by(BLOCK) {
             let r: [f64; BLOCK] = reference[first..first + BLOCK].try_into().expect("a whole block");
-            let (mut k1, mut k2) = (*block(k.0, at + first), *block(k.1, at + first));
-            let (mut s1, mut s2) = (*block(g1, at + first), *block(g2, at + first));
+            let (mut k1, mut k2) = (start(k.0, at + first, overwrite), start(k.1, at + first, overwrite));
+            let (mut s1, mut s2) = (start(g1, at + first, overwrite), start(g2, at + first, overwrite));
             for ((row, &w), &wg) in rows.chunks_exact_mut(columns).zip(&weights.kronrod).zip(gauss) {
                 let d = block(row, first);
                 for c in 0..BLOCK {
@@ -148,7 +178,7 @@ fn add_group(
     }
     for first in (0..whole).step_by(BLOCK) {
         let r: [f64; BLOCK] = reference[first..first + BLOCK].try_into().expect("a whole block");
-        let (mut k1, mut k2) = (*block(k.0, at + first), *block(k.1, at + first));
+        let (mut k1, mut k2) = (start(k.0, at + first, overwrite), start(k.1, at + first, overwrite));
         for (row, &w) in rows.chunks_exact_mut(columns).zip(&weights.kronrod) {
             let d = block(row, first);
             for c in 0..BLOCK {
@@ -159,7 +189,7 @@ fn add_group(
         }
         (*block(k.0, at + first), *block(k.1, at + first)) = (k1, k2);
         for ((gauss, g1), g2) in weights.gauss.iter().zip(g.0.iter_mut()).zip(g.1.iter_mut()) {
-            let (mut s1, mut s2) = (*block(g1, at + first), *block(g2, at + first));
+            let (mut s1, mut s2) = (start(g1, at + first, overwrite), start(g2, at + first, overwrite));
             for (row, &w) in rows.chunks_exact_mut(columns).zip(gauss) {
                 if w == 0.0 {
                     continue;
@@ -226,7 +256,8 @@ mod tests {
     /// The group's sums equal the node-by-node ones bit for bit: three coordinates and two derived columns
     /// (five: part of a block), all eight (a whole block), all eight and two derived (a whole block and part
     /// of one), one germ and two (each its own loop), lanes of zero Gauss weight, outer lanes, a part-filled
-    /// group.
+    /// group; the first group writing over what an earlier box left (NaN, zeros of both signs) gives the bits
+    /// of adding into zeroed sums.
     #[test]
     fn a_groups_rows_give_the_node_by_node_sums_bit_for_bit() {
         let base = ParameterSet::guerine2015();
@@ -251,6 +282,12 @@ mod tests {
             assert_eq!(ctx.columns, columns);
             let mut by_node = Acc::new(ctx.entries, germs, ctx.columns);
             let mut by_group = Acc::new(ctx.entries, germs, ctx.columns);
+            let stale = [f64::NAN, -0.0, 0.0, 3.5, -1e300];
+            let by_group_sums = [&mut by_group.k1, &mut by_group.k2].into_iter().chain(&mut by_group.g1);
+            for sums in by_group_sums.chain(&mut by_group.g2) {
+                sums.iter_mut().enumerate().for_each(|(e, x)| *x = stale[e % stale.len()]);
+            }
+            by_node.written();
             let mut expected_peak = vec![0.0_f64; ctx.bounds.len()];
             for used in [LANES, 3] {
                 let nodes: Vec<Node> = (0..used)
@@ -277,7 +314,8 @@ mod tests {
                         by_node.row.copy_from_slice(row);
                         by_node.add_point(&ctx, point, node);
                     }
-                    by_group.add_rows(&ctx, point, &weights, &mut rows);
+                    // The full group first: it writes every entry.
+                    by_group.add_rows(&ctx, point, &weights, &mut rows, used == LANES);
                 }
             }
             let bits = |acc: &Acc| -> Vec<u64> {

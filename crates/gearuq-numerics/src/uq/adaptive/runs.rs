@@ -39,6 +39,7 @@ impl Context<'_> {
             (Integration::Batch, 1, false) => self.run_batch::<1>(nodes, models, acc),
             (Integration::Batch, 2, false) => self.run_batch::<2>(nodes, models, acc),
             _ => {
+                acc.written();
                 let mut path = Vec::new();
                 for (node, model) in nodes.iter().zip(models) {
                     if let Err(reason) = model.and_then(|m| self.run_alone(&m, node, acc, &mut path)) {
@@ -96,6 +97,9 @@ impl Context<'_> {
             .map(|lanes| GroupWeights::new(&lanes.iter().map(|&k| &nodes[k]).collect::<Vec<_>>()))
             .collect();
         let mut rows = std::mem::take(&mut acc.rows);
+        // The box's first lane group is the first to reach every entry (a point's groups come in group order):
+        // it writes the sums an earlier box left instead of adding into them.
+        let fresh = acc.unwritten;
         let mut observe = |seen: Observed<'_, N>| {
             // No assessed column (QoIs only): nothing to add.
             if columns > 0 {
@@ -110,7 +114,8 @@ impl Context<'_> {
                         // Coordinates only: straight from the lanes.
                         gather_rows(lanes, self.problem.outputs, seen.used, &mut rows);
                     }
-                    acc.add_rows(self, point, &groups[seen.first / LANES], &mut rows);
+                    let overwrite = fresh && seen.first == 0;
+                    acc.add_rows(self, point, &groups[seen.first / LANES], &mut rows, overwrite);
                 }
             }
             if let Some(t) = tracker.as_mut() {
@@ -120,6 +125,8 @@ impl Context<'_> {
         let observer = (0..=schedule.steps, &mut observe as &mut dyn FnMut(Observed<'_, N>));
         let outcomes = trace_batch(&steppers, &self.plan, observer);
         acc.rows = rows;
+        // Every entry written by the first group (or the box broken by a failed lane, its sums never read).
+        acc.unwritten = false;
         for (b, outcome) in outcomes.into_iter().enumerate() {
             let node = &nodes[kept[b]];
             match outcome {
