@@ -1,14 +1,13 @@
 //! Assessing the partition: the statistics of the global sums, the pointwise error bounds and their relative L2
 //! estimate, and each leaf's share of it (its indicator).
 
-use multiversion::multiversion;
-use rayon::prelude::*;
-
 use super::evaluate::Leaf;
-use super::norms::{add_leaf_bounds, leaf_norms, point_statistics, ColumnSums, PointInputs, PointOutputs};
+use super::leaf_pass::{bounds_and_norms, Differences, LeafNorms};
+use super::norms::{point_statistics, std_weights, ColumnSums, PointInputs, PointOutputs};
 use super::qoi_error::{assess_qois, qoi_indicator, QoiAssessment, QoiSums};
 use super::{germ_range, Context, TAIL_FACTOR, TRUNCATION};
 use crate::uq::basis::Family;
+use multiversion::multiversion;
 
 /// The global state: f64 sums over the leaves and the mass accounted for only by the bound.
 pub(super) struct Global {
@@ -104,6 +103,8 @@ pub(super) struct Assessment {
     std_weight: Vec<f64>,
     mean_norm: Vec<f64>,
     std_norm: Vec<f64>,
+    /// Each leaf's squared norms per column (its mean and std parts), in the leaves' order.
+    leaf_norms: Vec<LeafNorms>,
     /// The part of the estimate no refinement can reduce (the unresolved mass alone).
     pub(super) floor: f64,
     /// The wanted QoIs' part: their moments' error estimates (in `estimate` and `floor` too).
@@ -128,20 +129,17 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let spare = &ctx.spare_assessment;
     let mut e1 = spare.filled(unresolved.iter().map(|u| u.0).cycle().take(entries));
     let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
-    // One run of entries per thread, so each leaf's differences are read as one long stretch per thread, which
-    // streams from memory faster than many short chunks visited leaf after leaf. Each entry takes the leaves
-    // in order whatever the chunks: the same bits for any thread count.
-    let chunk = entries.div_ceil(rayon::current_num_threads()).max(1);
-    e1.par_chunks_mut(chunk).zip(e2.par_chunks_mut(chunk)).enumerate().for_each(|(c, (a, b))| {
-        let at = c * chunk..c * chunk + a.len();
-        for leaf in leaves {
-            add_leaf_bounds((a, b), leaf.probability, (&leaf.d1[at.clone()], &leaf.d2[at.clone()]));
-        }
-    });
-    // Every entry of these is written by `point_statistics` before any is read.
+    // Every entry of these is written before any is read (the weights by `std_weights`, and again, the same,
+    // by `point_statistics`).
     let mut mean = spare.to_overwrite(entries);
     let mut std = spare.to_overwrite(entries);
     let mut std_weight = spare.to_overwrite(entries);
+    std_weights(&global.s1, &global.s2, &mut std_weight);
+    // The bounds and the leaves' norms in one pass over the leaves' differences, one run of entries per thread
+    // (the same bits for any thread count: see `leaf_pass`).
+    let parts = rayon::current_num_threads();
+    let differences: Vec<Differences> = leaves.iter().map(|l| (l.probability, &l.d1[..], &l.d2[..])).collect();
+    let leaf_norms = bounds_and_norms(&differences, (&global.s1, &std_weight), outputs, (&mut e1, &mut e2), parts);
     let mut sums = ColumnSums::zeros(outputs);
     let inputs = PointInputs {
         s1: &global.s1,
@@ -178,26 +176,25 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
         std_weight,
         mean_norm: mean2.iter().map(|x| x.sqrt()).collect(),
         std_norm: std2.iter().map(|x| x.sqrt()).collect(),
+        leaf_norms,
         floor,
         qoi,
     }
 }
 
-/// A leaf's share of the bound, the series' and the QoIs' (the larger), and whether the QoIs' is the larger.
-pub(super) fn indicators(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> (f64, bool) {
-    let series = indicator(ctx, global, a, leaf);
+/// A leaf's (the `index`th of the assessed ones) share of the bound, the series' and the QoIs' (the larger),
+/// and whether the QoIs' is the larger.
+pub(super) fn indicators(ctx: &Context, a: &Assessment, index: usize, leaf: &Leaf) -> (f64, bool) {
+    let series = indicator(ctx, a, index);
     let qoi = qoi_indicator(&a.qoi, &leaf.qoi, leaf.probability);
     (series.max(qoi), qoi > series)
 }
 
-/// A leaf's share of the series' bound: the larger of its mean and std parts, over the outputs (relative L2).
-fn indicator(ctx: &Context, global: &Global, a: &Assessment, leaf: &Leaf) -> f64 {
+/// The `index`th leaf's share of the series' bound: the larger of its mean and std parts, over the outputs
+/// (relative L2).
+fn indicator(ctx: &Context, a: &Assessment, index: usize) -> f64 {
     let outputs = ctx.columns;
-    let mut m = vec![0.0; outputs];
-    let mut s = vec![0.0; outputs];
-    if outputs > 0 {
-        leaf_norms(leaf.probability, (&leaf.d1, &leaf.d2), &global.s1, &a.std_weight, (&mut m, &mut s));
-    }
+    let (m, s) = &a.leaf_norms[index];
     (0..outputs)
         .filter(|&o| ctx.governs(o))
         .map(|o| {

@@ -46,6 +46,7 @@ mod assess;
 #[cfg(test)]
 mod batch_tests;
 mod evaluate;
+mod leaf_pass;
 mod norms;
 mod qoi_error;
 mod quantities;
@@ -382,8 +383,8 @@ pub fn solve_integrated(
             return Err(report::divergence(&ctx, fatal));
         }
         let a = assess(&ctx, &global, &partition.leaves);
-        partition.leaves.par_iter_mut().for_each(|leaf| {
-            (leaf.indicator, leaf.split_by_qoi) = indicators(&ctx, &global, &a, leaf);
+        partition.leaves.par_iter_mut().enumerate().for_each(|(i, leaf)| {
+            (leaf.indicator, leaf.split_by_qoi) = indicators(&ctx, &a, i, leaf);
         });
         let first = *first_estimate.get_or_insert(a.estimate.max(settings.tolerance * 1.0001));
         control.report(progress(first, a.estimate, partition.runs, settings));

@@ -25,6 +25,17 @@ pub(super) fn add_leaf_bounds((e1, e2): (&mut [f64], &mut [f64]), p: f64, (d1, d
     }
 }
 
+/// Every entry's std weight (`1 / std`, 0 where the std is 0) from the global sums alone, as
+/// [`point_statistics`] writes it: the leaves' norms need it in the same pass as the bounds it does not
+/// depend on.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+pub(super) fn std_weights(s1: &[f64], s2: &[f64], weight: &mut [f64]) {
+    for ((w, &m), &s2) in weight.iter_mut().zip(s1).zip(s2) {
+        let std = (s2 - m * m).max(0.0).sqrt();
+        *w = if std > 0.0 { 1.0 / std } else { 0.0 };
+    }
+}
+
 /// The global sums, the pointwise bounds and the nominal path an assessment reads, entry by entry.
 pub(super) struct PointInputs<'a> {
     /// `sum_e p_e E_e[d]`, `sum_e p_e E_e[d^2]`.
@@ -274,6 +285,10 @@ mod tests {
                 }
             }
             assert_eq!((bits(&mean), bits(&std), bits(&weight)), (bits(&em), bits(&es), bits(&ew)), "{columns}");
+            // The weights alone, before the bounds, are the same.
+            let mut alone = vec![9.0; n];
+            std_weights(&s1, &s2, &mut alone);
+            assert_eq!(bits(&alone), bits(&ew), "{columns} columns, the weights alone");
             let expected = [fmean2, fstd2, dmean2, dstd2, mean2, std2];
             let got = [sums.fmean2, sums.fstd2, sums.dmean2, sums.dstd2, sums.mean2, sums.std2];
             for (k, (g, x)) in got.iter().zip(&expected).enumerate() {
