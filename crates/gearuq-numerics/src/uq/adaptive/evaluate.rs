@@ -210,13 +210,16 @@ fn give_back(sums: Vec<f64>) {
 /// Adds one germ's Gauss-Kronrod differences `|K1 - G1|`, `|K2 - G2|` to `d1`, `d2` and returns their squared
 /// norms over the `governed` columns (`governed.len()` columns a point). Point after point, the columns
 /// inside: the norms take the entries in order, as a loop over the entries would; compiled for AVX-512 and
-/// AVX2 as well (the same operations per entry, so the same bits).
+/// AVX2 as well (the same operations per entry, so the same bits). With `first` (the first germ), `d1`, `d2`
+/// are taken as zeros whatever they hold: `0.0 + x` written, the bits of adding into zeros, without a pass of
+/// zeros over them first.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 fn add_differences(
     (k1, k2): (&[f64], &[f64]),
     (g1, g2): (&[f64], &[f64]),
     governed: &[bool],
     (d1, d2): (&mut [f32], &mut [f32]),
+    first: bool,
 ) -> (f64, f64) {
     let columns = governed.len();
     let (mut n1, mut n2) = (0.0, 0.0);
@@ -230,8 +233,9 @@ fn add_differences(
         for c in 0..columns {
             let a = (k1[c] - g1[c]).abs();
             let b = (k2[c] - g2[c]).abs();
-            d1[c] += a as f32;
-            d2[c] += b as f32;
+            let (was1, was2) = if first { (0.0, 0.0) } else { (d1[c], d2[c]) };
+            d1[c] = was1 + a as f32;
+            d2[c] = was2 + b as f32;
             if governed[c] {
                 n1 += a * a;
                 n2 += b * b;
@@ -337,13 +341,22 @@ impl Acc {
         self.written();
         let peak = self.group_peaks(ctx);
         let (entries, dim) = (self.k1.len(), self.g1.len());
-        let mut d1 = ctx.spare_leaf.zeros(entries);
-        let mut d2 = ctx.spare_leaf.zeros(entries);
+        // Written by the first germ's differences before any is read (zeros if there is no germ, never the case).
+        let (mut d1, mut d2) = if dim > 0 {
+            (ctx.spare_leaf.to_overwrite(entries), ctx.spare_leaf.to_overwrite(entries))
+        } else {
+            (ctx.spare_leaf.zeros(entries), ctx.spare_leaf.zeros(entries))
+        };
         let mut per_germ = Vec::with_capacity(dim);
         let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
         for m in 0..dim {
-            let (n1, n2) =
-                add_differences((&self.k1, &self.k2), (&self.g1[m], &self.g2[m]), &governed, (&mut d1, &mut d2));
+            let (n1, n2) = add_differences(
+                (&self.k1, &self.k2),
+                (&self.g1[m], &self.g2[m]),
+                &governed,
+                (&mut d1, &mut d2),
+                m == 0,
+            );
             per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
         }
         let mut qoi = self.qoi;
@@ -394,7 +407,18 @@ mod tests {
         let governed = [true, false, true, true, false];
         let start: Vec<f32> = values(n, 5).iter().map(|&x| x.abs() as f32).collect();
         let (mut d1, mut d2) = (start.clone(), start.clone());
-        let (n1, n2) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2));
+        let (n1, n2) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false);
+        // The first germ writes over what the vectors held (NaN, zeros of both signs): the bits of adding into
+        // zeros.
+        let stale = [f32::NAN, -0.0, 0.0, 7.25];
+        let stale: Vec<f32> = (0..n).map(|e| stale[e % stale.len()]).collect();
+        let (mut w1, mut w2) = (stale.clone(), stale);
+        let written = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut w1, &mut w2), true);
+        let (mut x1, mut x2) = (vec![0.0_f32; n], vec![0.0_f32; n]);
+        let added = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut x1, &mut x2), false);
+        let fbits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!((fbits(&w1), fbits(&w2)), (fbits(&x1), fbits(&x2)), "written over stale values");
+        assert_eq!((written.0.to_bits(), written.1.to_bits()), (added.0.to_bits(), added.1.to_bits()));
         // The loop it replaced: entry by entry, point-major.
         let (mut e1, mut e2) = (start.clone(), start);
         let (mut m1, mut m2) = (0.0_f64, 0.0_f64);
@@ -416,7 +440,7 @@ mod tests {
         // Without the NaNs the norms are finite and positive.
         let clean = |v: Vec<f64>| v.into_iter().map(|x| if x.is_nan() { 1.5 } else { x }).collect::<Vec<_>>();
         let (k1, g1) = (clean(k1), clean(g1));
-        let (n1, _) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2));
+        let (n1, _) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false);
         assert!(n1.is_finite() && n1 > 0.0);
     }
 }
