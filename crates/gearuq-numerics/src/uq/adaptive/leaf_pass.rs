@@ -8,7 +8,7 @@
 //! from the sums it left). The entries are cut into one run of whole points per part (one part per thread);
 //! part `t` continues a leaf's norms from where part `t - 1` left them, so it follows the part before by a few
 //! leaves ([`LEAVES_AT_ONCE`]), handed on through a channel. Within a part, a few leaves go together over short
-//! stretches of points, so a stretch's bounds, global sums and weights stay in the first-level cache while
+//! stretches of points, so a stretch's bounds, global sums and weights stay in the core's own caches while
 //! those leaves' differences stream past.
 
 use std::sync::mpsc::{channel, Receiver, Sender};
