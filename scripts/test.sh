@@ -22,6 +22,14 @@ if [ -n "${GEARUQ_TEST_POSTGRES_URL:-}" ]; then
     service_bad_input:: service_load:: service_storage_faults:: spec_fuzz:: service_delete:: service_auth:: \
     service_sweep:: service_backlash:: service_sensitivity::
   GEARUQ_TEST_BACKEND=postgres cargo test --locked --test it -- --test-threads=1 service_crash:: service_lease::
+  # Each TestServer's database is named after its temporary directory, so none serves a second run: drop them
+  # all (this run's, and any an interrupted run left), or repeated runs on one machine pile them up, about 8 MB
+  # each. (Another run on the same server at the same time would lose its databases: run one at a time.)
+  if command -v psql >/dev/null; then
+    psql "$GEARUQ_TEST_POSTGRES_URL" -Atc "SELECT datname FROM pg_database WHERE datname LIKE 'gearuq\_test\_%'" |
+      while read -r db; do psql "$GEARUQ_TEST_POSTGRES_URL" -qc "DROP DATABASE IF EXISTS \"$db\"" || true; done ||
+      echo "could not list the test databases to drop them" >&2
+  fi
 else
   echo "== PostgreSQL suites skipped: GEARUQ_TEST_POSTGRES_URL is not set (scripts/postgres.sh prints one)"
 fi
