@@ -69,7 +69,8 @@ pub(super) fn bounds_and_norms(
 
 /// Runs the first of `parts` here and the rest beside it (rayon's join: the first runs at once on this thread,
 /// so a later part waiting for its predecessor's norms always waits on a part already running); the last
-/// part's norms are the leaves' whole norms.
+/// part's norms are the leaves' whole norms. A part must make no rayon call of its own: a thread waiting
+/// inside one may take another job, and a part it takes could wait on the very part suspended beneath it.
 fn run_parts(shared: &Shared, parts: &mut [Part], from_before: Option<Receiver<Vec<LeafNorms>>>) -> Vec<LeafNorms> {
     let Some((part, rest)) = parts.split_first_mut() else {
         return Vec::new();
