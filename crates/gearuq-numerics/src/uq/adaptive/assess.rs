@@ -129,8 +129,8 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
     let spare = &ctx.spare_assessment;
     let mut e1 = spare.filled(unresolved.iter().map(|u| u.0).cycle().take(entries));
     let mut e2 = spare.filled(unresolved.iter().map(|u| u.1).cycle().take(entries));
-    // Every entry of these is written before any is read (the weights by `std_weights`, and again, the same,
-    // by `point_statistics`).
+    // Every entry of these is written before any is read (the weights by `std_weights`, the mean and std by
+    // `point_statistics`).
     let mut mean = spare.to_overwrite(entries);
     let mut std = spare.to_overwrite(entries);
     let mut std_weight = spare.to_overwrite(entries);
@@ -149,7 +149,7 @@ pub(super) fn assess(ctx: &Context, global: &Global, leaves: &[Leaf]) -> Assessm
         e2: &e2,
         unresolved: &unresolved,
     };
-    let mut written = PointOutputs { mean: &mut mean, std: &mut std, std_weight: &mut std_weight };
+    let mut written = PointOutputs { mean: &mut mean, std: &mut std };
     point_statistics(&inputs, &mut written, &mut sums);
     let ColumnSums { fmean2, fstd2, dmean2, dstd2, mean2, std2 } = sums;
     spare.give(e1);

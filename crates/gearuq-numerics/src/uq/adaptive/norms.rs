@@ -25,14 +25,30 @@ pub(super) fn add_leaf_bounds((e1, e2): (&mut [f64], &mut [f64]), p: f64, (d1, d
     }
 }
 
-/// Every entry's std weight (`1 / std`, 0 where the std is 0) from the global sums alone, as
-/// [`point_statistics`] writes it: the leaves' norms need it in the same pass as the bounds it does not
-/// depend on.
+/// An entry's variance (clamped at 0) and std from the global sums `s1 = E[d]`, `s2 = E[d^2]`.
+#[inline(always)]
+fn variance_and_std(s1: f64, s2: f64) -> (f64, f64) {
+    let var = (s2 - s1 * s1).max(0.0);
+    (var, var.sqrt())
+}
+
+/// A leaf's share of the std bound, linearised, `|d std| ~ (|dE2| + 2 |m| |dE1|) / std`, is weighted by
+/// `1 / std` (0 where the std is 0).
+#[inline(always)]
+fn weight_of(std: f64) -> f64 {
+    if std > 0.0 {
+        1.0 / std
+    } else {
+        0.0
+    }
+}
+
+/// Every entry's std weight ([`weight_of`]) from the global sums alone: the leaves' norms need it in the same
+/// pass as the bounds, before [`point_statistics`] (which does not write it again).
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 pub(super) fn std_weights(s1: &[f64], s2: &[f64], weight: &mut [f64]) {
     for ((w, &m), &s2) in weight.iter_mut().zip(s1).zip(s2) {
-        let std = (s2 - m * m).max(0.0).sqrt();
-        *w = if std > 0.0 { 1.0 / std } else { 0.0 };
+        *w = weight_of(variance_and_std(m, s2).1);
     }
 }
 
@@ -54,8 +70,6 @@ pub(super) struct PointInputs<'a> {
 pub(super) struct PointOutputs<'a> {
     pub(super) mean: &'a mut [f64],
     pub(super) std: &'a mut [f64],
-    /// `1 / std` (0 where the std is 0): turns a leaf's moments into its share of the std bound.
-    pub(super) std_weight: &'a mut [f64],
 }
 
 /// Per column, the squared norms over the points an assessment sums.
@@ -86,21 +100,17 @@ impl ColumnSums {
     }
 }
 
-/// One entry's statistics and bounds: `(mean, std, std_weight)` and its terms of the six sums, in
-/// [`ColumnSums`]' order.
+/// One entry's statistics and bounds: `(mean, std)` and its terms of the six sums, in [`ColumnSums`]' order.
 #[inline(always)]
-fn entry(s1: f64, s2: f64, r: f64, e1: f64, e2: f64, (u1, u2): (f64, f64)) -> ([f64; 3], [f64; 6]) {
+fn entry(s1: f64, s2: f64, r: f64, e1: f64, e2: f64, (u1, u2): (f64, f64)) -> ([f64; 2], [f64; 6]) {
     let m = s1;
     let mean = r + m;
-    let var = (s2 - m * m).max(0.0);
-    let std = var.sqrt();
+    let (var, std) = variance_and_std(m, s2);
     let dvar = e2 + 2.0 * m.abs() * e1 + e1 * e1;
     let dstd = if std > 0.0 { dvar.sqrt().min(dvar / std) } else { dvar.sqrt() };
-    // A leaf's share of the std bound, linearised: |d std| ~ (|dE2| + 2 |m| |dE1|) / std.
-    let weight = if std > 0.0 { 1.0 / std } else { 0.0 };
     let fvar = u2 + 2.0 * m.abs() * u1 + u1 * u1;
     let fstd = if std > 0.0 { fvar.sqrt().min(fvar / std) } else { fvar.sqrt() };
-    ([mean, std, weight], [u1 * u1, fstd * fstd, e1 * e1, dstd * dstd, mean * mean, var])
+    ([mean, std], [u1 * u1, fstd * fstd, e1 * e1, dstd * dstd, mean * mean, var])
 }
 
 /// The block of `s` from `at`.
@@ -109,7 +119,7 @@ fn block<T: Copy>(s: &[T], at: usize) -> [T; BLOCK] {
     s[at..at + BLOCK].try_into().expect("a whole block")
 }
 
-/// Every entry's mean, std and std weight, and the columns' sums over the points (added into `sums`), point
+/// Every entry's mean and std, and the columns' sums over the points (added into `sums`), point
 /// after point for every column.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 pub(super) fn point_statistics(x: &PointInputs, out: &mut PointOutputs, sums: &mut ColumnSums) {
@@ -133,17 +143,16 @@ pub(super) fn point_statistics(x: &PointInputs, out: &mut PointOutputs, sums: &m
             let at = point * columns + first;
             let (s1, s2, r) = (block(x.s1, at), block(x.s2, at), block(x.reference, at));
             let (e1, e2) = (block(x.e1, at), block(x.e2, at));
-            let (mut mean, mut std, mut weight) = ([0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
+            let (mut mean, mut std) = ([0.0; BLOCK], [0.0; BLOCK]);
             for c in 0..BLOCK {
-                let ([m, s, w], terms) = entry(s1[c], s2[c], r[c], e1[c], e2[c], u[c]);
-                (mean[c], std[c], weight[c]) = (m, s, w);
+                let ([m, s], terms) = entry(s1[c], s2[c], r[c], e1[c], e2[c], u[c]);
+                (mean[c], std[c]) = (m, s);
                 for (a, t) in acc.iter_mut().zip(terms) {
                     a[c] += t;
                 }
             }
             out.mean[at..at + BLOCK].copy_from_slice(&mean);
             out.std[at..at + BLOCK].copy_from_slice(&std);
-            out.std_weight[at..at + BLOCK].copy_from_slice(&weight);
         }
         let targets =
             [&mut sums.fmean2, &mut sums.fstd2, &mut sums.dmean2, &mut sums.dstd2, &mut sums.mean2, &mut sums.std2];
@@ -154,8 +163,8 @@ pub(super) fn point_statistics(x: &PointInputs, out: &mut PointOutputs, sums: &m
     for point in 0..points {
         for c in whole..columns {
             let e = point * columns + c;
-            let ([m, s, w], terms) = entry(x.s1[e], x.s2[e], x.reference[e], x.e1[e], x.e2[e], x.unresolved[c]);
-            (out.mean[e], out.std[e], out.std_weight[e]) = (m, s, w);
+            let ([m, s], terms) = entry(x.s1[e], x.s2[e], x.reference[e], x.e1[e], x.e2[e], x.unresolved[c]);
+            (out.mean[e], out.std[e]) = (m, s);
             let targets =
                 [&mut sums.fmean2, &mut sums.fstd2, &mut sums.dmean2, &mut sums.dstd2, &mut sums.mean2, &mut sums.std2];
             for (t, v) in targets.into_iter().zip(terms) {
@@ -253,14 +262,11 @@ mod tests {
             let inputs =
                 PointInputs { s1: &s1, s2: &s2, reference: &reference, e1: &e1, e2: &e2, unresolved: &unresolved };
             let (mut mean, mut std, mut weight) = (vec![9.0; n], vec![9.0; n], vec![9.0; n]);
+            std_weights(&s1, &s2, &mut weight);
             let mut sums = ColumnSums::zeros(columns);
             sums.mean2[0] = 0.5;
             let start = sums.clone();
-            point_statistics(
-                &inputs,
-                &mut PointOutputs { mean: &mut mean, std: &mut std, std_weight: &mut weight },
-                &mut sums,
-            );
+            point_statistics(&inputs, &mut PointOutputs { mean: &mut mean, std: &mut std }, &mut sums);
             // The loop it replaced: point after point, the columns inside.
             let (mut em, mut es, mut ew) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             let ColumnSums { mut fmean2, mut fstd2, mut dmean2, mut dstd2, mut mean2, mut std2 } = start;
@@ -284,11 +290,8 @@ mod tests {
                     std2[o] += var;
                 }
             }
+            // The weights from `std_weights`, before the bounds; the mean and std from `point_statistics`.
             assert_eq!((bits(&mean), bits(&std), bits(&weight)), (bits(&em), bits(&es), bits(&ew)), "{columns}");
-            // The weights alone, before the bounds, are the same.
-            let mut alone = vec![9.0; n];
-            std_weights(&s1, &s2, &mut alone);
-            assert_eq!(bits(&alone), bits(&ew), "{columns} columns, the weights alone");
             let expected = [fmean2, fstd2, dmean2, dstd2, mean2, std2];
             let got = [sums.fmean2, sums.fstd2, sums.dmean2, sums.dstd2, sums.mean2, sums.std2];
             for (k, (g, x)) in got.iter().zip(&expected).enumerate() {
