@@ -17,12 +17,12 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
     wait_healthy(&client, &base).await;
     let mut ids = Vec::new();
     for seed in 0..6 {
-        let r = client
-            .post(format!("{base}/v1/jobs"))
-            .json(&crate::common::mc_spec("crash", 20000, seed))
-            .send()
-            .await
-            .unwrap();
+        // 100 mesh periods, not the usual 20: a job must outlive the workers' first progress tick (250 ms)
+        // by a wide margin, or on a fast machine every job can finish before any shows progress, and the
+        // wait below sees none running.
+        let mut spec = crate::common::mc_spec("crash", 20000, seed);
+        spec["time"]["mesh_periods"] = 100.into();
+        let r = client.post(format!("{base}/v1/jobs")).json(&spec).send().await.unwrap();
         assert_eq!(r.status(), 202);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string());
     }
@@ -34,7 +34,11 @@ async fn kill_9_loses_no_job_and_runs_none_twice() {
         if list["jobs"].as_array().unwrap().iter().any(|j| j["progress"].as_f64().unwrap() > 0.0) {
             break;
         }
-        assert!(Instant::now() < deadline, "no job started");
+        if Instant::now() >= deadline {
+            let all: Value =
+                client.get(format!("{base}/v1/jobs?limit=100")).send().await.unwrap().json().await.unwrap();
+            panic!("no job seen running with progress in 30 s; the jobs: {all}");
+        }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     server.kill().unwrap(); // SIGKILL

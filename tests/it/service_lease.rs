@@ -19,8 +19,10 @@ async fn stalled_worker_loses_its_lease_and_cannot_overwrite_the_new_attempt() {
     let (base_a, base_b) = (format!("http://127.0.0.1:{port_a}"), format!("http://127.0.0.1:{port_b}"));
     let mut a = serve(&db, port_a, 1, 2);
     wait_healthy(&client, &base_a).await;
+    // 100 mesh periods: the job must outlive the worker's first progress tick (250 ms) by a wide margin, or on
+    // a fast machine it can finish before it ever shows progress, and A is not stopped mid-run.
     let spec = json!({
-        "time": { "mesh_periods": 20, "steps_per_period": 50 },
+        "time": { "mesh_periods": 100, "steps_per_period": 50 },
         "uncertain": [ { "parameter": "wheel_radius", "distribution": { "kind": "normal", "mean": 1.0, "std": 0.05 } } ],
         "solvers": [ { "method": "mc", "samples": 30000, "seed": 4 } ],
         "outputs": ["x1"]
