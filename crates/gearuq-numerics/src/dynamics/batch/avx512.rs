@@ -61,11 +61,21 @@ macro_rules! add_powers {
 pub(super) use add_powers;
 
 /// The 8 x 8 transposition of [`super::transpose::lanes_to_rows`]: row l of `rows` (at most eight) is lane l's
-/// coordinates. Three rounds of two-source shuffles (pairs of elements, of pairs, of quads), 24 shuffles in
-/// registers instead of the eight gathers the compiler makes of the loop.
+/// coordinates ([`transposed`], stored).
 #[target_feature(enable = "avx512f")]
 pub(super) fn transpose(lanes: &[Lanes; 8], rows: &mut [[f64; 8]]) {
-    let r: [__m512d; 8] = std::array::from_fn(|i| load8(&lanes[i]));
+    let t = transposed(std::array::from_fn(|i| load8(&lanes[i])));
+    for (row, t) in rows.iter_mut().take(8).zip(t) {
+        store8(row, t);
+    }
+}
+
+/// Register `l` of the result holds element `l` of each of `r`'s eight: an 8 x 8 transposition in three rounds
+/// of two-source shuffles (pairs of elements, of pairs, of quads), 24 shuffles in registers instead of the
+/// eight gathers the compiler makes of the loop.
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(super) fn transposed(r: [__m512d; 8]) -> [__m512d; 8] {
     // Round 1: rows 2m and 2m+1 swap their off-diagonal elements of each 2 x 2 block.
     let a: [__m512d; 8] = std::array::from_fn(|i| {
         let (p, q) = (r[i & !1], r[i | 1]);
@@ -83,15 +93,14 @@ pub(super) fn transpose(lanes: &[Lanes; 8], rows: &mut [[f64; 8]]) {
         _mm512_permutex2var_pd(p, if i & 2 == 0 { low } else { high }, q)
     });
     // Round 3: rows i and i+4 swap their off-diagonal quads.
-    for (i, row) in rows.iter_mut().take(8).enumerate() {
+    std::array::from_fn(|i| {
         let (p, q) = (b[i & !4], b[i | 4]);
-        let t = if i & 4 == 0 {
+        if i & 4 == 0 {
             _mm512_shuffle_f64x2::<0b01_00_01_00>(p, q)
         } else {
             _mm512_shuffle_f64x2::<0b11_10_11_10>(p, q)
-        };
-        store8(row, t);
-    }
+        }
+    })
 }
 
 /// The state of a group into registers: displacements, velocities.

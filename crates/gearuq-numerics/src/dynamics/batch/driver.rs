@@ -141,6 +141,11 @@ impl<'a, const N: usize> Observed<'a, N> {
         &self.rows[point - self.start].0
     }
 
+    /// The states at [`Observed::points`], in order.
+    pub(super) fn states(&self) -> &'a [Coords<N>] {
+        self.rows
+    }
+
     /// Each point reported, in order, with its state.
     pub fn iter(&self) -> impl Iterator<Item = (usize, &'a [[f64; LANES]; N])> + 'a {
         let start = self.start;

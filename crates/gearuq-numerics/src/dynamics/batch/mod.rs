@@ -58,6 +58,7 @@ mod avx512_contact;
 mod contact;
 #[cfg(test)]
 mod contact_tests;
+mod deviations;
 mod dispatch;
 mod driver;
 mod isa;
@@ -76,6 +77,7 @@ mod split_check;
 pub(crate) mod tests;
 mod transpose;
 
+pub use deviations::{add_deviation_moments, DeviationSums, LaneWeights};
 pub use driver::{accumulate_batch, accumulate_batch_observed, trace_batch, Observed, Observer, StepPlan};
 pub use isa::{active_isa, set_isa, Isa, IsaError};
 pub use lanes::LANES;

@@ -55,6 +55,7 @@ mod refine;
 mod report;
 mod runs;
 mod spare;
+mod tile;
 
 use rayon::prelude::*;
 

@@ -17,11 +17,11 @@ use crate::dynamics::batch::{lanes_to_rows, LANES};
 /// The weights of a lane group's nodes, lane by lane, as its sums take them.
 pub(super) struct GroupWeights {
     /// The Kronrod weight of each lane's node.
-    kronrod: Vec<f64>,
+    pub(super) kronrod: Vec<f64>,
     /// Per germ k, each lane's weight with Gauss in germ k and Kronrod in the others (germ-major).
-    gauss: Vec<Vec<f64>>,
+    pub(super) gauss: Vec<Vec<f64>>,
     /// The lanes whose node lies in the outer band.
-    outer: Vec<usize>,
+    pub(super) outer: Vec<usize>,
 }
 
 impl GroupWeights {

@@ -100,9 +100,15 @@ impl Context<'_> {
         // The box's first lane group is the first to reach every entry (a point's groups come in group order):
         // it writes the sums an earlier box left instead of adding into them.
         let fresh = acc.unwritten;
+        let tiles = self.adds_tiles();
         let mut observe = |seen: Observed<'_, N>| {
-            // No assessed column (QoIs only): nothing to add.
-            if columns > 0 {
+            let overwrite = fresh && seen.first == 0;
+            let weights = &groups[seen.first / LANES];
+            if tiles {
+                // The gear's coordinates, one germ: the whole tile in one call.
+                acc.add_tile(self, &seen, weights, overwrite);
+            } else if columns > 0 {
+                // No assessed column (QoIs only): nothing to add.
                 for (point, lanes) in seen.iter() {
                     if derived {
                         let level = schedule.level(point);
@@ -114,8 +120,7 @@ impl Context<'_> {
                         // Coordinates only: straight from the lanes.
                         gather_rows(lanes, self.problem.outputs, seen.used, &mut rows);
                     }
-                    let overwrite = fresh && seen.first == 0;
-                    acc.add_rows(self, point, &groups[seen.first / LANES], &mut rows, overwrite);
+                    acc.add_rows(self, point, weights, &mut rows, overwrite);
                 }
             }
             if let Some(t) = tracker.as_mut() {
