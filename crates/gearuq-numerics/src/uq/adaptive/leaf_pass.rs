@@ -13,10 +13,13 @@
 
 use std::sync::mpsc::{channel, Receiver, Sender};
 
-use super::norms::{add_leaf_bounds, leaf_norms};
+use super::norms::{add_leaf_bounds, add_leaves_eight, leaf_norms};
+
+/// The column count of the gear's coordinates, which [`add_leaves_eight`] takes a few leaves at a time.
+const EIGHT: usize = 8;
 
 /// Leaves taken together over each stretch, and handed on to the next part together.
-const LEAVES_AT_ONCE: usize = 2;
+const LEAVES_AT_ONCE: usize = 4;
 
 /// Points in a stretch: its bounds, global sums and weights stay in cache while the leaves pass over it.
 const STRETCH_POINTS: usize = 256;
@@ -106,6 +109,20 @@ fn run_part(
             let at = part.at.start + local.start..part.at.start + local.end;
             let (e1, e2) = (&mut part.e1[local.clone()], &mut part.e2[local]);
             let (s1, weight) = (&shared.s1[at.clone()], &shared.weight[at.clone()]);
+            if columns == EIGHT {
+                let stretch: Vec<(f64, &[f32], &[f32])> =
+                    leaves.iter().map(|&(p, d1, d2)| (p, &d1[at.clone()], &d2[at.clone()])).collect();
+                let mut eight: Vec<[[f64; EIGHT]; 2]> = norms
+                    .iter()
+                    .map(|(m, s)| [m[..].try_into().expect("eight"), s[..].try_into().expect("eight")])
+                    .collect();
+                add_leaves_eight(&stretch, (e1, e2), (s1, weight), &mut eight);
+                for ((m, s), [m8, s8]) in norms.iter_mut().zip(eight) {
+                    m.copy_from_slice(&m8);
+                    s.copy_from_slice(&s8);
+                }
+                continue;
+            }
             for (&(p, d1, d2), (m, s)) in leaves.iter().zip(&mut norms) {
                 let (d1, d2) = (&d1[at.clone()], &d2[at.clone()]);
                 add_leaf_bounds((&mut *e1, &mut *e2), p, (d1, d2));
