@@ -7,6 +7,7 @@ use std::cell::RefCell;
 use multiversion::multiversion;
 
 use super::qoi_error::LeafQoi;
+use super::tile::Streamed;
 use super::{germ_at_normal_score, Context, GermBox, NODES, TRUNCATION};
 use crate::dynamics::DynamicsError;
 use crate::uq::basis::Family;
@@ -76,6 +77,8 @@ pub(super) struct Acc {
     /// path's first lane group then writes `0.0 + x` into every entry instead of adding into it (the bits of
     /// adding into zeros); the node-by-node path zeroes them first ([`Acc::written`]).
     pub(super) unwritten: bool,
+    /// The leaf written a tile at a time, when the box's sums hold one tile ([`Context::streams_boxes`]).
+    pub(super) streamed: Option<Streamed>,
 }
 
 /// One node of a box's tensor rule, as its run and the box's sums need it.
@@ -101,12 +104,27 @@ impl Context<'_> {
     /// nodes go through the batch kernel ([`Context::run_nodes`]), a wave of [`WAVE`] at a time; boxes are
     /// evaluated in parallel by the caller.
     pub(super) fn evaluate(&self, germ: &GermBox, control: &dyn Control) -> Result<Evaluated, SolveError> {
+        let dim = self.problem.inputs.len();
+        let acc = if self.streams_boxes() {
+            debug_assert!(NODES.pow(dim as u32) <= WAVE, "one batch holds the box's nodes");
+            Acc::streamed(self)
+        } else {
+            Acc::new(self.entries, dim, self.columns)
+        };
+        self.evaluate_with(germ, control, acc)
+    }
+
+    /// [`Context::evaluate`] with the box's sums `acc` (a streamed box's or the whole box's: tests compare them).
+    pub(super) fn evaluate_with(
+        &self,
+        germ: &GermBox,
+        control: &dyn Control,
+        mut acc: Acc,
+    ) -> Result<Evaluated, SolveError> {
         let inputs = self.problem.inputs;
-        let dim = inputs.len();
         let rules: Vec<IntervalRule> = germ.iter().zip(inputs).map(|(&(a, b), d)| kronrod_interval(d, a, b)).collect();
         let probability: f64 = germ.iter().zip(inputs).map(|(&(a, b), d)| d.germ_probability(a, b)).product();
-        let count = NODES.pow(dim as u32);
-        let mut acc = Acc::new(self.entries, dim, self.columns);
+        let count = NODES.pow(inputs.len() as u32);
         for first in (0..count).step_by(WAVE) {
             if control.cancelled() {
                 return Err(SolveError::Cancelled);
@@ -208,21 +226,22 @@ fn give_back(sums: Vec<f64>) {
 }
 
 /// Adds one germ's Gauss-Kronrod differences `|K1 - G1|`, `|K2 - G2|` to `d1`, `d2` and returns their squared
-/// norms over the `governed` columns (`governed.len()` columns a point). Point after point, the columns
+/// norms over the `governed` columns (`governed.len()` columns a point), added to `n1`, `n2` (what the
+/// entries before these gave: a box finished a tile at a time continues its norms). Point after point, the columns
 /// inside: the norms take the entries in order, as a loop over the entries would; compiled for AVX-512 and
 /// AVX2 as well (the same operations per entry, so the same bits). With `first` (the first germ), `d1`, `d2`
 /// are taken as zeros whatever they hold: `0.0 + x` written, the bits of adding into zeros, without a pass of
 /// zeros over them first.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
-fn add_differences(
+pub(super) fn add_differences(
     (k1, k2): (&[f64], &[f64]),
     (g1, g2): (&[f64], &[f64]),
     governed: &[bool],
     (d1, d2): (&mut [f32], &mut [f32]),
     first: bool,
+    (mut n1, mut n2): (f64, f64),
 ) -> (f64, f64) {
     let columns = governed.len();
-    let (mut n1, mut n2) = (0.0, 0.0);
     if columns == 0 {
         return (n1, n2);
     }
@@ -269,6 +288,7 @@ impl Acc {
             failures: Vec::new(),
             peak: vec![0.0; columns],
             unwritten: true,
+            streamed: None,
         }
     }
 
@@ -329,43 +349,23 @@ impl Acc {
     /// leaf with its moments in f32 and its Gauss-Kronrod differences (the split direction's norms over the
     /// columns that enter the error estimate only, [`Context::governs`]).
     fn finish(mut self, ctx: &Context, germ: &GermBox, probability: f64) -> Evaluated {
+        let streamed = self.streamed.take();
         if !self.failures.is_empty() {
             let mut failures = self.failures;
             failures.sort_by_key(|f| f.index);
-            for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
-                give_back(sums);
+            match streamed {
+                Some(leaf) => leaf.give_back(ctx),
+                None => [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2).for_each(give_back),
             }
             return Evaluated::Broken(Broken { germ: germ.clone(), probability, failures });
         }
-        // No node added anything (none ran): the sums are zeros, not what an earlier box left.
-        self.written();
         let peak = self.group_peaks(ctx);
-        let (entries, dim) = (self.k1.len(), self.g1.len());
-        // Written by the first germ's differences before any is read (zeros if there is no germ, never the case).
-        let (mut d1, mut d2) = if dim > 0 {
-            (ctx.spare_leaf.to_overwrite(entries), ctx.spare_leaf.to_overwrite(entries))
-        } else {
-            (ctx.spare_leaf.zeros(entries), ctx.spare_leaf.zeros(entries))
+        let (k1, k2, d1, d2, norms) = match streamed {
+            Some(leaf) => (leaf.k1, leaf.k2, leaf.d1, leaf.d2, vec![leaf.norms]),
+            None => self.whole_box_leaf(ctx),
         };
-        let mut per_germ = Vec::with_capacity(dim);
-        let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
-        for m in 0..dim {
-            let (n1, n2) = add_differences(
-                (&self.k1, &self.k2),
-                (&self.g1[m], &self.g2[m]),
-                &governed,
-                (&mut d1, &mut d2),
-                m == 0,
-            );
-            per_germ.push((probability * n1.sqrt(), probability * n2.sqrt()));
-        }
         let mut qoi = self.qoi;
         qoi.sort_by_key(|(index, _)| *index);
-        let k1 = ctx.spare_leaf.filled(self.k1.iter().map(|&x| x as f32));
-        let k2 = ctx.spare_leaf.filled(self.k2.iter().map(|&x| x as f32));
-        for sums in [self.k1, self.k2].into_iter().chain(self.g1).chain(self.g2) {
-            give_back(sums);
-        }
         Evaluated::Leaf(Leaf {
             qoi_values: qoi.into_iter().flat_map(|(_, v)| v).collect(),
             germ: germ.clone(),
@@ -374,12 +374,40 @@ impl Acc {
             k2,
             d1,
             d2,
-            per_germ,
+            per_germ: norms.into_iter().map(|(n1, n2)| (probability * n1.sqrt(), probability * n2.sqrt())).collect(),
             indicator: 0.0,
             peak,
             qoi: Box::default(),
             split_by_qoi: false,
         })
+    }
+
+    /// A leaf's f32 moments and differences, and each germ's squared difference norms, from the whole box's
+    /// sums (handed back for the thread's next box).
+    #[allow(clippy::type_complexity)]
+    fn whole_box_leaf(&mut self, ctx: &Context) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<(f64, f64)>) {
+        // No node added anything (none ran): the sums are zeros, not what an earlier box left.
+        self.written();
+        let (entries, dim) = (self.k1.len(), self.g1.len());
+        // Written by the first germ's differences before any is read (zeros if there is no germ, never the case).
+        let (mut d1, mut d2) = if dim > 0 {
+            (ctx.spare_leaf.to_overwrite(entries), ctx.spare_leaf.to_overwrite(entries))
+        } else {
+            (ctx.spare_leaf.zeros(entries), ctx.spare_leaf.zeros(entries))
+        };
+        let governed: Vec<bool> = (0..ctx.columns).map(|c| ctx.governs(c)).collect();
+        let norms = (0..dim)
+            .map(|m| {
+                let (k, g) = ((&self.k1[..], &self.k2[..]), (&self.g1[m][..], &self.g2[m][..]));
+                add_differences(k, g, &governed, (&mut d1, &mut d2), m == 0, (0.0, 0.0))
+            })
+            .collect();
+        let k1 = ctx.spare_leaf.filled(self.k1.iter().map(|&x| x as f32));
+        let k2 = ctx.spare_leaf.filled(self.k2.iter().map(|&x| x as f32));
+        for sums in [&mut self.k1, &mut self.k2].into_iter().chain(&mut self.g1).chain(&mut self.g2) {
+            give_back(std::mem::take(sums));
+        }
+        (k1, k2, d1, d2, norms)
     }
 }
 

@@ -22,18 +22,36 @@ fn the_compiled_differences_give_the_entry_loops_bits() {
     let governed = [true, false, true, true, false];
     let start: Vec<f32> = values(n, 5).iter().map(|&x| x.abs() as f32).collect();
     let (mut d1, mut d2) = (start.clone(), start.clone());
-    let (n1, n2) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false);
+    let (n1, n2) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false, (0.0, 0.0));
     // The first germ writes over what the vectors held (NaN, zeros of both signs): the bits of adding into
     // zeros.
     let stale = [f32::NAN, -0.0, 0.0, 7.25];
     let stale: Vec<f32> = (0..n).map(|e| stale[e % stale.len()]).collect();
     let (mut w1, mut w2) = (stale.clone(), stale);
-    let written = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut w1, &mut w2), true);
+    let written = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut w1, &mut w2), true, (0.0, 0.0));
     let (mut x1, mut x2) = (vec![0.0_f32; n], vec![0.0_f32; n]);
-    let added = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut x1, &mut x2), false);
+    let added = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut x1, &mut x2), false, (0.0, 0.0));
     let fbits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!((fbits(&w1), fbits(&w2)), (fbits(&x1), fbits(&x2)), "written over stale values");
     assert_eq!((written.0.to_bits(), written.1.to_bits()), (added.0.to_bits(), added.1.to_bits()));
+    // In two runs of points, the second continuing the first's norms (a box finished a tile at a time): the
+    // same bits.
+    let cut = 23 * columns;
+    let (mut t1, mut t2) = (vec![0.0_f32; n], vec![0.0_f32; n]);
+    let (head1, tail1) = t1.split_at_mut(cut);
+    let (head2, tail2) = t2.split_at_mut(cut);
+    let half = add_differences(
+        (&k1[..cut], &k2[..cut]),
+        (&g1[..cut], &g2[..cut]),
+        &governed,
+        (head1, head2),
+        true,
+        (0.0, 0.0),
+    );
+    let (k, g) = ((&k1[cut..], &k2[cut..]), (&g1[cut..], &g2[cut..]));
+    let whole = add_differences(k, g, &governed, (tail1, tail2), true, half);
+    assert_eq!((fbits(&t1), fbits(&t2)), (fbits(&x1), fbits(&x2)), "in two runs");
+    assert_eq!((whole.0.to_bits(), whole.1.to_bits()), (added.0.to_bits(), added.1.to_bits()), "in two runs");
     // The loop it replaced: entry by entry, point-major.
     let (mut e1, mut e2) = (start.clone(), start);
     let (mut m1, mut m2) = (0.0_f64, 0.0_f64);
@@ -55,6 +73,6 @@ fn the_compiled_differences_give_the_entry_loops_bits() {
     // Without the NaNs the norms are finite and positive.
     let clean = |v: Vec<f64>| v.into_iter().map(|x| if x.is_nan() { 1.5 } else { x }).collect::<Vec<_>>();
     let (k1, g1) = (clean(k1), clean(g1));
-    let (n1, _) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false);
+    let (n1, _) = add_differences((&k1, &k2), (&g1, &g2), &governed, (&mut d1, &mut d2), false, (0.0, 0.0));
     assert!(n1.is_finite() && n1 > 0.0);
 }

@@ -99,14 +99,20 @@ impl Context<'_> {
         let mut rows = std::mem::take(&mut acc.rows);
         // The box's first lane group is the first to reach every entry (a point's groups come in group order):
         // it writes the sums an earlier box left instead of adding into them.
+        // A streamed box's sums hold one tile: its first group writes them at every tile, and its last finishes
+        // the tile's part of the leaf.
         let fresh = acc.unwritten;
+        let streamed = acc.streamed.is_some();
         let tiles = self.adds_tiles();
         let mut observe = |seen: Observed<'_, N>| {
-            let overwrite = fresh && seen.first == 0;
+            let overwrite = (fresh || streamed) && seen.first == 0;
             let weights = &groups[seen.first / LANES];
             if tiles {
                 // The gear's coordinates, one germ: the whole tile in one call.
                 acc.add_tile(self, &seen, weights, overwrite);
+                if streamed && seen.first / LANES + 1 == groups.len() {
+                    acc.finish_tile(seen.points());
+                }
             } else if columns > 0 {
                 // No assessed column (QoIs only): nothing to add.
                 for (point, lanes) in seen.iter() {
