@@ -220,10 +220,15 @@ impl<'a> Context<'a> {
             })
             .collect();
         let wanted: Vec<Qoi> = request.quantities.iter().map(|w| w.qoi).collect();
-        let qoi_reference = evaluate_at(problem.system, &values, problem.schedule, &wanted)
-            .ok()
-            .filter(|v| v.iter().all(|x| x.is_finite()))
-            .unwrap_or_else(|| vec![0.0; wanted.len()]);
+        // No QoI wanted, no second nominal run (it would give no value).
+        let qoi_reference = if wanted.is_empty() {
+            Vec::new()
+        } else {
+            evaluate_at(problem.system, &values, problem.schedule, &wanted)
+                .ok()
+                .filter(|v| v.iter().all(|x| x.is_finite()))
+                .unwrap_or_else(|| vec![0.0; wanted.len()])
+        };
         let qoi_scale = qoi_reference.iter().map(|x| if *x != 0.0 { x.abs() } else { 1.0 }).collect();
         let qoi_bounds = wanted.iter().map(|q| qoi_bound(q, bound, mesh.as_ref())).collect();
         Ok(Context {
