@@ -156,7 +156,8 @@ fn avx512<const N: usize>(
     store8(peak, peaks);
 }
 
-#[cfg(test)]
+// Only x86_64 has a path other than the portable one to pin.
+#[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::super::lanes::Aligned;
     use super::*;
@@ -175,15 +176,14 @@ mod tests {
     /// them) or added into.
     #[test]
     fn the_avx512_path_gives_the_portable_bits() {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if !super::super::isa::avx512_detected() {
-                eprintln!("skipped: this CPU has no AVX-512");
-                return;
-            }
-            let points = 21;
-            for (used, overwrite) in [(LANES, true), (5, false), (LANES, false), (1, true)] {
-                let states: Vec<Coords<GEAR>> = (0..points)
+        if !super::super::isa::avx512_detected() {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        let points = 21;
+        for (used, overwrite) in [(LANES, true), (5, false), (LANES, false), (1, true)] {
+            let states: Vec<Coords<GEAR>> =
+                (0..points)
                     .map(|p| {
                         Aligned(std::array::from_fn(|c| {
                             std::array::from_fn(|l| {
@@ -196,37 +196,33 @@ mod tests {
                         }))
                     })
                     .collect();
-                let reference: Vec<[f64; GEAR]> =
-                    (0..points).map(|p| std::array::from_fn(|c| value(p + 3 * c))).collect();
-                let first: Vec<f64> = (0..used).map(|l| 0.1 + l as f64 * 0.37).collect();
-                let second: Vec<f64> = (0..used).map(|l| if l % 3 == 1 { 0.0 } else { 0.2 + l as f64 }).collect();
-                let peaks: Vec<usize> = (0..used).filter(|l| l % 2 == 0).collect();
-                let weights = LaneWeights { first: &first, second: &second, peaks: &peaks };
-                let stale: Vec<[f64; GEAR]> = (0..points)
-                    .map(|p| std::array::from_fn(|c| if c == 3 { f64::NAN } else { value(p * 5 + c) }))
-                    .collect();
-                let run = |avx: bool| -> Vec<u64> {
-                    let mut s = [stale.clone(), stale.clone(), stale.clone(), stale.clone()];
-                    let mut peak = [0.0; GEAR];
-                    let [k1, k2, g1, g2] = &mut s;
-                    let sums = DeviationSums { first: (k1, k2), second: (g1, g2), peak: &mut peak };
-                    if avx {
-                        // SAFETY: AVX-512F was found on this CPU above.
-                        unsafe { avx512(&states, &reference, &weights, sums, overwrite) };
-                    } else {
-                        portable(&states, &reference, &weights, sums, overwrite);
-                    }
-                    s.iter().flatten().flatten().chain(&peak).map(|x| x.to_bits()).collect()
-                };
-                let (expected, got) = (run(false), run(true));
-                assert_eq!(got, expected, "{used} lanes, overwrite {overwrite}");
-                let nans = expected.iter().filter(|&&b| f64::from_bits(b).is_nan()).count();
-                // Lane 1's NaN reaches its point's first sums (and stale NaN the sums added into), no more.
-                assert_eq!(nans > 0, used > 1 || !overwrite, "{nans} NaN sums");
-                assert!(nans < expected.len() / 4, "{nans} NaN sums");
-            }
+            let reference: Vec<[f64; GEAR]> = (0..points).map(|p| std::array::from_fn(|c| value(p + 3 * c))).collect();
+            let first: Vec<f64> = (0..used).map(|l| 0.1 + l as f64 * 0.37).collect();
+            let second: Vec<f64> = (0..used).map(|l| if l % 3 == 1 { 0.0 } else { 0.2 + l as f64 }).collect();
+            let peaks: Vec<usize> = (0..used).filter(|l| l % 2 == 0).collect();
+            let weights = LaneWeights { first: &first, second: &second, peaks: &peaks };
+            let stale: Vec<[f64; GEAR]> = (0..points)
+                .map(|p| std::array::from_fn(|c| if c == 3 { f64::NAN } else { value(p * 5 + c) }))
+                .collect();
+            let run = |avx: bool| -> Vec<u64> {
+                let mut s = [stale.clone(), stale.clone(), stale.clone(), stale.clone()];
+                let mut peak = [0.0; GEAR];
+                let [k1, k2, g1, g2] = &mut s;
+                let sums = DeviationSums { first: (k1, k2), second: (g1, g2), peak: &mut peak };
+                if avx {
+                    // SAFETY: AVX-512F was found on this CPU above.
+                    unsafe { avx512(&states, &reference, &weights, sums, overwrite) };
+                } else {
+                    portable(&states, &reference, &weights, sums, overwrite);
+                }
+                s.iter().flatten().flatten().chain(&peak).map(|x| x.to_bits()).collect()
+            };
+            let (expected, got) = (run(false), run(true));
+            assert_eq!(got, expected, "{used} lanes, overwrite {overwrite}");
+            let nans = expected.iter().filter(|&&b| f64::from_bits(b).is_nan()).count();
+            // Lane 1's NaN reaches its point's first sums (and stale NaN the sums added into), no more.
+            assert_eq!(nans > 0, used > 1 || !overwrite, "{nans} NaN sums");
+            assert!(nans < expected.len() / 4, "{nans} NaN sums");
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        eprintln!("skipped: not an x86_64 CPU");
     }
 }
