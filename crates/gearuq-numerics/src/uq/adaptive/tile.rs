@@ -149,10 +149,19 @@ mod tests {
     use super::super::{Context, Integration, Settings};
     use super::*;
     use crate::dynamics::batch::{trace_batch, Stepper, LANES};
-    use crate::model::{schedule, GearModel, Parameter, ParameterSet, TimeGrid};
+    use crate::dynamics::Schedule;
+    use crate::model::GearModel;
     use crate::uq::qoi::Request;
     use crate::uq::sampling::{model_at, Model};
-    use crate::uq::{Distribution, Problem};
+    use crate::uq::test_gear::{paper_gear, ALL_COORDINATES, RADIUS_AT_10_PERCENT};
+    use crate::uq::Problem;
+
+    const SETTINGS: Settings = Settings { tolerance: 1e-3, max_runs: 20_000 };
+
+    /// The paper's case at 10 %, its eight coordinates assessed.
+    fn problem<'a>(model: &'a GearModel, sched: &'a Schedule) -> Problem<'a> {
+        Problem { system: model, inputs: &RADIUS_AT_10_PERCENT, schedule: sched, outputs: &ALL_COORDINATES }
+    }
 
     /// A tile at a time gives [`Acc::add_rows`]' sums and peaks point by point, bit for bit, on the states of a
     /// real traced batch of 13 nodes (a full group writing over stale sums, NaN and zeros of both signs among
@@ -160,14 +169,9 @@ mod tests {
     /// own paths, NaN states among them, are pinned in `dynamics::batch::deviations`.)
     #[test]
     fn a_tile_gives_the_point_by_point_bits() {
-        let base = ParameterSet::guerine2015();
-        let sched = schedule(&base, TimeGrid { mesh_periods: 2, steps_per_period: 40 });
-        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
-        let model = GearModel::linear(base.clone(), vec![Parameter::WheelRadius]);
-        let all: Vec<usize> = (0..GEAR).collect();
-        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &all };
-        let settings = Settings { tolerance: 1e-3, max_runs: 20_000 };
-        let ctx = Context::new(&problem, settings, &Request::default(), Integration::Batch).unwrap();
+        let (model, sched) = paper_gear(1);
+        let problem = problem(&model, &sched);
+        let ctx = Context::new(&problem, SETTINGS, &Request::default(), Integration::Batch).unwrap();
         assert!(ctx.adds_tiles());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let nodes: Vec<Node> = (0..13)
@@ -202,7 +206,7 @@ mod tests {
             let weights = &groups[seen.first / LANES];
             let overwrite = seen.first == 0;
             for (point, lanes) in seen.iter() {
-                gather_rows(lanes, &all, seen.used, &mut rows);
+                gather_rows(lanes, &ALL_COORDINATES, seen.used, &mut rows);
                 by_point.add_rows(&ctx, point, weights, &mut rows, overwrite);
             }
             by_tile.add_tile(&ctx, &seen, weights, overwrite);
@@ -226,14 +230,9 @@ mod tests {
     #[test]
     fn a_streamed_box_gives_the_whole_box_leaf() {
         use super::super::evaluate::Evaluated;
-        let base = ParameterSet::guerine2015();
-        let sched = schedule(&base, TimeGrid { mesh_periods: 100, steps_per_period: 100 });
-        let inputs = [Distribution::Normal { mean: 1.0, std: 0.1 }];
-        let model = GearModel::linear(base.clone(), vec![Parameter::WheelRadius]);
-        let all: Vec<usize> = (0..GEAR).collect();
-        let problem = Problem { system: &model, inputs: &inputs, schedule: &sched, outputs: &all };
-        let settings = Settings { tolerance: 1e-3, max_runs: 20_000 };
-        let ctx = Context::new(&problem, settings, &Request::default(), Integration::Batch).unwrap();
+        let (model, sched) = paper_gear(100);
+        let problem = problem(&model, &sched);
+        let ctx = Context::new(&problem, SETTINGS, &Request::default(), Integration::Batch).unwrap();
         assert!(ctx.streams_boxes());
         for germ in [vec![(-0.5, 1.0)], vec![(4.0, 8.0)]] {
             // Vectors an earlier leaf left (NaN and zeros of both signs), for both boxes to write over.
