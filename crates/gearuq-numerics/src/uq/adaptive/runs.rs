@@ -114,7 +114,7 @@ impl Context<'_> {
                     acc.finish_tile(seen.points());
                 }
             } else if columns > 0 {
-                // No assessed column (QoIs only): nothing to add.
+                // Point by point (with no assessed column, QoIs only, there is nothing to add).
                 for (point, lanes) in seen.iter() {
                     if derived {
                         let level = schedule.level(point);

@@ -8,6 +8,12 @@
 //! The operations are [`Acc::add_rows`]' in its order: each sum takes the lanes in lane order, `d = x - r`,
 //! `w d` and `w d d` added (plain multiplies and adds), lanes of Gauss weight zero skipped, the outer lanes
 //! raising the columns' peaks. So the bits are the same (`tile::tests::a_tile_gives_the_point_by_point_bits`).
+//!
+//! Such a box, its fifteen nodes in one batch, is also finished a tile at a time ([`Streamed`]): its sums hold
+//! one tile instead of the whole path (2.5 MB for the paper's grid), and once the tile's last lane group is
+//! added, the tile's part of the leaf is written (f32 moments, Gauss-Kronrod differences, the germ's norms
+//! continued entry after entry), as [`Acc::finish`] would write it from the whole box's sums
+//! (`tile::tests::a_streamed_box_gives_the_whole_box_leaf`).
 
 use super::evaluate::{add_differences, Acc};
 use super::reduce::GroupWeights;
@@ -90,8 +96,9 @@ impl Acc {
     }
 
     /// Adds the group's states at the points `seen` reports into the sums, as [`Acc::add_rows`] point after
-    /// point would. With `overwrite` (the box's first group) the sums are written as if they held zeros. Only
-    /// for a context that [`Context::adds_tiles`] (so `N` is the gear's eight).
+    /// point would. With `overwrite` (the box's first group, or a streamed box's first group at every tile)
+    /// the sums are written as if they held zeros. Only for a context that [`Context::adds_tiles`] (so `N` is
+    /// the gear's eight).
     pub(super) fn add_tile<const N: usize>(
         &mut self,
         ctx: &Context,
