@@ -104,23 +104,21 @@ fn run_part(
             None => leaves.iter().map(|_| (vec![0.0; columns], vec![0.0; columns])).collect(),
         };
         debug_assert_eq!(norms.len(), leaves.len(), "group {g}");
+        // With eight columns, the norms as arrays for `add_leaves_eight` over all the stretches.
+        let mut eight: Vec<[[f64; EIGHT]; 2]> = match columns {
+            EIGHT => norms
+                .iter()
+                .map(|(m, s)| [m[..].try_into().expect("eight"), s[..].try_into().expect("eight")])
+                .collect(),
+            _ => Vec::new(),
+        };
         for first in (0..part.e1.len()).step_by(stretch) {
             let local = first..(first + stretch).min(part.e1.len());
             let at = part.at.start + local.start..part.at.start + local.end;
             let (e1, e2) = (&mut part.e1[local.clone()], &mut part.e2[local]);
             let (s1, weight) = (&shared.s1[at.clone()], &shared.weight[at.clone()]);
             if columns == EIGHT {
-                let stretch: Vec<(f64, &[f32], &[f32])> =
-                    leaves.iter().map(|&(p, d1, d2)| (p, &d1[at.clone()], &d2[at.clone()])).collect();
-                let mut eight: Vec<[[f64; EIGHT]; 2]> = norms
-                    .iter()
-                    .map(|(m, s)| [m[..].try_into().expect("eight"), s[..].try_into().expect("eight")])
-                    .collect();
-                add_leaves_eight(&stretch, (e1, e2), (s1, weight), &mut eight);
-                for ((m, s), [m8, s8]) in norms.iter_mut().zip(eight) {
-                    m.copy_from_slice(&m8);
-                    s.copy_from_slice(&s8);
-                }
+                add_leaves_eight(leaves, at.start, (e1, e2), (s1, weight), &mut eight);
                 continue;
             }
             for (&(p, d1, d2), (m, s)) in leaves.iter().zip(&mut norms) {
@@ -128,6 +126,10 @@ fn run_part(
                 add_leaf_bounds((&mut *e1, &mut *e2), p, (d1, d2));
                 leaf_norms(p, (d1, d2), s1, weight, (m, s));
             }
+        }
+        for ((m, s), [m8, s8]) in norms.iter_mut().zip(&eight) {
+            m.copy_from_slice(m8);
+            s.copy_from_slice(s8);
         }
         match &to_next {
             // The next part only ends when it has had every leaf; if it has gone (a panic), this one goes on.

@@ -26,13 +26,16 @@ pub(super) fn add_leaf_bounds((e1, e2): (&mut [f64], &mut [f64]), p: f64, (d1, d
 }
 
 /// Eight columns (one block a point): a few leaves over a stretch of points at once, [`add_leaf_bounds`]
-/// and then [`leaf_norms`] leaf after leaf, with the same operations. Per point, the bounds stay in
-/// registers while the leaves are added in order, and each leaf's norms (`norms[k]`, eight columns each)
-/// take the points in order; done leaf after leaf instead, every leaf read and wrote the stretch's bounds
-/// again and read its global sums and weights again, several times the traffic of its own differences.
+/// and then [`leaf_norms`] leaf after leaf, with the same operations. The stretch is the leaves' entries from
+/// `offset` on, as many as `e1` holds (`s1`, `weight` and `e1`, `e2` are the stretch's own). Per point, the
+/// bounds stay in registers while the leaves are added in order, and each leaf's norms (`norms[k]`, eight
+/// columns each) take the points in order; done leaf after leaf instead, every leaf read and wrote the
+/// stretch's bounds again and read its global sums and weights again, several times the traffic of its own
+/// differences.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 pub(super) fn add_leaves_eight(
     leaves: &[(f64, &[f32], &[f32])],
+    offset: usize,
     (e1, e2): (&mut [f64], &mut [f64]),
     (s1, weight): (&[f64], &[f64]),
     norms: &mut [[[f64; BLOCK]; 2]],
@@ -42,7 +45,7 @@ pub(super) fn add_leaves_eight(
         let (mut b1, mut b2): ([f64; BLOCK], [f64; BLOCK]) = (block(e1, at), block(e2, at));
         let (x, w) = (block(s1, at), block(weight, at));
         for (&(p, d1, d2), [m, s]) in leaves.iter().zip(norms.iter_mut()) {
-            let (a, b) = (block(d1, at), block(d2, at));
+            let (a, b) = (block(d1, offset + at), block(d2, offset + at));
             for c in 0..BLOCK {
                 b1[c] += p * a[c] as f64;
                 b2[c] += p * b[c] as f64;

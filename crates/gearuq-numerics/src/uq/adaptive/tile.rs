@@ -85,7 +85,8 @@ impl Acc {
             k2: tile(),
             g1: vec![tile()],
             g2: vec![tile()],
-            row: vec![0.0; ctx.columns],
+            // Neither the node-by-node row nor the groups' rows: the tiles go through `add_tile`.
+            row: Vec::new(),
             rows: Vec::new(),
             qoi: Vec::new(),
             failures: Vec::new(),
